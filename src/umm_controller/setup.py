@@ -1,0 +1,25 @@
+from setuptools import find_packages, setup
+
+package_name = "umm_controller"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="umm maintainers",
+    maintainer_email="maintainers@umm-robotics.org",
+    description="Adaptive compensators, TACD PID and tool-path references for an underwater manipulator",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "controller_node = umm_controller.controller_node:main",
+            "reference_node = umm_controller.reference_node:main",
+        ],
+    },
+)
