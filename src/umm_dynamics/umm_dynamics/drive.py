@@ -1,0 +1,161 @@
+"""The DC drive of one joint (NOTES.md section 1, paper eq. 1): the one drive model of umm.
+
+Used by the simulator (with the plant's "true" parameters), by the observers and by the
+compensators (with the nominal ones). Every quantity is an array over the joints, so one
+:class:`Drives` holds all n drives of an arm::
+
+    q'        = alpha' / ip
+    J alpha'' = km I - kv alpha' - Mc(alpha') - P/ip - D
+    L I'      = kg u - kw alpha' - R I
+    Mc(a)     = Mfr sign(a)
+
+u is the command at the amplifier input (V), kg u the armature voltage. Rotor side means a
+torque divided by ip.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+from .config import ConfigError, Section, load_yaml, sequence_of_names
+
+#: Parameter names, their meaning and unit (the drive YAML uses these keys).
+PARAMETERS = {
+    "J": "rotor plus gearbox inertia reduced to the rotor, kg m^2",
+    "R": "armature resistance, Ohm",
+    "L": "armature inductance, H",
+    "kg": "amplifier gain, V/V",
+    "ip": "gear ratio (rotor angle / output angle)",
+    "kw": "back-EMF constant, V s/rad",
+    "km": "torque constant, N m/A",
+    "kv": "viscous friction, N m s/rad (rotor side)",
+    "Mfr": "Coulomb friction torque, N m (rotor side)",
+    "u_max": "command limit at the amplifier input, V (|u| <= u_max)",
+    "i_max": "armature current limit, A (|I| <= i_max)",
+}
+_POSITIVE = ("J", "R", "L", "kg", "ip", "kw", "km", "u_max", "i_max")
+_NONNEGATIVE = ("kv", "Mfr")
+
+
+@dataclass(frozen=True)
+class Drives:
+    """Parameters of n DC drives, one array entry per joint (order of ``joint_names``)."""
+
+    joint_names: tuple
+    J: np.ndarray
+    R: np.ndarray
+    L: np.ndarray
+    kg: np.ndarray
+    ip: np.ndarray
+    kw: np.ndarray
+    km: np.ndarray
+    kv: np.ndarray
+    Mfr: np.ndarray
+    u_max: np.ndarray
+    i_max: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return len(self.joint_names)
+
+    # -- paper eq. 1 -------------------------------------------------------
+    def coulomb(self, alpha_dot, width: float = 0.0) -> np.ndarray:
+        """Mc(alpha') of eq. 1: Mfr sign(alpha') (0 at 0); with ``width`` > 0 the smoothed
+        Mfr tanh(alpha'/width) used by the simulator (width in rad/s, rotor side)."""
+        a = np.asarray(alpha_dot, dtype=float)
+        if width > 0.0:
+            return self.Mfr * np.tanh(a / width)
+        return self.Mfr * np.sign(a)
+
+    def motor_torque(self, current) -> np.ndarray:
+        """km I: electromagnetic torque on the rotor (N m, rotor side)."""
+        return self.km * np.asarray(current, dtype=float)
+
+    def rotor_acceleration(self, current, alpha_dot, load_rotor, coulomb_width: float = 0.0):
+        """alpha'' of eq. 1 for a rotor-side load torque ``load_rotor`` = P/ip + D."""
+        return (self.km * current - self.kv * alpha_dot
+                - self.coulomb(alpha_dot, coulomb_width) - load_rotor) / self.J
+
+    def current_rate(self, u, alpha_dot, current) -> np.ndarray:
+        """I' of eq. 1: (kg u - kw alpha' - R I) / L."""
+        return (self.kg * u - self.kw * alpha_dot - self.R * current) / self.L
+
+    def steady_speed(self, u) -> np.ndarray:
+        """Steady rotor speed at constant command u, no load, moving forward:
+        (kg km u - R Mfr) / (R kv + kw km)."""
+        return (self.kg * self.km * np.asarray(u, dtype=float) - self.R * self.Mfr) / (
+            self.R * self.kv + self.kw * self.km)
+
+    def nominal_voltage(self, alpha_dot, alpha_ddot, alpha_dddot=0.0) -> np.ndarray:
+        """u^ of eq. 20: the command under which the nominal unloaded drive
+        L J alpha''' + J R alpha'' + kw km alpha' = kg km u^ follows the given rotor motion."""
+        return (self.L * self.J * alpha_dddot + self.J * self.R * alpha_ddot
+                + self.kw * self.km * alpha_dot) / (self.kg * self.km)
+
+    # -- variants ----------------------------------------------------------
+    def scaled(self, **factors: float) -> "Drives":
+        """A copy with parameters multiplied, e.g. ``drives.scaled(kv=1.2, Mfr=1.2)``."""
+        changes = {}
+        for key, factor in factors.items():
+            if key not in PARAMETERS:
+                raise KeyError(f"Drives.scaled: unknown parameter {key!r} (known: {', '.join(PARAMETERS)})")
+            changes[key] = getattr(self, key) * float(factor)
+        return replace(self, **changes)
+
+    def as_dict(self) -> dict:
+        return {f.name: (list(getattr(self, f.name)) if f.name == "joint_names"
+                         else [float(x) for x in getattr(self, f.name)]) for f in fields(self)}
+
+
+def load_drives(path: str, joint_names=None) -> Drives:
+    """Read a drive YAML (``defaults`` for every joint, then per-joint overrides)::
+
+        defaults: {J: 1.0e-4, R: 0.2, L: 0.002, kg: 35.0, ip: 100.0, kw: 0.02, km: 0.02,
+                   kv: 0.005, Mfr: 0.06, u_max: 10.0, i_max: 200.0}
+        joints:
+          joint1: {}
+          joint2: {Mfr: 0.07}
+
+    If ``joint_names`` is given (normally ``arm.joint_names``), the file must list exactly
+    those joints, and the result is in that order.
+    """
+    data = load_yaml(path)
+    top = Section(data, path)
+    defaults = top.section("defaults")
+    default_values = {}
+    for key in PARAMETERS:
+        if defaults.has(key):
+            default_values[key] = _param(defaults, key)
+    defaults.done()
+    joints = top.section("joints", required=True)
+    names = sequence_of_names(joints.keys(), path, "joints")
+    if not names:
+        raise ConfigError(path, "joints", "must list at least one joint")
+    if joint_names is not None:
+        missing = [j for j in joint_names if j not in names]
+        extra = [j for j in names if j not in joint_names]
+        if missing:
+            raise ConfigError(path, f"joints.{missing[0]}", "missing: the arm has this joint")
+        if extra:
+            raise ConfigError(path, f"joints.{extra[0]}", "the arm has no joint of this name")
+        names = list(joint_names)
+    values = {key: [] for key in PARAMETERS}
+    for name in names:
+        js = joints.section(name)
+        for key in PARAMETERS:
+            if js.has(key):
+                values[key].append(_param(js, key))
+            elif key in default_values:
+                values[key].append(default_values[key])
+            else:
+                raise ConfigError(path, f"joints.{name}.{key}", f"missing (and no defaults.{key}): {PARAMETERS[key]}")
+        js.done()
+    top.done()
+    return Drives(joint_names=tuple(names), **{k: np.array(v, dtype=float) for k, v in values.items()})
+
+
+def _param(s: Section, key: str) -> float:
+    if key in _POSITIVE:
+        return s.float(key, min=0.0, strict=True)
+    return s.float(key, min=0.0)
