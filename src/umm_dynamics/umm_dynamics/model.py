@@ -90,7 +90,7 @@ class Arm:
         grav = np.zeros((n, 8))
         for i in range(1, n + 1):
             k = i - 1
-            Jloc = pin.getJointJacobian(model, data, i, pin.LOCAL)
+            Jloc = np.asarray(pin.getJointJacobian(model, data, i, pin.LOCAL)).reshape(6, model.nv)
             S[k] = Jloc[:, model.joints[i].idx_v]
             jtype[k] = 0 if np.linalg.norm(S[k, 3:]) > 0.5 else 1
             jR[k] = model.jointPlacements[i].rotation
@@ -211,7 +211,7 @@ class Arm:
         """3 x n Jacobian of the tool position in the base frame (Pinocchio)."""
         q = check_array("q", q, self.n)
         J = pin.computeFrameJacobian(self.model, self.data, q, self._tool_fid, pin.LOCAL_WORLD_ALIGNED)
-        return np.array(J[:3, :])
+        return np.asarray(J).reshape(6, self.n)[:3, :].copy()
 
     def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
         return (np.array(self.model.lowerPositionLimit), np.array(self.model.upperPositionLimit))
