@@ -14,9 +14,11 @@ torque divided by ip.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
+from numba import njit, vectorize
 
 from .config import ConfigError, Section, load_yaml, sequence_of_names
 
@@ -35,6 +37,37 @@ PARAMETERS = {
     "i_max": "armature current limit, A (|I| <= i_max)",
 }
 _POSITIVE = ("J", "R", "L", "kg", "ip", "kw", "km", "u_max", "i_max")
+
+
+# -- eq. 1, one drive, compiled: the single definition shared by :class:`Drives` (NumPy,
+# broadcasting through the ufuncs below) and by compiled integrators (umm_sim's plant) ------
+@njit(cache=True)
+def coulomb_torque(Mfr, alpha_dot, width):
+    """Mc(alpha') of eq. 1 for one drive: Mfr sign(alpha') (0 at 0), or with ``width`` > 0
+    the smoothed Mfr tanh(alpha'/width) (width in rad/s, rotor side)."""
+    if width > 0.0:
+        return Mfr * math.tanh(alpha_dot / width)
+    if alpha_dot > 0.0:
+        return Mfr
+    if alpha_dot < 0.0:
+        return -Mfr
+    return 0.0
+
+
+@njit(cache=True)
+def armature_current_rate(armature_voltage, kw, alpha_dot, R, current, L):
+    """I' of eq. 1 for one drive: (V - kw alpha' - R I) / L with V = kg u the armature voltage."""
+    return (armature_voltage - kw * alpha_dot - R * current) / L
+
+
+@vectorize(["float64(float64, float64, float64)"], cache=True)
+def _coulomb_ufunc(Mfr, alpha_dot, width):
+    return coulomb_torque(Mfr, alpha_dot, width)
+
+
+@vectorize(["float64(float64, float64, float64, float64, float64, float64)"], cache=True)
+def _current_rate_ufunc(armature_voltage, kw, alpha_dot, R, current, L):
+    return armature_current_rate(armature_voltage, kw, alpha_dot, R, current, L)
 _NONNEGATIVE = ("kv", "Mfr")
 
 
@@ -63,10 +96,7 @@ class Drives:
     def coulomb(self, alpha_dot, width: float = 0.0) -> np.ndarray:
         """Mc(alpha') of eq. 1: Mfr sign(alpha') (0 at 0); with ``width`` > 0 the smoothed
         Mfr tanh(alpha'/width) used by the simulator (width in rad/s, rotor side)."""
-        a = np.asarray(alpha_dot, dtype=float)
-        if width > 0.0:
-            return self.Mfr * np.tanh(a / width)
-        return self.Mfr * np.sign(a)
+        return _coulomb_ufunc(self.Mfr, np.asarray(alpha_dot, dtype=float), float(width))
 
     def motor_torque(self, current) -> np.ndarray:
         """km I: electromagnetic torque on the rotor (N m, rotor side)."""
@@ -79,7 +109,9 @@ class Drives:
 
     def current_rate(self, u, alpha_dot, current) -> np.ndarray:
         """I' of eq. 1: (kg u - kw alpha' - R I) / L."""
-        return (self.kg * u - self.kw * alpha_dot - self.R * current) / self.L
+        return _current_rate_ufunc(self.kg * np.asarray(u, dtype=float), self.kw,
+                                   np.asarray(alpha_dot, dtype=float), self.R,
+                                   np.asarray(current, dtype=float), self.L)
 
     def steady_speed(self, u) -> np.ndarray:
         """Steady rotor speed at constant command u, no load, moving forward:
