@@ -1,0 +1,84 @@
+"""One control step of the TACD with the adaptive compensator (paper Fig. 2). No rclpy here.
+
+Modes (the paper's three curves plus one):
+  pid              u = PID(q* - q)                                  (black curve)
+  acd              u = eq. 23 with the computed P, D^ = 0, + PID    (green)
+  acd_observer     u = eq. 23 with P and the observers' D^, + PID   (red)
+  acd_observer_ff  u = eq. 22 with P and D^ + PID + u^_ff, u^_ff = eq. 20 evaluated on the
+                   reference (alpha* = ip q*: L J alpha*''' + J R alpha*'' + kw km alpha*') / (kg km)
+The total command is clamped to +-u_max of the drives; the PID's anti-windup sees the total.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .compensator import AdaptiveCompensator
+from .pid import PID
+
+MODES = ("pid", "acd", "acd_observer", "acd_observer_ff")
+#: inputs each mode needs besides the states and the reference
+NEEDS = {"pid": (), "acd": ("P",), "acd_observer": ("P", "D"), "acd_observer_ff": ("P", "D")}
+
+
+def degraded_mode(mode: str, have_P: bool, have_D: bool) -> str:
+    """The best mode the available inputs allow (acd_observer_ff keeps its feed-forward)."""
+    if mode == "acd_observer_ff":
+        if have_P and have_D:
+            return mode
+        return "acd_ff" if have_P else "pid_ff"
+    if mode == "acd_observer" and not have_D:
+        mode = "acd"
+    if mode == "acd" and not have_P:
+        mode = "pid"
+    return mode
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    mode: str = "acd_observer"
+    kp: float = 10.0            # V/rad, paper
+    ki: float = 0.01            # V/(rad s), paper
+    kd: float = 0.4             # V s/rad, paper
+    full_compensator: bool = False   # eq. 22 instead of eq. 23 (the _ff mode always uses eq. 22)
+    derivative_tau: float = 0.002    # s, filtered derivatives of eq. 22
+    i_clamp: float = 1.0             # V, |integral term| limit
+
+    def __post_init__(self):
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+
+
+class TACDController:
+    """PID (TACD) + adaptive compensator for the nominal ``drives``; ``step`` -> u (V)."""
+
+    def __init__(self, drives, params: ControllerParams = ControllerParams()):
+        self.drives = drives
+        self.params = params
+        self.pid = PID(drives.n, params.kp, params.ki, params.kd, u_max=drives.u_max,
+                       i_max=np.minimum(params.i_clamp, drives.u_max))
+        full = params.full_compensator or params.mode == "acd_observer_ff"
+        self.compensator = AdaptiveCompensator(drives, full=full, derivative_tau=params.derivative_tau)
+        self.last_mode = params.mode
+
+    def step(self, dt, q, qd, alpha_dot, q_ref, qd_ref, qdd_ref=None, qddd_ref=None, P=None, D_hat=None,
+             mode=None) -> np.ndarray:
+        """Command for one state. ``mode`` (default: the configured one) may be a degraded
+        mode from :func:`degraded_mode`; inputs it does not need may be None."""
+        d = self.drives
+        mode = self.params.mode if mode is None else mode
+        self.last_mode = mode
+        n = d.n
+        ff = np.zeros(n)
+        if mode.startswith("acd"):
+            Dh = np.zeros(n) if (D_hat is None or "observer" not in mode) else D_hat
+            ff = ff + self.compensator.voltage(alpha_dot, P, Dh, dt)
+        if mode.endswith("_ff"):
+            a1 = d.ip * np.asarray(qd_ref, float)
+            a2 = d.ip * (np.zeros(n) if qdd_ref is None else np.asarray(qdd_ref, float))
+            a3 = d.ip * (np.zeros(n) if qddd_ref is None else np.asarray(qddd_ref, float))
+            ff = ff + d.nominal_voltage(a1, a2, a3)
+        e = np.asarray(q_ref, float) - np.asarray(q, float)
+        ed = np.asarray(qd_ref, float) - np.asarray(qd, float)
+        return self.pid.compute(e, dt, ed, feedforward=ff)

@@ -1,0 +1,63 @@
+"""The TACD's PID (paper section 5, NOTES.md section 4) with control_toolbox semantics.
+
+u = clamp(ff + kP e + I + kD e', u_min, u_max), I = integral of kI e with conditional
+integration (the integral only moves when the output is not saturated, or when the error
+drives it back out of saturation) and clamped to [i_min, i_max]. ``compute(e, dt)``:
+dt = 0 returns the previous command unchanged, dt < 0 raises ValueError, a non-finite
+error, error rate or feed-forward returns NaN without touching the state (the caller must
+not publish it: the controller node falls back). No rclpy here.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class PID:
+    """Vector PID (one per joint); gains and limits scalars or per-joint arrays."""
+
+    def __init__(self, n: int, kp=10.0, ki=0.01, kd=0.4, u_min=None, u_max=None,
+                 i_min=None, i_max=None):
+        self.n = n
+        self.kp, self.ki, self.kd = (np.broadcast_to(np.asarray(g, float), (n,)).copy() for g in (kp, ki, kd))
+        inf = np.full(n, math.inf)
+        self.u_max = inf.copy() if u_max is None else np.broadcast_to(np.asarray(u_max, float), (n,)).copy()
+        self.u_min = -self.u_max if u_min is None else np.broadcast_to(np.asarray(u_min, float), (n,)).copy()
+        self.i_max = self.u_max.copy() if i_max is None else np.broadcast_to(np.asarray(i_max, float), (n,)).copy()
+        self.i_min = -self.i_max if i_min is None else np.broadcast_to(np.asarray(i_min, float), (n,)).copy()
+        if np.any(self.u_min > self.u_max) or np.any(self.i_min > self.i_max):
+            raise ValueError("PID: lower limit above upper limit")
+        self.reset()
+
+    def reset(self) -> None:
+        self.integral = np.zeros(self.n)       # I, in output units (kI already applied)
+        self.prev_error = None
+        self.command = np.zeros(self.n)
+        self.saturated = np.zeros(self.n, dtype=bool)
+
+    def compute(self, error, dt: float, error_dot=None, feedforward=0.0) -> np.ndarray:
+        """The command for position error ``error`` (rad) after ``dt`` s; ``error_dot``
+        (rad/s) if known, else the backward difference of the error."""
+        if dt < 0:
+            raise ValueError(f"PID: dt must be >= 0, got {dt}")
+        if dt == 0:
+            return self.command.copy()
+        e = np.broadcast_to(np.asarray(error, float), (self.n,))
+        ff = np.broadcast_to(np.asarray(feedforward, float), (self.n,))
+        if error_dot is None:
+            ed = np.zeros(self.n) if self.prev_error is None else (e - self.prev_error) / dt
+        else:
+            ed = np.broadcast_to(np.asarray(error_dot, float), (self.n,))
+        if not (np.all(np.isfinite(e)) and np.all(np.isfinite(ed)) and np.all(np.isfinite(ff))):
+            return np.full(self.n, np.nan)
+        # conditional integration (anti-windup): integrate unless saturated and pushed further
+        trial = np.clip(self.integral + self.ki * e * dt, self.i_min, self.i_max)
+        u_trial = ff + self.kp * e + trial + self.kd * ed
+        hold = ((u_trial > self.u_max) & (e > 0)) | ((u_trial < self.u_min) & (e < 0))
+        self.integral = np.where(hold, self.integral, trial)
+        u = ff + self.kp * e + self.integral + self.kd * ed
+        self.saturated = (u > self.u_max) | (u < self.u_min)
+        self.command = np.clip(u, self.u_min, self.u_max)
+        self.prev_error = e.copy()
+        return self.command.copy()

@@ -1,0 +1,178 @@
+"""Per-drive diagnostic sliding-mode observers of the unmodelled rotor torque D (paper eq. 17).
+
+Sign-consistent form (NOTES.md section 3), one observer per drive, vectorised over the
+joints, on the *nominal* drive model (``umm_dynamics.drive.Drives``), e = alpha' - x::
+
+    x'  = (km I - kv alpha' - Mc(alpha') - P/ip) / J + K e + v       (eq. 17)
+    v   = g* sign(e)                          variant "sign" (the paper's)
+        = g* sat(e / phi)                     variant "boundary_layer"
+    e'  = -D/J - K e - v   ->  on the sliding surface K e + v = -D/J
+    D^  = -J LPF(K e + v)                     (rotor side, N m; the paper filters v, and
+                                               K e = 0 on the surface; filtering K e + v also
+                                               removes the K/(K + g*/phi) bias of the layer)
+
+Discretisation: between two samples (1 ms apart) the observer ODE is integrated with
+``substeps`` explicit Euler steps, the inputs (alpha', km I, P) linearly interpolated between
+the two samples (first-order hold: the update for sample k runs once sample k is in, so this
+is causal). The LPF is first order with time constant ``filter_tau``, applied to the mean of
+K e + v over the sample interval. No rclpy here.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+VARIANTS = ("sign", "boundary_layer")
+
+
+@dataclass(frozen=True)
+class ObserverParams:
+    """Observer tuning (same on every joint). Paper: K = 10, g* = 7000, no filter constant."""
+
+    K: float = 10.0                # 1/s
+    g_star: float = 7000.0         # rad/s^2
+    filter_tau: float = 0.003      # s, LPF on the injection
+    variant: str = "boundary_layer"
+    substeps: int = 10             # internal Euler steps per sample
+    boundary: float = 0.0          # rad/s, phi of the boundary layer; 0 = 2 g* h (loop gain 1/2 per substep)
+
+    def __post_init__(self):
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
+        if not (self.K >= 0 and self.g_star > 0 and self.filter_tau >= 0 and self.substeps >= 1
+                and self.boundary >= 0):
+            raise ValueError(f"bad observer parameters {self}")
+
+
+class SlidingModeObserver:
+    """n sliding-mode observers (eq. 17), one per drive of ``drives`` (nominal parameters).
+
+    ``update(dt, alpha_dot, motor_torque, P)`` with the samples of one step (rotor speed
+    rad/s, km I rotor-side N m, P output-shaft N m) returns D^ (rotor side, N m).
+    After an update: ``residual`` = e at the sample (rad/s), ``switching`` = mean K e + v
+    over the interval (rad/s^2, unfiltered), ``estimate`` = D^.
+    """
+
+    def __init__(self, drives, params: ObserverParams = ObserverParams()):
+        self.drives = drives
+        self.params = params
+        n = drives.n
+        self.x = np.zeros(n)
+        self.w_filtered = np.zeros(n)
+        self.residual = np.zeros(n)
+        self.switching = np.zeros(n)
+        self.estimate = np.zeros(n)
+        self._prev = None   # (alpha_dot, motor_torque, P) of the previous sample
+
+    def reset(self) -> None:
+        self._prev = None
+        self.w_filtered[:] = 0.0
+        self.estimate[:] = 0.0
+
+    def model_acceleration(self, alpha_dot, motor_torque, P) -> np.ndarray:
+        """The nominal drive's alpha'' with D = 0 (eq. 1): (km I - kv a - Mc(a) - P/ip) / J."""
+        d = self.drives
+        return (motor_torque - d.kv * alpha_dot - d.coulomb(alpha_dot) - P / d.ip) / d.J
+
+    def injection(self, e, h: float) -> np.ndarray:
+        """K e + v(e) for the variant (h: internal step, sets the default boundary layer)."""
+        p = self.params
+        if p.variant == "sign":
+            v = p.g_star * np.sign(e)
+        else:
+            phi = p.boundary if p.boundary > 0 else 2.0 * p.g_star * h
+            v = p.g_star * np.clip(e / phi, -1.0, 1.0)
+        return p.K * e + v
+
+    def update(self, dt: float, alpha_dot, motor_torque, P) -> np.ndarray:
+        a1 = np.asarray(alpha_dot, dtype=float)
+        m1 = np.asarray(motor_torque, dtype=float)
+        P1 = np.asarray(P, dtype=float)
+        if self._prev is None or not dt > 0:
+            self._prev = (a1.copy(), m1.copy(), P1.copy())
+            self.x = a1.copy()
+            self.residual[:] = 0.0
+            self.switching[:] = 0.0
+            return self.estimate.copy()
+        a0, m0, P0 = self._prev
+        N = self.params.substeps
+        h = dt / N
+        f0 = self.model_acceleration(a0, m0, P0)
+        f1 = self.model_acceleration(a1, m1, P1)
+        x = self.x
+        w_sum = np.zeros_like(x)
+        for j in range(N):
+            s = j / N
+            e = (a0 + s * (a1 - a0)) - x
+            w = self.injection(e, h)
+            x = x + h * ((f0 + (s + 0.5 / N) * (f1 - f0)) + w)
+            w_sum += w
+        self.x = x
+        self.residual = a1 - x
+        self.switching = w_sum / N
+        tau = self.params.filter_tau
+        k = 1.0 - np.exp(-dt / tau) if tau > 0 else 1.0
+        self.w_filtered = self.w_filtered + k * (self.switching - self.w_filtered)
+        self.estimate = -self.drives.J * self.w_filtered
+        self._prev = (a1.copy(), m1.copy(), P1.copy())
+        return self.estimate.copy()
+
+
+@dataclass(frozen=True)
+class DetectorParams:
+    """Per-joint flag: |D^| > threshold = floor + relative * (kv |alpha'| + Mfr) (nominal friction
+    at that speed), held ``hold_off`` samples in a row to raise, below 0.8 threshold as long to
+    clear; ERROR above ``error_factor`` * threshold."""
+
+    floor: float = 0.005           # N m rotor side
+    relative: float = 0.1
+    hold_off: int = 20             # samples
+    error_factor: float = 3.0
+    ignore_before: float = 0.05    # s after the first sample: observer start-up transient
+
+
+class FaultDetector:
+    """The paper's "fact of emergence of defects": a per-joint flag with hysteresis and hold-off."""
+
+    OK, WARN, ERROR = 0, 1, 2
+
+    def __init__(self, drives, params: DetectorParams = DetectorParams()):
+        self.drives = drives
+        self.params = params
+        n = drives.n
+        self.level = np.zeros(n, dtype=int)
+        self._above = np.zeros(n, dtype=int)
+        self._below = np.zeros(n, dtype=int)
+        self.first_detection = np.full(n, np.nan)
+        self._t0 = None
+
+    def threshold(self, alpha_dot) -> np.ndarray:
+        d, p = self.drives, self.params
+        return p.floor + p.relative * (d.kv * np.abs(alpha_dot) + d.Mfr)
+
+    def update(self, t: float, D_hat, alpha_dot) -> np.ndarray:
+        """New per-joint levels (OK / WARN / ERROR) after the sample at time t."""
+        p = self.params
+        if self._t0 is None:
+            self._t0 = t
+        if t - self._t0 < p.ignore_before:
+            return self.level.copy()
+        thr = self.threshold(alpha_dot)
+        mag = np.abs(np.asarray(D_hat, dtype=float))
+        above = mag > thr
+        below = mag < 0.8 * thr
+        self._above = np.where(above, self._above + 1, 0)
+        self._below = np.where(below, self._below + 1, 0)
+        raise_ = (self.level == self.OK) & (self._above >= p.hold_off)
+        clear = (self.level > self.OK) & (self._below >= p.hold_off)
+        new = self.level.copy()
+        new[raise_] = self.WARN
+        new[clear] = self.OK
+        flagged = new > self.OK
+        new[flagged & (mag > p.error_factor * thr)] = self.ERROR
+        new[flagged & (new == self.ERROR) & (mag <= p.error_factor * thr)] = self.WARN
+        newly = raise_ & np.isnan(self.first_detection)
+        self.first_detection[newly] = t
+        self.level = new
+        return new.copy()
