@@ -55,9 +55,41 @@ def _rodrigues(axis, angle, out):
     out[2, 2] = t * z * z + c
 
 
-@njit(cache=True)
+# Small fixed-size linear algebra written out: numba would call BLAS for `@` on 3x3 arrays,
+# which costs more than the arithmetic itself.
+@njit(cache=True, inline="always")
 def _cross(a, b):
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+@njit(cache=True, inline="always")
+def _mv(R, x):
+    return np.array([R[0, 0] * x[0] + R[0, 1] * x[1] + R[0, 2] * x[2],
+                     R[1, 0] * x[0] + R[1, 1] * x[1] + R[1, 2] * x[2],
+                     R[2, 0] * x[0] + R[2, 1] * x[1] + R[2, 2] * x[2]])
+
+
+@njit(cache=True, inline="always")
+def _mtv(R, x):
+    return np.array([R[0, 0] * x[0] + R[1, 0] * x[1] + R[2, 0] * x[2],
+                     R[0, 1] * x[0] + R[1, 1] * x[1] + R[2, 1] * x[2],
+                     R[0, 2] * x[0] + R[1, 2] * x[1] + R[2, 2] * x[2]])
+
+
+@njit(cache=True, inline="always")
+def _mm(A, B, out):
+    for r in range(3):
+        for c in range(3):
+            out[r, c] = A[r, 0] * B[0, c] + A[r, 1] * B[1, c] + A[r, 2] * B[2, c]
+
+
+@njit(cache=True, inline="always")
+def _m6v(I, x, out):
+    for r in range(6):
+        acc = 0.0
+        for c in range(6):
+            acc += I[r, c] * x[c]
+        out[r] = acc
 
 
 @njit(cache=True)
@@ -69,18 +101,27 @@ def joint_transforms(K, q, Rloc, ploc, Rw, pw):
     for i in range(n):
         if jtype[i] == 0:  # revolute about S[i, 3:]
             _rodrigues(S[i, 3:], q[i], Rj)
-            Rloc[i] = jR[i] @ Rj
+            _mm(jR[i], Rj, Rloc[i])
             ploc[i] = jp[i]
         else:  # prismatic along S[i, :3]
             Rloc[i] = jR[i]
-            ploc[i] = jp[i] + jR[i] @ (S[i, :3] * q[i])
+            ploc[i] = jp[i] + _mv(jR[i], S[i, :3] * q[i])
         p = parent[i]
         if p < 0:
             Rw[i] = Rloc[i]
             pw[i] = ploc[i]
         else:
-            Rw[i] = Rw[p] @ Rloc[i]
-            pw[i] = pw[p] + Rw[p] @ ploc[i]
+            _mm(Rw[p], Rloc[i], Rw[i])
+            pw[i] = pw[p] + _mv(Rw[p], ploc[i])
+
+
+@njit(cache=True)
+def all_finite3(a, b, c):
+    for x in (a, b, c):
+        for v in x:
+            if not math.isfinite(v):
+                return False
+    return True
 
 
 @njit(cache=True)
@@ -163,94 +204,174 @@ def cylinder_wrench(row, v, w, current_local, out_f, out_n, w_drag, w_roll):
     out_n += nmom
 
 
+@njit(cache=True, inline="always")
+def _motion_to_child(R, p, m, out):
+    """out = child-frame motion of the parent motion m (w_c = R^T w, v_c = R^T (v + w x p))."""
+    vx = m[0] + m[4] * p[2] - m[5] * p[1]
+    vy = m[1] + m[5] * p[0] - m[3] * p[2]
+    vz = m[2] + m[3] * p[1] - m[4] * p[0]
+    for r in range(3):
+        out[r] = R[0, r] * vx + R[1, r] * vy + R[2, r] * vz
+        out[3 + r] = R[0, r] * m[3] + R[1, r] * m[4] + R[2, r] * m[5]
+
+
+@njit(cache=True, inline="always")
+def _add_motion_cross(v, m, out):
+    """out += v x m (spatial motion cross product)."""
+    out[0] += v[4] * m[2] - v[5] * m[1] + v[1] * m[5] - v[2] * m[4]
+    out[1] += v[5] * m[0] - v[3] * m[2] + v[2] * m[3] - v[0] * m[5]
+    out[2] += v[3] * m[1] - v[4] * m[0] + v[0] * m[4] - v[1] * m[3]
+    out[3] += v[4] * m[5] - v[5] * m[4]
+    out[4] += v[5] * m[3] - v[3] * m[5]
+    out[5] += v[3] * m[4] - v[4] * m[3]
+
+
+@njit(cache=True, inline="always")
+def _add_force_cross(v, f, out):
+    """out += v x* f (spatial force cross product)."""
+    out[0] += v[4] * f[2] - v[5] * f[1]
+    out[1] += v[5] * f[0] - v[3] * f[2]
+    out[2] += v[3] * f[1] - v[4] * f[0]
+    out[3] += v[4] * f[5] - v[5] * f[4] + v[1] * f[2] - v[2] * f[1]
+    out[4] += v[5] * f[3] - v[3] * f[5] + v[2] * f[0] - v[0] * f[2]
+    out[5] += v[3] * f[4] - v[4] * f[3] + v[0] * f[1] - v[1] * f[0]
+
+
+@njit(cache=True, inline="always")
+def _add_force_to_parent(R, p, f, out):
+    """out += parent-frame force of the child force f (f_p = R f, n_p = R n + p x R f)."""
+    fx = R[0, 0] * f[0] + R[0, 1] * f[1] + R[0, 2] * f[2]
+    fy = R[1, 0] * f[0] + R[1, 1] * f[1] + R[1, 2] * f[2]
+    fz = R[2, 0] * f[0] + R[2, 1] * f[1] + R[2, 2] * f[2]
+    out[0] += fx
+    out[1] += fy
+    out[2] += fz
+    for r in range(3):
+        out[3 + r] += R[r, 0] * f[3] + R[r, 1] * f[4] + R[r, 2] * f[5]
+    out[3] += p[1] * fz - p[2] * fy
+    out[4] += p[2] * fx - p[0] * fz
+    out[5] += p[0] * fy - p[1] * fx
+
+
+@njit(cache=True, inline="always")
+def _add_point_force(F, c, scale, out):
+    """out -= scale * (F, c x F): an external force F at point c, moved to the left side."""
+    out[0] -= scale * F[0]
+    out[1] -= scale * F[1]
+    out[2] -= scale * F[2]
+    out[3] -= scale * (c[1] * F[2] - c[2] * F[1])
+    out[4] -= scale * (c[2] * F[0] - c[0] * F[2])
+    out[5] -= scale * (c[0] * F[1] - c[1] * F[0])
+
+
 @njit(cache=True)
-def rnea(K, q, qd, qdd, weights):
-    """Joint torques (output shaft) for the motion (q, qd, qdd) in water: eq. 3 for all links."""
-    parent, jtype, S, Ir, Ia, grav, cyl, env = K[0], K[1], K[4], K[5], K[6], K[7], K[8], K[9]
+def _rnea_core(K, q, qd, qdd, weights, Rloc, ploc, Rw, pw):
+    parent, S, Ir, Ia, grav, cyl, env = K[0], K[4], K[5], K[6], K[7], K[8], K[9]
     n = parent.shape[0]
-    Rloc = np.empty((n, 3, 3))
-    ploc = np.empty((n, 3))
-    Rw = np.empty((n, 3, 3))
-    pw = np.empty((n, 3))
-    joint_transforms(K, q, Rloc, ploc, Rw, pw)
-    g_world = env[0:3]
-    current_world = env[3:6]
-    I6 = np.empty((n, 6, 6))
-    for i in range(n):
-        I6[i] = weights[W_RIGID] * Ir[i] + weights[W_ADDED] * Ia[i]
+    wr, wa = weights[W_RIGID], weights[W_ADDED]
+    wg, wb = weights[W_GRAVITY], weights[W_BUOYANCY]
     vel = np.zeros((n, 6))
     acc = np.zeros((n, 6))
     frc = np.zeros((n, 6))
+    vj = np.empty(6)
+    h = np.empty(6)
+    g_loc = np.empty(3)
     for i in range(n):
         p = parent[i]
-        R = Rloc[i]
-        if p >= 0:
-            # motion transform parent -> child: w_c = R^T w_p, v_c = R^T (v_p + w_p x p)
-            vp = vel[p]
-            ap = acc[p]
-            vel[i, 3:] = R.T @ vp[3:]
-            vel[i, :3] = R.T @ (vp[:3] + _cross(vp[3:], ploc[i]))
-            acc[i, 3:] = R.T @ ap[3:]
-            acc[i, :3] = R.T @ (ap[:3] + _cross(ap[3:], ploc[i]))
-        vj = S[i] * qd[i]
-        vel[i] += vj
-        # a_i += S qdd + v_i x (S qd)
         vi = vel[i]
-        acc[i, :3] += S[i, :3] * qdd[i] + _cross(vi[3:], vj[:3]) + _cross(vi[:3], vj[3:])
-        acc[i, 3:] += S[i, 3:] * qdd[i] + _cross(vi[3:], vj[3:])
+        ai = acc[i]
+        if p >= 0:
+            _motion_to_child(Rloc[i], ploc[i], vel[p], vi)
+            _motion_to_child(Rloc[i], ploc[i], acc[p], ai)
+        for r in range(6):
+            vj[r] = S[i, r] * qd[i]
+            vi[r] += vj[r]
+            ai[r] += S[i, r] * qdd[i]
+        _add_motion_cross(vi, vj, ai)          # a_i += v_i x (S qd)
         # Newton-Euler (Kirchhoff) force of rigid plus added inertia: I a + v x* (I v)
-        h = I6[i] @ vi
-        f = I6[i] @ acc[i]
-        f[:3] += _cross(vi[3:], h[:3])
-        f[3:] += _cross(vi[3:], h[3:]) + _cross(vi[:3], h[:3])
+        fi = frc[i]
+        for r in range(6):
+            hr = 0.0
+            fr = 0.0
+            for c in range(6):
+                Irc = wr * Ir[i, r, c] + wa * Ia[i, r, c]
+                hr += Irc * vi[c]
+                fr += Irc * ai[c]
+            h[r] = hr
+            fi[r] = fr
+        _add_force_cross(vi, h, fi)
         # external: gravity on rigid mass at the centre of mass, buoyancy at the centre of buoyancy
-        g_loc = Rw[i].T @ g_world
-        if weights[W_GRAVITY] != 0.0:
-            Fg = (weights[W_GRAVITY] * grav[i, 0]) * g_loc
-            f[:3] -= Fg
-            f[3:] -= _cross(grav[i, 1:4], Fg)
-        if weights[W_BUOYANCY] != 0.0:
-            Fb = (-weights[W_BUOYANCY] * grav[i, 4]) * g_loc
-            f[:3] -= Fb
-            f[3:] -= _cross(grav[i, 5:8], Fb)
-        frc[i] = f
+        if wg != 0.0 or wb != 0.0:
+            Rwi = Rw[i]
+            for r in range(3):
+                g_loc[r] = Rwi[0, r] * env[0] + Rwi[1, r] * env[1] + Rwi[2, r] * env[2]
+            if wg != 0.0:
+                _add_point_force(g_loc, grav[i, 1:4], wg * grav[i, 0], fi)
+            if wb != 0.0:
+                _add_point_force(g_loc, grav[i, 5:8], -wb * grav[i, 4], fi)
     if weights[W_DRAG] != 0.0 or weights[W_ROLL] != 0.0:
         fw = np.zeros(3)
         nw = np.zeros(3)
+        current_world = env[3:6]
         for c in range(cyl.shape[0]):
             i = int(cyl[c, C_JOINT])
             fw[:] = 0.0
             nw[:] = 0.0
-            cur = Rw[i].T @ current_world
+            cur = _mtv(Rw[i], current_world)
             cylinder_wrench(cyl[c], vel[i, :3], vel[i, 3:], cur, fw, nw, weights[W_DRAG], weights[W_ROLL])
             frc[i, :3] -= fw
             frc[i, 3:] -= nw
     tau = np.empty(n)
     for i in range(n - 1, -1, -1):
-        tau[i] = S[i] @ frc[i]
+        acc_t = 0.0
+        for r in range(6):
+            acc_t += S[i, r] * frc[i, r]
+        tau[i] = acc_t
         p = parent[i]
         if p >= 0:
-            R = Rloc[i]
-            fl = R @ frc[i, :3]
-            frc[p, :3] += fl
-            frc[p, 3:] += R @ frc[i, 3:] + _cross(ploc[i], fl)
+            _add_force_to_parent(Rloc[i], ploc[i], frc[i], frc[p])
     return tau
 
 
 @njit(cache=True)
-def mass_matrix(K, q, weights):
-    """M(q) with the inertia weights of ``weights`` (rigid and added), column by column."""
+def _kinematics(K, q):
+    n = q.shape[0]
+    Rloc = np.empty((n, 3, 3))
+    ploc = np.empty((n, 3))
+    Rw = np.empty((n, 3, 3))
+    pw = np.empty((n, 3))
+    joint_transforms(K, q, Rloc, ploc, Rw, pw)
+    return Rloc, ploc, Rw, pw
+
+
+@njit(cache=True)
+def rnea(K, q, qd, qdd, weights):
+    """Joint torques (output shaft) for the motion (q, qd, qdd) in water: eq. 3 for all links."""
+    Rloc, ploc, Rw, pw = _kinematics(K, q)
+    return _rnea_core(K, q, qd, qdd, weights, Rloc, ploc, Rw, pw)
+
+
+@njit(cache=True)
+def _mass_matrix_kin(K, q, weights, Rloc, ploc, Rw, pw):
     n = q.shape[0]
     w = np.zeros(N_WEIGHTS)
     w[W_RIGID] = weights[W_RIGID]
     w[W_ADDED] = weights[W_ADDED]
     M = np.empty((n, n))
     zero = np.zeros(n)
+    e = np.zeros(n)
     for j in range(n):
-        e = np.zeros(n)
+        e[:] = 0.0
         e[j] = 1.0
-        M[:, j] = rnea(K, q, zero, e, w)
+        M[:, j] = _rnea_core(K, q, zero, e, w, Rloc, ploc, Rw, pw)
     return M
+
+
+@njit(cache=True)
+def mass_matrix(K, q, weights):
+    """M(q) with the inertia weights of ``weights`` (rigid and added), column by column."""
+    Rloc, ploc, Rw, pw = _kinematics(K, q)
+    return _mass_matrix_kin(K, q, weights, Rloc, ploc, Rw, pw)
 
 
 @njit(cache=True)
@@ -260,22 +381,26 @@ def bias(K, q, qd, weights):
 
 
 @njit(cache=True)
+def mass_matrix_and_bias(K, q, qd, weights):
+    """(M(q), b(q, qd)) sharing one kinematics pass: what a simulator needs per stage."""
+    Rloc, ploc, Rw, pw = _kinematics(K, q)
+    M = _mass_matrix_kin(K, q, weights, Rloc, ploc, Rw, pw)
+    b = _rnea_core(K, q, qd, np.zeros(q.shape[0]), weights, Rloc, ploc, Rw, pw)
+    return M, b
+
+
+@njit(cache=True)
 def forward_dynamics(K, q, qd, tau, weights, reflected):
     """qdd from (M(q) + diag(reflected)) qdd = tau - b(q, qd); ``reflected`` is the rotor
     inertia seen at the joint (J ip^2 for a geared drive; zeros for the bare arm)."""
-    M = mass_matrix(K, q, weights)
+    M, b = mass_matrix_and_bias(K, q, qd, weights)
     for i in range(q.shape[0]):
         M[i, i] += reflected[i]
-    return np.linalg.solve(M, tau - bias(K, q, qd, weights))
+    return np.linalg.solve(M, tau - b)
 
 
 @njit(cache=True)
 def point_position(K, q, joint, point):
     """Base-frame position of ``point`` given in the frame of ``joint``."""
-    n = q.shape[0]
-    Rloc = np.empty((n, 3, 3))
-    ploc = np.empty((n, 3))
-    Rw = np.empty((n, 3, 3))
-    pw = np.empty((n, 3))
-    joint_transforms(K, q, Rloc, ploc, Rw, pw)
-    return pw[joint] + Rw[joint] @ point
+    Rloc, ploc, Rw, pw = _kinematics(K, q)
+    return pw[joint] + _mv(Rw[joint], point)

@@ -169,9 +169,21 @@ class Arm:
     # ------------------------------------------------------------------ dynamics
     def inverse_dynamics(self, q, qd, qdd) -> np.ndarray:
         """P: output-shaft torques for (q, qd, qdd) with every enabled effect (paper eq. 3)."""
+        q, qd, qdd = self._args(q, qd, qdd)
+        return hd.rnea(self.K, q, qd, qdd, self.weights)
+
+    def _args(self, q, qd, qdd):
+        """Fast path of check_array for the hot call: float64 vectors of length n, all finite."""
         n = self.n
-        return hd.rnea(self.K, check_array("q", q, n), check_array("qd", qd, n),
-                       check_array("qdd", qdd, n), self.weights)
+        out = []
+        for v in (q, qd, qdd):
+            if not (type(v) is np.ndarray and v.dtype == np.float64 and v.shape == (n,)):
+                v = np.asarray(v, dtype=float)
+            out.append(v)
+        if not (out[0].shape == out[1].shape == out[2].shape == (n,) and hd.all_finite3(*out)):
+            for name, v in zip(("q", "qd", "qdd"), out):
+                check_array(name, v, n)
+        return out
 
     def mass_matrix(self, q) -> np.ndarray:
         """M(q) including added mass and added inertia (if enabled)."""
