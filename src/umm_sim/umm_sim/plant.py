@@ -1,0 +1,253 @@
+"""The plant: n DC drives (NOTES.md section 1, paper eq. 1) driving the arm in water through
+rigid gearboxes, integrated with a fixed internal step. No rclpy here.
+
+State per joint: output-shaft angle q, speed q', armature current I (rotor alpha = ip q).
+Coupled equations (NOTES.md section 1)::
+
+    (J ip^2 + M_h(q)) q'' = ip (km I - kv ip q' - Mc(ip q')) - b_h(q, q')
+    L I'                  = V - kw ip q' - R I,      V = kg u  (armature voltage)
+
+M_h and b_h are the plant arm's mass matrix (added mass and inertia inside) and bias torques
+(velocity terms, drag, gravity and buoyancy) from the compiled kernel
+:mod:`umm_dynamics.hydrodynamics`; Mc and I' are the shared eq. 1 helpers of
+:mod:`umm_dynamics.drive`. One compiled call (:func:`advance`) does all internal steps of a
+control period.
+
+Method: classic fourth-order Runge-Kutta on (q, q', I) plus four energy integrals, M_h and
+b_h evaluated at every stage. Coulomb friction: Mfr tanh(alpha'/w) with the documented width
+w (rad/s, rotor side; docs/sim.md). Limits per joint: |u| <= u_max (the command is clipped,
+counted as voltage saturation), |I| <= i_max (a current-limiting amplifier: at the limit the
+armature voltage folds back to the value that holds I' = 0, counted as current saturation).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from umm_dynamics import hydrodynamics as hd
+from umm_dynamics.drive import PARAMETERS, Drives, armature_current_rate, coulomb_torque
+
+#: Default width of the smoothed Coulomb friction, rad/s at the rotor (0.001 rad/s at the
+#: output of the paper's ip = 100); docs/sim.md gives the reasons and the numbers.
+COULOMB_WIDTH = 0.1
+#: Default internal step, s.
+INTERNAL_STEP = 1e-4
+
+# columns of the packed drive-parameter array (the order of umm_dynamics.drive.PARAMETERS)
+_COL = {k: i for i, k in enumerate(PARAMETERS)}
+P_J, P_R, P_L, P_KG, P_IP, P_KW, P_KM, P_KV, P_MFR, P_UMAX, P_IMAX = (
+    _COL[k] for k in ("J", "R", "L", "kg", "ip", "kw", "km", "kv", "Mfr", "u_max", "i_max"))
+#: energy integrals appended to the state: electrical input, copper loss, friction loss, drag
+E_IN, E_COPPER, E_FRICTION, E_DRAG = range(4)
+N_ENERGY = 4
+
+
+def pack_drives(drives: Drives) -> np.ndarray:
+    """(n, 11) array of the drive parameters, columns in PARAMETERS order (for the kernel)."""
+    return np.ascontiguousarray(np.stack([getattr(drives, k) for k in PARAMETERS], axis=1), dtype=float)
+
+
+@njit(cache=True)
+def rates(K, w_all, w_drag, energy, dp, width, u, y, dy, limited):
+    """dy/dt of the state y = [q, q', I, energies] under the held command u (already clipped
+    to u_max). Sets ``limited[i]`` when drive i runs at its current limit."""
+    n = dp.shape[0]
+    q = y[0:n]
+    qd = y[n:2 * n]
+    M = hd.mass_matrix(K, q, w_all)
+    f = -hd.bias(K, q, qd, w_all)
+    p_in = 0.0
+    p_cu = 0.0
+    p_fr = 0.0
+    for i in range(n):
+        J, R, L = dp[i, P_J], dp[i, P_R], dp[i, P_L]
+        ip, kw, km = dp[i, P_IP], dp[i, P_KW], dp[i, P_KM]
+        kv, imax = dp[i, P_KV], dp[i, P_IMAX]
+        cur = y[2 * n + i]
+        a = ip * qd[i]
+        mc = coulomb_torque(dp[i, P_MFR], a, width)
+        M[i, i] += J * ip * ip
+        f[i] += ip * (km * cur - kv * a - mc)
+        V = dp[i, P_KG] * u[i]
+        dI = armature_current_rate(V, kw, a, R, cur, L)
+        if (cur >= imax and dI > 0.0) or (cur <= -imax and dI < 0.0):
+            V = kw * a + R * cur
+            dI = 0.0
+            limited[i] = True
+        dy[2 * n + i] = dI
+        if energy:
+            p_in += V * cur
+            p_cu += R * cur * cur
+            p_fr += (kv * a + mc) * a
+    qdd = np.linalg.solve(M, f)
+    for i in range(n):
+        dy[i] = qd[i]
+        dy[n + i] = qdd[i]
+    p_drag = 0.0
+    if energy:
+        td = hd.bias(K, q, qd, w_drag)
+        for i in range(n):
+            p_drag += qd[i] * td[i]
+    dy[3 * n + E_IN] = p_in
+    dy[3 * n + E_COPPER] = p_cu
+    dy[3 * n + E_FRICTION] = p_fr
+    dy[3 * n + E_DRAG] = p_drag
+
+
+@njit(cache=True)
+def advance(K, w_all, w_drag, energy, dp, width, u, y, h, nsteps, limited):
+    """RK4 over ``nsteps`` internal steps of ``h`` with ``u`` held; y is updated in place."""
+    m = y.shape[0]
+    k1 = np.empty(m)
+    k2 = np.empty(m)
+    k3 = np.empty(m)
+    k4 = np.empty(m)
+    ys = np.empty(m)
+    for _ in range(nsteps):
+        rates(K, w_all, w_drag, energy, dp, width, u, y, k1, limited)
+        for j in range(m):
+            ys[j] = y[j] + 0.5 * h * k1[j]
+        rates(K, w_all, w_drag, energy, dp, width, u, ys, k2, limited)
+        for j in range(m):
+            ys[j] = y[j] + 0.5 * h * k2[j]
+        rates(K, w_all, w_drag, energy, dp, width, u, ys, k3, limited)
+        for j in range(m):
+            ys[j] = y[j] + h * k3[j]
+        rates(K, w_all, w_drag, energy, dp, width, u, ys, k4, limited)
+        for j in range(m):
+            y[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+
+
+@njit(cache=True)
+def potential_energy(K, q, w_all):
+    """Gravity minus buoyancy potential (J): sum m g.z_cm - rho V g.z_cb over the links."""
+    grav, env = K[7], K[9]
+    g = env[0:3]
+    U = 0.0
+    for i in range(q.shape[0]):
+        pc = hd.point_position(K, q, i, grav[i, 1:4].copy())
+        pb = hd.point_position(K, q, i, grav[i, 5:8].copy())
+        U -= w_all[hd.W_GRAVITY] * grav[i, 0] * (g[0] * pc[0] + g[1] * pc[1] + g[2] * pc[2])
+        U += w_all[hd.W_BUOYANCY] * grav[i, 4] * (g[0] * pb[0] + g[1] * pb[1] + g[2] * pb[2])
+    return U
+
+
+class Plant:
+    """The true drives plus the true arm (NOTES.md section 1), advanced one control period
+    per :meth:`advance` call.
+
+    ``arm``: the plant's arm (already scaled / with payload / current, see
+    :func:`umm_sim.simulation.plant_arm`); ``drives``: the drive parameters in force (the
+    plant's copy, changed by events through :meth:`set_drives`).
+    ``energy=True`` also integrates the energy bookkeeping (one more kernel call per stage).
+    """
+
+    def __init__(self, arm, drives: Drives, *, internal_step: float = INTERNAL_STEP,
+                 coulomb_width: float = COULOMB_WIDTH, energy: bool = False):
+        if list(drives.joint_names) != list(arm.joint_names):
+            raise ValueError(f"drives {list(drives.joint_names)} do not match the arm's joints {arm.joint_names}")
+        if not internal_step > 0.0:
+            raise ValueError(f"internal_step must be > 0, got {internal_step}")
+        if not coulomb_width >= 0.0:
+            raise ValueError(f"coulomb_width must be >= 0, got {coulomb_width}")
+        self.arm = arm
+        self.n = arm.n
+        self.h = float(internal_step)
+        self.width = float(coulomb_width)
+        self.energy = bool(energy)
+        self._w_drag = np.zeros(hd.N_WEIGHTS)
+        self._w_drag[hd.W_DRAG] = arm.weights[hd.W_DRAG]
+        self._w_drag[hd.W_ROLL] = arm.weights[hd.W_ROLL]
+        self.y = np.zeros(3 * self.n + N_ENERGY)
+        self.set_drives(drives)
+
+    # ------------------------------------------------------------------ state
+    @property
+    def q(self) -> np.ndarray:
+        return self.y[0:self.n].copy()
+
+    @property
+    def qd(self) -> np.ndarray:
+        return self.y[self.n:2 * self.n].copy()
+
+    @property
+    def current(self) -> np.ndarray:
+        return self.y[2 * self.n:3 * self.n].copy()
+
+    @property
+    def energies(self) -> dict:
+        """Integrals since the last :meth:`set_state` (J): electrical input sum V I, copper
+        loss sum R I^2, friction loss sum (kv alpha' + Mc) alpha', drag dissipation q'.tau_drag."""
+        e = self.y[3 * self.n:]
+        return {"input": float(e[E_IN]), "copper": float(e[E_COPPER]),
+                "friction": float(e[E_FRICTION]), "drag": float(e[E_DRAG])}
+
+    def set_state(self, q, qd, current) -> None:
+        self.y[:] = 0.0
+        self.y[0:self.n] = np.asarray(q, dtype=float)
+        self.y[self.n:2 * self.n] = np.asarray(qd, dtype=float)
+        self.y[2 * self.n:3 * self.n] = np.asarray(current, dtype=float)
+
+    def holding_current(self, q) -> np.ndarray:
+        """The armature current that holds the arm at rest at q: ip km I = b_h(q, 0)
+        (zero for a neutrally buoyant arm such as the paper's)."""
+        d = self.drives
+        return self.arm.bias_torques(q, np.zeros(self.n)) / (d.ip * d.km)
+
+    def set_rest(self, q) -> None:
+        """At rest at q with the holding current."""
+        self.set_state(q, np.zeros(self.n), self.holding_current(q))
+
+    def set_drives(self, drives: Drives) -> None:
+        """Drive parameters in force from now on (events change kv, Mfr, ...)."""
+        self.drives = drives
+        self._dp = pack_drives(drives)
+
+    # ------------------------------------------------------------------ stepping
+    def advance(self, u, duration: float):
+        """Advance by ``duration`` (a whole number of internal steps) with command u held.
+        Returns (u_applied, voltage_saturated, current_saturated), arrays per joint."""
+        nsteps = int(round(duration / self.h))
+        if nsteps < 1 or abs(nsteps * self.h - duration) > 1e-9 * max(duration, 1.0):
+            raise ValueError(f"duration {duration} s is not a whole number of internal steps of {self.h} s")
+        u = np.asarray(u, dtype=float)
+        u_max = self.drives.u_max
+        u_applied = np.clip(u, -u_max, u_max)
+        v_sat = np.abs(u) > u_max
+        limited = np.zeros(self.n, dtype=np.bool_)
+        advance(self.arm.K, self.arm.weights, self._w_drag, self.energy, self._dp, self.width,
+                u_applied, self.y, self.h, nsteps, limited)
+        return u_applied, v_sat, limited
+
+    # ------------------------------------------------------------------ outputs
+    def acceleration(self) -> np.ndarray:
+        """q'' of the present state."""
+        dy = np.empty_like(self.y)
+        rates(self.arm.K, self.arm.weights, self._w_drag, False, self._dp, self.width,
+              np.zeros(self.n), self.y, dy, np.zeros(self.n, dtype=np.bool_))
+        return dy[self.n:2 * self.n]
+
+    def loads(self) -> dict:
+        """The true rotor-side load torques of the present state (N m): viscous kv alpha',
+        Coulomb Mc(alpha') and the arm load P_true/ip, P_true = inverse dynamics of the plant
+        arm at (q, q', q'') (eq. 3)."""
+        d = self.drives
+        alpha_dot = d.ip * self.qd
+        P = self.arm.inverse_dynamics(self.q, self.qd, self.acceleration())
+        return {"viscous": d.kv * alpha_dot, "coulomb": d.coulomb(alpha_dot, self.width), "arm_load": P / d.ip}
+
+    def tool_position(self) -> np.ndarray:
+        return self.arm.tool_position(self.q)
+
+    def kinetic_energy(self) -> float:
+        """0.5 q'^T (M_h(q) + J ip^2) q' (J): arm with added mass, plus rotors."""
+        qd = self.qd
+        M = self.arm.mass_matrix(self.q) + np.diag(self.drives.J * self.drives.ip ** 2)
+        return 0.5 * float(qd @ M @ qd)
+
+    def magnetic_energy(self) -> float:
+        """0.5 sum L I^2 (J), stored in the armature inductances."""
+        return 0.5 * float(np.sum(self.drives.L * self.current ** 2))
+
+    def potential_energy(self) -> float:
+        return float(potential_energy(self.arm.K, self.q, self.arm.weights))
