@@ -7,6 +7,7 @@
   <maintainer email="maintainers@umm-robotics.org">umm maintainers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>pinocchio</exec_depend>
   <exec_depend>rclpy</exec_depend>
