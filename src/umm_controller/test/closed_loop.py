@@ -46,7 +46,7 @@ def run(scenario_file: str, mode: str = "acd_observer", duration: float | None =
     obs = SlidingModeObserver(nom, observer)
     steps = int(round(T / dt))
     q = ref.q[0].copy(); qd = ref.qd[0].copy() * 0; I = np.zeros(arm.n)
-    out = {k: [] for k in ("t", "tool_err", "D_true", "D_hat", "u", "q_err")}
+    out = {k: [] for k in ("t", "tool_err", "D_true", "D_hat", "u", "q_err", "alpha_dot", "motor_torque", "P")}
     plant = _Plant(plant_arm, nom)
     for k in range(steps + 1):
         t = k * dt
@@ -69,6 +69,7 @@ def run(scenario_file: str, mode: str = "acd_observer", duration: float | None =
         out["tool_err"].append(np.linalg.norm(arm.tool_position(q) - tool_path(sc.path, sc.file).positions(t)[0])
                                if False else np.linalg.norm(plant_arm.tool_position(q) - ref_tool(sc, arm, ref, k)))
         out["D_true"].append(D_true); out["D_hat"].append(Dh); out["u"].append(u); out["q_err"].append(qs - q)
+        out["alpha_dot"].append(a); out["motor_torque"].append(nom.km * I); out["P"].append(P)
         if k == steps:
             break
         h = dt / substeps

@@ -42,9 +42,11 @@ class FilteredDerivative:
 class AdaptiveCompensator:
     """u - u^ of eq. 23 (``full=False``) or eq. 22 (``full=True``) for the nominal ``drives``."""
 
-    def __init__(self, drives, full: bool = False, derivative_tau: float = 0.002):
+    def __init__(self, drives, full: bool = False, derivative_tau: float = 0.002,
+                 estimate_derivative: bool = False):
         self.drives = drives
         self.full = bool(full)
+        self.estimate_derivative = bool(estimate_derivative)
         self.d_alpha = FilteredDerivative(derivative_tau)
         self.d_load = FilteredDerivative(derivative_tau)
 
@@ -55,13 +57,16 @@ class AdaptiveCompensator:
     def voltage(self, alpha_dot, P, D_hat=0.0, dt: float = 0.0, alpha_ddot=None, load_dot=None) -> np.ndarray:
         """Compensating command (V) for rotor speed ``alpha_dot``, output-shaft P (N m) and
         rotor-side D^ (N m). For eq. 22, ``alpha_ddot`` and ``load_dot`` (= P'/ip + D^') may be
-        given exactly; otherwise they are differentiated from the samples (needs dt > 0)."""
+        given exactly (then D^' is included); otherwise they are differentiated from the samples (needs dt > 0)."""
         d = self.drives
         a = np.asarray(alpha_dot, dtype=float)
         load = np.asarray(P, dtype=float) / d.ip + np.asarray(D_hat, dtype=float)
         u = (d.kv * d.R * a + d.R * (load + d.coulomb(a))) / (d.kg * d.km)
         if self.full:
             add = self.d_alpha.update(a, dt) if alpha_ddot is None else np.asarray(alpha_ddot, float)
-            ldot = self.d_load.update(load, dt) if load_dot is None else np.asarray(load_dot, float)
+            # D^' only if asked: differentiating the observer's output closes a fast loop
+            # through the current (docs/controller.md); by default L P'/ip only
+            diffed = load if self.estimate_derivative else np.asarray(P, dtype=float) / d.ip
+            ldot = self.d_load.update(diffed, dt) if load_dot is None else np.asarray(load_dot, float)
             u = u + (d.kv * d.L * add + d.L * ldot) / (d.kg * d.km)
         return u

@@ -43,6 +43,7 @@ class ControllerParams:
     kd: float = 0.4             # V s/rad, paper
     full_compensator: bool = False   # eq. 22 instead of eq. 23 (the _ff mode always uses eq. 22)
     derivative_tau: float = 0.002    # s, filtered derivatives of eq. 22
+    estimate_derivative: bool = False  # eq. 22: include L D^' (off: L P'/ip only)
     i_clamp: float = 1.0             # V, |integral term| limit
 
     def __post_init__(self):
@@ -58,8 +59,9 @@ class TACDController:
         self.params = params
         self.pid = PID(drives.n, params.kp, params.ki, params.kd, u_max=drives.u_max,
                        i_max=np.minimum(params.i_clamp, drives.u_max))
-        full = params.full_compensator or params.mode == "acd_observer_ff"
-        self.compensator = AdaptiveCompensator(drives, full=full, derivative_tau=params.derivative_tau)
+        full = params.full_compensator
+        self.compensator = AdaptiveCompensator(drives, full=full, derivative_tau=params.derivative_tau,
+                                               estimate_derivative=params.estimate_derivative)
         self.last_mode = params.mode
 
     def step(self, dt, q, qd, alpha_dot, q_ref, qd_ref, qdd_ref=None, qddd_ref=None, P=None, D_hat=None,

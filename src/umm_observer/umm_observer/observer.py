@@ -32,7 +32,7 @@ class ObserverParams:
 
     K: float = 10.0                # 1/s
     g_star: float = 7000.0         # rad/s^2
-    filter_tau: float = 0.003      # s, LPF on the injection
+    filter_tau: float = 0.001      # s, LPF on the injection
     variant: str = "boundary_layer"
     substeps: int = 10             # internal Euler steps per sample
     boundary: float = 0.0          # rad/s, phi of the boundary layer; 0 = 2 g* h (loop gain 1/2 per substep)
@@ -121,15 +121,25 @@ class SlidingModeObserver:
 
 @dataclass(frozen=True)
 class DetectorParams:
-    """Per-joint flag: |D^| > threshold = floor + relative * (kv |alpha'| + Mfr) (nominal friction
-    at that speed), held ``hold_off`` samples in a row to raise, below 0.8 threshold as long to
-    clear; ERROR above ``error_factor`` * threshold."""
+    """Detection of a friction defect from D^ (docs/observer.md has the numbers).
 
-    floor: float = 0.005           # N m rotor side
-    relative: float = 0.1
-    hold_off: int = 20             # samples
+    theta = the relative rise of the drive's friction that best explains D^ over an
+    exponential window ``window`` (s): theta = sum(f D^) / sum(f^2), f = kv alpha' + Mc(alpha')
+    the nominal friction (least squares with forgetting). WARN when theta > ``threshold`` for
+    ``hold_off`` samples in a row, cleared when below 0.8 threshold as long; ERROR above
+    ``error_factor`` * threshold. Nothing is flagged during the first ``ignore_before`` s
+    (observer and tracking start-up)."""
+
+    threshold: float = 0.1         # relative friction rise (0.1 = +10 %)
+    window: float = 0.1            # s
+    hold_off: int = 20             # samples (20 ms at 1 kHz)
     error_factor: float = 3.0
-    ignore_before: float = 0.05    # s after the first sample: observer start-up transient
+    ignore_before: float = 0.3     # s after the first sample
+
+    def __post_init__(self):
+        if not (self.threshold > 0 and self.window > 0 and self.hold_off >= 1 and self.error_factor >= 1
+                and self.ignore_before >= 0):
+            raise ValueError(f"bad detector parameters {self}")
 
 
 class FaultDetector:
@@ -142,26 +152,32 @@ class FaultDetector:
         self.params = params
         n = drives.n
         self.level = np.zeros(n, dtype=int)
+        self.theta = np.zeros(n)
+        self._num = np.zeros(n)
+        self._den = np.zeros(n)
         self._above = np.zeros(n, dtype=int)
         self._below = np.zeros(n, dtype=int)
         self.first_detection = np.full(n, np.nan)
         self._t0 = None
-
-    def threshold(self, alpha_dot) -> np.ndarray:
-        d, p = self.drives, self.params
-        return p.floor + p.relative * (d.kv * np.abs(alpha_dot) + d.Mfr)
+        self._t_prev = None
 
     def update(self, t: float, D_hat, alpha_dot) -> np.ndarray:
-        """New per-joint levels (OK / WARN / ERROR) after the sample at time t."""
-        p = self.params
+        """New per-joint levels (OK / WARN / ERROR) after the sample at time t (s)."""
+        p, d = self.params, self.drives
         if self._t0 is None:
-            self._t0 = t
+            self._t0 = self._t_prev = t
+        dt = max(t - self._t_prev, 0.0)
+        self._t_prev = t
+        lam = np.exp(-dt / p.window)
+        f = d.kv * np.asarray(alpha_dot, float) + d.coulomb(alpha_dot)
+        self._num = lam * self._num + f * np.asarray(D_hat, float)
+        self._den = lam * self._den + f * f
+        self.theta = np.where(self._den > 0, self._num / np.maximum(self._den, 1e-300), 0.0)
         if t - self._t0 < p.ignore_before:
             return self.level.copy()
-        thr = self.threshold(alpha_dot)
-        mag = np.abs(np.asarray(D_hat, dtype=float))
-        above = mag > thr
-        below = mag < 0.8 * thr
+        thr = p.threshold
+        above = self.theta > thr
+        below = self.theta < 0.8 * thr
         self._above = np.where(above, self._above + 1, 0)
         self._below = np.where(below, self._below + 1, 0)
         raise_ = (self.level == self.OK) & (self._above >= p.hold_off)
@@ -170,8 +186,7 @@ class FaultDetector:
         new[raise_] = self.WARN
         new[clear] = self.OK
         flagged = new > self.OK
-        new[flagged & (mag > p.error_factor * thr)] = self.ERROR
-        new[flagged & (new == self.ERROR) & (mag <= p.error_factor * thr)] = self.WARN
+        new[flagged] = np.where(self.theta[flagged] > p.error_factor * thr, self.ERROR, self.WARN)
         newly = raise_ & np.isnan(self.first_detection)
         self.first_detection[newly] = t
         self.level = new
