@@ -23,6 +23,7 @@ src_hash=$(find src -type f \( -name '*.py' -o -name '*.xml' -o -name '*.cfg' -o
             -not -path '*/__pycache__/*' -print0 | sort -z | xargs -0 sha256sum | sha256sum | cut -c1-16)
 if [ ! -f install/setup.bash ] || [ "$(cat install/.umm-src 2>/dev/null)" != "$src_hash" ]; then
   echo "[setup] colcon build"
+  mkdir -p build
   ( source .venv/bin/activate && colcon --log-base build/log build --base-paths src \
         --build-base build --install-base install --event-handlers console_cohesion- summary- >build/colcon.out 2>&1 ) \
     || { tail -40 build/colcon.out >&2; echo "setup: colcon build failed (full log: build/colcon.out)" >&2; exit 1; }

@@ -390,13 +390,46 @@ def mass_matrix_and_bias(K, q, qd, weights):
 
 
 @njit(cache=True)
+def solve_spd(M, b):
+    """x = M^-1 b for a symmetric positive definite M (Cholesky, written out: no LAPACK call
+    for the tiny matrices of an arm)."""
+    n = b.shape[0]
+    Lc = np.zeros((n, n))
+    for j in range(n):
+        d = M[j, j]
+        for k in range(j):
+            d -= Lc[j, k] * Lc[j, k]
+        if not d > 0.0:
+            raise ValueError("mass matrix is not positive definite")
+        Lc[j, j] = math.sqrt(d)
+        for i in range(j + 1, n):
+            acc = M[i, j]
+            for k in range(j):
+                acc -= Lc[i, k] * Lc[j, k]
+            Lc[i, j] = acc / Lc[j, j]
+    y = np.empty(n)
+    for i in range(n):
+        acc = b[i]
+        for k in range(i):
+            acc -= Lc[i, k] * y[k]
+        y[i] = acc / Lc[i, i]
+    x = np.empty(n)
+    for i in range(n - 1, -1, -1):
+        acc = y[i]
+        for k in range(i + 1, n):
+            acc -= Lc[k, i] * x[k]
+        x[i] = acc / Lc[i, i]
+    return x
+
+
+@njit(cache=True)
 def forward_dynamics(K, q, qd, tau, weights, reflected):
     """qdd from (M(q) + diag(reflected)) qdd = tau - b(q, qd); ``reflected`` is the rotor
     inertia seen at the joint (J ip^2 for a geared drive; zeros for the bare arm)."""
     M, b = mass_matrix_and_bias(K, q, qd, weights)
     for i in range(q.shape[0]):
         M[i, i] += reflected[i]
-    return np.linalg.solve(M, tau - b)
+    return solve_spd(M, tau - b)
 
 
 @njit(cache=True)
