@@ -1,0 +1,148 @@
+"""sim_node in-process, driven through the topics only by a tiny PD "controller" node."""
+import os
+import time
+
+import numpy as np
+import pytest
+import rclpy
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory
+
+from umm_dynamics import load_arm, ros_io
+from umm_dynamics.idp_node import reference_qos
+from umm_dynamics.trajectory import JointReference
+from umm_sim.sim_node import SimNode, main
+
+from conftest import ROOT
+
+Q0 = [0.3, 0.5, -0.8]
+
+
+def write_scenario(tmp_path, name="short", duration=0.2, initial_q=Q0, sensors=None, events=None):
+    with open(os.path.join(ROOT, "config", "scenarios", "paper_circle.yaml")) as f:
+        data = yaml.safe_load(f)
+    data["name"] = name
+    data["duration"] = duration
+    data["plant"]["initial_q"] = initial_q
+    data["events"] = events if events is not None else [{"time": 0.1, "joints": "all", "scale": {"kv": 1.2, "Mfr": 1.2}}]
+    if sensors is not None:
+        data["sensors"] = sensors
+    for k in ("urdf", "hydro"):
+        data["arm"][k] = os.path.join(ROOT, data["arm"][k])
+    data["drives"] = os.path.join(ROOT, data["drives"])
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return str(path)
+
+
+class PdController:
+    """Topics only: /joint_states in, one /drive_commands out per state (PD to q0 + 0.2 sin 10 t).
+    ``misbehave(k)`` may return "bad" (wrong-length command) or "silent" (no answer)."""
+
+    def __init__(self, ctx, joint_names, misbehave=None):
+        self.node = rclpy.create_node("test_controller", context=ctx)
+        self.names = joint_names
+        self.misbehave = misbehave or (lambda k: None)
+        self.states = []
+        self.pub = self.node.create_publisher(Float64MultiArray, "/drive_commands", 10)
+        self.node.create_subscription(JointState, "/joint_states", self.on_state, 10)
+        self.diags = []
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diags.append, 10)
+
+    def on_state(self, msg):
+        self.states.append(msg)
+        k = len(self.states) - 1
+        stamp, a = ros_io.joint_state_to_arrays(msg, self.names, ("position", "velocity"))
+        t = stamp * 1e-9
+        qs = np.array(Q0) + 0.2 * np.sin(10.0 * t)
+        u = 20.0 * (qs - a["position"]) - 2.0 * a["velocity"]
+        what = self.misbehave(k)
+        if what == "silent":
+            return
+        if what == "bad":
+            u = u[:2]
+        self.pub.publish(ros_io.float_array(u))
+
+
+def run(tmp_path, scenario, domain, misbehave=None, reference=None, extra_params=()):
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    try:
+        sim = SimNode(context=ctx, parameter_overrides=[Parameter("scenario", value=scenario),
+                                                       Parameter("start_delay", value=0.05), *extra_params])
+        ctl = PdController(ctx, sim.joint_names, misbehave)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(sim)
+        ex.add_node(ctl.node)
+        if reference is not None:
+            latched = ctl.node.create_publisher(JointTrajectory, "/reference_trajectory", reference_qos())
+            latched.publish(ros_io.reference_to_msg(reference))
+        end = time.monotonic() + 60.0
+        while not sim.done and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        for _ in range(20):        # deliver what is still in flight
+            ex.spin_once(timeout_sec=0.01)
+        assert sim.done, "sim_node did not finish"
+        result = {"states": ctl.states, "counters": sim.counters(), "diags": ctl.diags,
+                  "summary": sim.summary_line, "exit_code": sim.exit_code, "q0": sim.initial_q}
+        sim.destroy_node()
+        ctl.node.destroy_node()
+        ex.shutdown()
+        return result
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def as_tuples(states):
+    return [(ros_io.stamp_to_ns(m.header.stamp), tuple(m.position), tuple(m.velocity), tuple(m.effort))
+            for m in states]
+
+
+def test_two_runs_are_bit_identical(tmp_path):
+    sensors = {"seed": 7, "noise": {"position": 1e-5, "velocity": 1e-3, "current": 1e-3}, "encoder_counts": 2 ** 20}
+    scenario = write_scenario(tmp_path, sensors=sensors)
+    a = run(tmp_path, scenario, 21)
+    b = run(tmp_path, scenario, 21)
+    assert len(a["states"]) == 201 and a["exit_code"] == 0
+    assert [s[0] for s in as_tuples(a["states"])] == [k * 1_000_000 for k in range(201)]
+    assert as_tuples(a["states"]) == as_tuples(b["states"])
+    c = a["counters"]
+    assert c["steps"] == 200 and c["rejected"] == 0 and c["timeouts"] == 0
+    assert "steps=200" in a["summary"] and "real_time_factor=" in a["summary"]
+    # the PD moved the arm: not a trivially identical pair of rest states
+    q = np.array([m.position for m in a["states"]])
+    assert np.ptp(q[:, 1]) > 0.01
+
+
+def test_rejected_and_missing_commands(tmp_path):
+    scenario = write_scenario(tmp_path, name="faulty", duration=0.05, initial_q=None, events=[])
+    arm = load_arm(os.path.join(ROOT, "config/paper_arm.urdf"), os.path.join(ROOT, "config/paper_arm_hydro.yaml"))
+    t = np.linspace(0.0, 0.05, 51)
+    qref = np.outer(np.ones_like(t), [0.1, 0.7, -1.1])
+    ref = JointReference(arm.joint_names, t, qref, np.zeros_like(qref), np.zeros_like(qref))
+    misbehave = {10: "bad", 11: "bad", 30: "silent"}.get
+    r = run(tmp_path, scenario, 22, misbehave=misbehave, reference=ref,
+            extra_params=[Parameter("command_timeout", value=0.2)])
+    np.testing.assert_allclose(r["q0"], [0.1, 0.7, -1.1])
+    states = as_tuples(r["states"])
+    # every state exactly once: a rejected message answers its step once, a timeout advances once
+    assert [s[0] for s in states] == [k * 1_000_000 for k in range(51)]
+    np.testing.assert_allclose(states[0][1], [0.1, 0.7, -1.1], atol=0.0)
+    c = r["counters"]
+    assert c["rejected"] == 2 and c["timeouts"] == 1 and c["steps"] == 50
+    levels = [st.level for d in r["diags"] for st in d.status if st.name == "sim_node: drives"]
+    assert ros_io.ERROR in levels
+
+
+def test_bad_scenario_exits_2_before_publishing(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nduration: -1.0\n")
+    rc = main(["sim_node", "--ros-args", "-p", f"scenario:={bad}"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and "duration" in err and "must be > 0" in err

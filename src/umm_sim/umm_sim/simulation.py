@@ -1,0 +1,175 @@
+"""One scenario run, control step by control step: the plant, its faults and its sensors.
+No rclpy here; :mod:`umm_sim.sim_node` is the ROS shell around it.
+
+- The plant arm is ``arm.scaled(**scenario.hydro_scale)``, plus the scenario's payload
+  (``with_payload``) and water current (``with_options(current=...)``): what no other node knows.
+- The plant drives start at the nominal file (``load_drives(scenario.drives)``, what the
+  observers and compensators keep) and events set parameters to nominal * scale from the
+  first control step boundary at or after the event time on (paper: t = 2 s, kv and Mfr x1.2).
+- Sensors: seeded Gaussian noise and encoder quantization on the published measurements
+  only, never on the plant state.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from umm_dynamics import load_arm, load_drives
+from umm_dynamics.config import ConfigError
+from umm_dynamics.drive import Drives
+
+from .plant import COULOMB_WIDTH, INTERNAL_STEP, Plant
+
+GROUND_TRUTH_GROUPS = ("viscous", "coulomb", "arm_load", "kv", "Mfr", "u_applied", "saturated")
+
+
+def plant_arm(scenario, arm=None):
+    """The scenario's true arm: hydrodynamic multipliers, payload and water current applied to
+    the nominal arm (``arm``, loaded from the scenario's files if not given)."""
+    if arm is None:
+        arm = load_arm(scenario.arm_urdf, scenario.arm_hydro)
+    a = arm.scaled(**scenario.hydro_scale)
+    if scenario.payload is not None:
+        p = scenario.payload
+        a = a.with_payload(p.mass, p.center, p.volume)
+    return a.with_options(current=scenario.current)
+
+
+def drives_in_force(nominal: Drives, events, t: float) -> Drives:
+    """The plant drives at time t: nominal, then each event with time <= t sets its joints'
+    parameters to nominal * scale (relative to nominal; a later event overrides)."""
+    arrays = {}
+    names = list(nominal.joint_names)
+    for ev in events:
+        if ev.time > t:
+            continue
+        mask = np.ones(nominal.n, dtype=bool) if ev.joints is None else np.isin(names, ev.joints)
+        for key, factor in ev.scale.items():
+            arr = arrays.setdefault(key, getattr(nominal, key).copy())
+            arr[mask] = getattr(nominal, key)[mask] * factor
+    return replace(nominal, **arrays) if arrays else nominal
+
+
+class SensorModel:
+    """Measurement noise (std per quantity) and output-shaft encoder quantization, drawn from
+    one numpy Generator seeded with ``sensors.seed`` (3 n normal draws per state, always, so
+    runs with the same seed give the same numbers)."""
+
+    def __init__(self, sensors, n: int):
+        self.spec = sensors
+        self.n = n
+        self.rng = np.random.default_rng(sensors.seed)
+        self.resolution = 2.0 * math.pi / sensors.encoder_counts if sensors.encoder_counts > 0 else 0.0
+
+    def measure(self, q, alpha_dot, current):
+        """(q, alpha', I) as a drive's sensors give them."""
+        z = self.rng.standard_normal(3 * self.n)
+        s = self.spec
+        qm = q + s.position_noise * z[0:self.n]
+        if self.resolution > 0.0:
+            qm = np.round(qm / self.resolution) * self.resolution
+        return (qm, alpha_dot + s.velocity_noise * z[self.n:2 * self.n],
+                current + s.current_noise * z[2 * self.n:])
+
+
+class Simulation:
+    """The scenario's plant advanced one control period per :meth:`step`; state k is at
+    t_k = k * control_period, k = 0 .. steps."""
+
+    def __init__(self, scenario, *, internal_step: float = INTERNAL_STEP,
+                 coulomb_width: float = COULOMB_WIDTH, energy: bool = False, arm=None, drives_file=None):
+        self.scenario = scenario
+        nominal_arm = arm if arm is not None else load_arm(scenario.arm_urdf, scenario.arm_hydro)
+        self.arm = plant_arm(scenario, nominal_arm)
+        self.joint_names = list(self.arm.joint_names)
+        self.n = self.arm.n
+        self.nominal = load_drives(drives_file or scenario.drives, self.joint_names)
+        self.dt = scenario.control_period
+        self.dt_ns = int(round(self.dt * 1e9))
+        self.steps = scenario.steps
+        ratio = self.dt / internal_step
+        if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+            raise ConfigError(scenario.file, "control_period",
+                              f"{self.dt} s is not a whole number of internal steps ({internal_step} s)")
+        if scenario.initial_q is not None and len(scenario.initial_q) != self.n:
+            raise ConfigError(scenario.file, "plant.initial_q",
+                              f"must have {self.n} elements (joints {self.joint_names}), got {len(scenario.initial_q)}")
+        for k, ev in enumerate(scenario.events):
+            unknown = [j for j in (ev.joints or ()) if j not in self.joint_names]
+            if unknown:
+                raise ConfigError(scenario.file, f"events[{k}].joints",
+                                  f"no joint {unknown[0]!r} in the arm (joints {self.joint_names})")
+        self.plant = Plant(self.arm, self.nominal, internal_step=internal_step,
+                           coulomb_width=coulomb_width, energy=energy)
+        self.sensors = SensorModel(scenario.sensors, self.n)
+        # event i takes effect at the first step boundary at or after its time
+        self._event_steps = [int(math.ceil(ev.time / self.dt - 1e-9)) for ev in scenario.events]
+        self.k = 0
+        self.u_applied = np.zeros(self.n)
+        self.saturated = np.zeros(self.n, dtype=bool)
+        self.voltage_saturations = np.zeros(self.n, dtype=int)
+        self.current_saturations = np.zeros(self.n, dtype=int)
+        self.max_abs_u = 0.0
+
+    # ------------------------------------------------------------------ run
+    def start(self, q0) -> None:
+        """State 0: at rest at q0 with the holding current (plant.set_rest)."""
+        q0 = np.asarray(q0, dtype=float)
+        if q0.shape != (self.n,) or not np.all(np.isfinite(q0)):
+            raise ValueError(f"initial q must be {self.n} finite values, got {q0}")
+        self.k = 0
+        self._apply_events()
+        self.plant.set_rest(q0)
+
+    @property
+    def finished(self) -> bool:
+        return self.k >= self.steps
+
+    @property
+    def stamp_ns(self) -> int:
+        return self.k * self.dt_ns
+
+    def step(self, u) -> None:
+        """Advance state k -> k+1 with command u held (V at the amplifier input)."""
+        if self.finished:
+            raise RuntimeError(f"the run has ended (state {self.k} of {self.steps})")
+        u_app, v_sat, i_sat = self.plant.advance(u, self.dt)
+        self.u_applied = u_app
+        self.saturated = v_sat | i_sat
+        self.voltage_saturations += v_sat
+        self.current_saturations += i_sat
+        self.max_abs_u = max(self.max_abs_u, float(np.max(np.abs(u_app))))
+        self.k += 1
+        self._apply_events()
+
+    def _apply_events(self) -> None:
+        if self.k in self._event_steps or self.k == 0:
+            active = [ev for ev, ke in zip(self.scenario.events, self._event_steps) if ke <= self.k]
+            self.plant.set_drives(drives_in_force(self.nominal, active, math.inf))
+
+    # ------------------------------------------------------------------ outputs
+    def measurement(self) -> dict:
+        """What the drive stack publishes for the present state (sensor model applied):
+        joint q, q', effort ip km I (output shaft) and rotor alpha, alpha', km I."""
+        d = self.plant.drives
+        q, a_dot, cur = self.sensors.measure(self.plant.q, d.ip * self.plant.qd, self.plant.current)
+        return {"q": q, "qd": a_dot / d.ip, "joint_effort": d.ip * d.km * cur,
+                "alpha": d.ip * q, "alpha_dot": a_dot, "rotor_effort": d.km * cur}
+
+    def ground_truth_labels(self) -> list:
+        return ["t", "tool_x", "tool_y", "tool_z"] + [f"{g}.{j}" for g in GROUND_TRUTH_GROUPS for j in self.joint_names]
+
+    def ground_truth(self) -> np.ndarray:
+        """The /sim/ground_truth vector of the present state (layout: docs/topics.md):
+        u_applied and saturated refer to the step that led to this state (0 at state 0)."""
+        loads = self.plant.loads()
+        d = self.plant.drives
+        return np.concatenate([[self.k * self.dt], self.plant.tool_position(), loads["viscous"],
+                               loads["coulomb"], loads["arm_load"], d.kv, d.Mfr, self.u_applied,
+                               self.saturated.astype(float)])
+
+    def summary(self) -> dict:
+        return {"steps": self.k, "voltage_saturations": self.voltage_saturations.tolist(),
+                "current_saturations": self.current_saturations.tolist(), "max_abs_u": self.max_abs_u}
