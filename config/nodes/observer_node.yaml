@@ -1,0 +1,21 @@
+# observer_node: per-drive sliding-mode observers (paper eq. 17) and the friction-defect detector.
+# docs/observer.md explains every value.
+observer_node:
+  ros__parameters:
+    use_sim_time: true
+    arm_urdf: config/paper_arm.urdf
+    arm_hydro: config/paper_arm_hydro.yaml
+    drives: config/paper_drives.yaml
+    K: 10.0                    # 1/s (paper)
+    g_star: 7000.0             # rad/s^2 (paper)
+    filter_tau: 0.001          # s, LPF on K e + v (paper gives none)
+    variant: boundary_layer    # sign (paper, chatters at 1 kHz) | boundary_layer
+    substeps: 10               # internal Euler steps per sample (inputs first-order held)
+    boundary: 0.0              # rad/s, boundary layer phi; 0 = 2 g* dt/substeps
+    detect_threshold: 0.1      # relative friction rise that raises WARN (+10 %)
+    detect_window: 0.1         # s, forgetting window of the friction-rise estimate
+    detect_hold_off: 20        # samples above threshold before WARN (and below 0.8x before clearing)
+    detect_error_factor: 3.0   # ERROR above 3x threshold
+    detect_ignore_before: 0.3  # s, start-up transient not judged
+    pairing_timeout: 0.5       # s wall time to wait for the /idp/torques of a state
+    diagnostics_period: 1.0    # s wall time
