@@ -27,5 +27,13 @@ if [ ! -f install/setup.bash ] || [ "$(cat install/.umm-src 2>/dev/null)" != "$s
   ( source .venv/bin/activate && colcon --log-base build/log build --base-paths src \
         --build-base build --install-base install --event-handlers console_cohesion- summary- >build/colcon.out 2>&1 ) \
     || { tail -40 build/colcon.out >&2; echo "setup: colcon build failed (full log: build/colcon.out)" >&2; exit 1; }
+  # compile the numba kernels once for the installed copy and once for src/ (tests), in parallel
+  echo "[setup] compiling numba kernels (first time ~30 s)"
+  ( source scripts/env.sh && python scripts/warmup.py ) > build/warmup-install.log 2>&1 &
+  wpid=$!
+  ( source scripts/env.sh && PYTHONPATH="$root/src/umm_dynamics:$root/src/umm_sim:$PYTHONPATH" \
+      python scripts/warmup.py ) > build/warmup-src.log 2>&1 \
+    || { cat build/warmup-src.log >&2; echo "setup: kernel warm-up failed (build/warmup-src.log)" >&2; exit 1; }
+  wait "$wpid" || { cat build/warmup-install.log >&2; echo "setup: kernel warm-up failed" >&2; exit 1; }
   echo "$src_hash" > install/.umm-src
 fi

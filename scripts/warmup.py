@@ -1,0 +1,30 @@
+#!/usr/bin/env python3
+"""Compile, and cache on disk, the numba kernels of the packages importable from here, so
+the first node start and the first test do not each spend ~10-20 s compiling.
+
+scripts/setup.sh runs it after each colcon build, once for install/ and once for src/ (numba
+keys its cache by source file, and those are two copies)."""
+import os
+import sys
+
+import numpy as np
+
+root = os.environ.get("UMM_ROOT") or os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
+from umm_dynamics import load_arm, load_drives  # noqa: E402
+
+arm = load_arm(os.path.join(root, "config/paper_arm.urdf"), os.path.join(root, "config/paper_arm_hydro.yaml"))
+drives = load_drives(os.path.join(root, "config/paper_drives.yaml"), arm.joint_names)
+z = np.zeros(arm.n)
+arm.inverse_dynamics(z, z, z)
+arm.mass_matrix(z)
+arm.forward_dynamics(z, z, z)
+arm.breakdown(z, z, z)
+arm.tool_position(z)
+arm.with_options(segments=10).inverse_dynamics(z, z, z)
+try:
+    from umm_sim.plant import Plant
+except ImportError:
+    Plant = None
+if Plant is not None:
+    Plant(arm.scaled(1.2, 1.2, 1.2), drives).advance(z, 0.001)
+print(f"[setup] numba kernels compiled for {os.path.dirname(sys.modules['umm_dynamics'].__file__)}")
