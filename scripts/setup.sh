@@ -20,7 +20,7 @@ if [ "$(cat .venv/.umm-req 2>/dev/null)" != "$req_hash" ]; then
 fi
 # colcon build when any package file changed (or install/ is missing)
 src_hash=$(find src -type f \( -name '*.py' -o -name '*.xml' -o -name '*.cfg' -o -path '*/resource/*' \) \
-            -not -path '*/__pycache__/*' -print0 | sort -z | xargs -0 sha256sum | sha256sum | cut -c1-16)
+            -not -path '*/__pycache__/*' -not -path 'src/*/test/*' -print0 | sort -z | xargs -0 sha256sum | sha256sum | cut -c1-16)
 if [ ! -f install/setup.bash ] || [ "$(cat install/.umm-src 2>/dev/null)" != "$src_hash" ]; then
   echo "[setup] colcon build"
   mkdir -p build
