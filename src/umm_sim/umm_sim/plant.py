@@ -17,7 +17,8 @@ Method: classic fourth-order Runge-Kutta on (q, q', I) plus four energy integral
 b_h evaluated at every stage. Coulomb friction: Mfr tanh(alpha'/w) with the documented width
 w (rad/s, rotor side; docs/sim.md). Limits per joint: |u| <= u_max (the command is clipped,
 counted as voltage saturation), |I| <= i_max (a current-limiting amplifier: at the limit the
-armature voltage folds back to the value that holds I' = 0, counted as current saturation).
+armature voltage folds back to the value that holds I' = 0, and a step that crosses the limit
+is projected back onto it; counted as current saturation).
 """
 from __future__ import annotations
 
@@ -116,6 +117,17 @@ def advance(K, w_all, w_drag, energy, dp, width, u, y, h, nsteps, limited):
         rates(K, w_all, w_drag, energy, dp, width, u, ys, k4, limited)
         for j in range(m):
             y[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        # current limit: a step that crossed i_max is projected back onto it; the amplifier
+        # absorbs the magnetic energy 0.5 L (I^2 - i_max^2) (booked as negative input)
+        n = dp.shape[0]
+        for i in range(n):
+            imax = dp[i, P_IMAX]
+            cur = y[2 * n + i]
+            if abs(cur) > imax:
+                lim = imax if cur > 0.0 else -imax
+                y[3 * n + E_IN] += 0.5 * dp[i, P_L] * (lim * lim - cur * cur)
+                y[2 * n + i] = lim
+                limited[i] = True
 
 
 @njit(cache=True)
