@@ -1,0 +1,74 @@
+"""Observer convergence against analytic disturbances on one nominal drive (no ROS)."""
+import numpy as np
+import pytest
+
+from umm_dynamics import load_drives
+from umm_observer.observer import DetectorParams, FaultDetector, ObserverParams, SlidingModeObserver
+
+DT = 1e-3
+
+
+@pytest.fixture(scope="module")
+def drive():
+    # one paper drive; kv = 0 so that with alpha' > 0 the rotor speed has a closed form
+    return load_drives("config/paper_drives.yaml", ["joint1", "joint2", "joint3"]).scaled(kv=0.0)
+
+
+def analytic_run(drive, D_of_t, D_int, params, T=0.5, km_I=0.1, P=2.0):
+    """alpha'(t) = a0 + ((km I - Mfr - P/ip) t - int_0^t D) / J exactly (alpha' stays > 0)."""
+    obs = SlidingModeObserver(drive, params)
+    a0 = 200.0
+    c = km_I - drive.Mfr[0] - P / drive.ip[0]
+    ts = DT * np.arange(int(round(T / DT)) + 1)
+    est = []
+    for k, t in enumerate(ts):
+        a = a0 + (c * t - D_int(t)) / drive.J[0]
+        assert a > 0
+        est.append(obs.update(DT if k else 0.0, np.full(3, a), np.full(3, km_I), np.full(3, P))[0])
+    return ts, np.array(est)
+
+
+@pytest.mark.parametrize("variant,substeps,tau,tol", [("boundary_layer", 10, 0.001, 0.005),
+                                                      ("boundary_layer", 1, 0.001, 0.02),
+                                                      ("sign", 200, 0.003, 0.05)])
+def test_step_disturbance(drive, variant, substeps, tau, tol):
+    D0, t1 = 0.05, 0.1      # N m rotor side, from t1 on
+    ts, est = analytic_run(drive, None, lambda t: D0 * max(t - t1, 0.0),
+                           ObserverParams(variant=variant, substeps=substeps, filter_tau=tau))
+    assert np.max(np.abs(est[ts < t1 - 0.01])) < tol * D0 + 1e-12
+    settled = ts > t1 + 0.02
+    assert np.max(np.abs(est[settled] - D0)) < tol * D0
+
+
+def test_sine_disturbance(drive):
+    A, w = 0.03, 2 * np.pi * 3.0
+    ts, est = analytic_run(drive, None, lambda t: A * (1 - np.cos(w * t)) / w, ObserverParams())
+    D = A * np.sin(w * ts)
+    m = ts >= 0.05
+    nrms = np.sqrt(np.mean((est[m] - D[m]) ** 2)) / np.sqrt(np.mean(D[m] ** 2))
+    assert nrms < 0.03     # lag of the 1 ms LPF plus half a sample: ~ w * 1.5 ms = 2.8 %
+
+
+def test_paper_sign_observer_chatters_at_1khz(drive):
+    # the plain discrete eq. 17 at the sample rate: ripple ~ g* dt J = 7e-4 N m per sample, and
+    # with a 1 ms filter its estimate of a 0.05 N m step is off by more than 10 %
+    ts, est = analytic_run(drive, None, lambda t: 0.05 * max(t - 0.1, 0.0),
+                           ObserverParams(variant="sign", substeps=1, filter_tau=0.001))
+    assert np.max(np.abs(est[ts > 0.15] - 0.05)) > 0.005
+
+
+def test_detector_flags_friction_rise_and_not_below_threshold(drive):
+    d = load_drives("config/paper_drives.yaml", ["joint1", "joint2", "joint3"])
+    det = FaultDetector(d, DetectorParams())
+    a = np.array([100.0, -50.0, 20.0])
+    f = d.kv * a + d.Mfr * np.sign(a)
+    for k in range(3000):
+        t = k * DT
+        rise = np.array([0.2, 0.2, 0.05]) if t >= 2.0 else np.array([0.05, 0.0, 0.05])
+        det.update(t, rise * f, a)
+    assert np.all(det.level[:2] == FaultDetector.WARN) and det.level[2] == FaultDetector.OK
+    # theta crosses 0.1 when 0.05 + 0.15 (1 - exp(-t/0.1)) = 0.1 (joint1): 40.5 ms, + 20 ms hold-off
+    lat = det.first_detection[0] - 2.0
+    assert lat == pytest.approx(0.1 * np.log(1.5) + 0.020, abs=0.0025)
+    lat2 = det.first_detection[1] - 2.0   # from 0: 0.2 (1 - exp(-t/0.1)) = 0.1 -> 69.3 ms + 20 ms
+    assert lat2 == pytest.approx(0.1 * np.log(2.0) + 0.020, abs=0.0025)
