@@ -1,0 +1,125 @@
+"""controller_node in-process: one command per state, lockstep pairing, missing-input fallback."""
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory  # noqa: E402
+
+from umm_dynamics import load_drives, ros_io  # noqa: E402
+from umm_dynamics.trajectory import JointReference  # noqa: E402
+from umm_controller.control import ControllerParams, TACDController  # noqa: E402
+from umm_controller.controller_node import ControllerNode, reference_qos, validate_parameters  # noqa: E402
+from umm_dynamics.config import ConfigError  # noqa: E402
+
+NAMES = ["joint1", "joint2", "joint3"]
+DOMAIN = 31
+
+
+@pytest.fixture
+def ctx():
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=DOMAIN)
+    yield context
+    rclpy.shutdown(context=context)
+
+
+def make(ctx, **params):
+    overrides = [Parameter(k, value=v) for k, v in params.items()]
+    node = ControllerNode(context=ctx, parameter_overrides=overrides)
+    helper = rclpy.create_node("controller_test_helper", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    ex.add_node(helper)
+    got = []
+    helper.create_subscription(Float64MultiArray, "/drive_commands", lambda m: got.append(list(m.data)), 10)
+    pubs = {t: helper.create_publisher(JointState, t, 10)
+            for t in ("/joint_states", "/drive_states", "/idp/torques", "/observer/disturbance")}
+    pubs["ref"] = helper.create_publisher(JointTrajectory, "/reference_trajectory", reference_qos())
+    return node, helper, ex, got, pubs
+
+
+def spin_until(ex, cond, limit=10.0):
+    end = time.monotonic() + limit
+    while time.monotonic() < end and not cond():
+        ex.spin_once(timeout_sec=0.02)
+    return cond()
+
+
+Q = np.array([0.3, -0.2, 0.5])
+QD = np.array([0.1, 0.2, -0.1])
+P = np.array([1.0, -2.0, 0.5])
+REF = JointReference(NAMES, [0.0, 1.0], [Q + 0.01, Q + 0.02], [QD, QD], [np.zeros(3), np.zeros(3)])
+
+
+def publish_state(pubs, stamp, with_P=True, with_D=True):
+    pubs["/joint_states"].publish(ros_io.arrays_to_joint_state(stamp, NAMES, Q, QD, np.zeros(3)))
+    pubs["/drive_states"].publish(ros_io.arrays_to_joint_state(stamp, NAMES, 100 * Q, 100 * QD, np.zeros(3)))
+    if with_P:
+        pubs["/idp/torques"].publish(ros_io.arrays_to_joint_state(stamp, NAMES, effort=P))
+    if with_D:
+        pubs["/observer/disturbance"].publish(ros_io.arrays_to_joint_state(stamp, NAMES, effort=np.full(3, 3.0)))
+
+
+def expected(mode, D=None):
+    drives = load_drives("config/paper_drives.yaml", NAMES)
+    core = TACDController(drives, ControllerParams(mode="acd_observer"))
+    qs, qds, qdds = REF.sample(0.5)
+    return core.step(0.001, Q, QD, 100 * QD, qs, qds, qdds, np.zeros(3), P, D, mode=mode)
+
+
+def test_all_inputs_one_command_without_waiting(ctx):
+    node, helper, ex, got, pubs = make(ctx, mode="acd_observer", input_timeout=30.0)
+    pubs["ref"].publish(ros_io.reference_to_msg(REF))
+    assert spin_until(ex, lambda: node.reference is not None)
+    publish_state(pubs, 500_000_000)
+    assert spin_until(ex, lambda: len(got) == 1)      # would take 30 s if it waited for the timeout
+    spin_until(ex, lambda: False, 0.3)
+    assert len(got) == 1 and node.degraded == 0
+    np.testing.assert_allclose(got[0], expected("acd_observer", np.full(3, 3.0) / 100.0), rtol=1e-12)
+
+
+def test_missing_observer_degrades_to_acd_with_warn(ctx):
+    node, helper, ex, got, pubs = make(ctx, mode="acd_observer", input_timeout=0.1)
+    pubs["ref"].publish(ros_io.reference_to_msg(REF))
+    assert spin_until(ex, lambda: node.reference is not None)
+    publish_state(pubs, 500_000_000, with_D=False)
+    assert spin_until(ex, lambda: len(got) == 1)
+    spin_until(ex, lambda: False, 0.3)
+    assert len(got) == 1 and node.degraded == 1 and node.last_mode == "acd"
+    assert np.all(np.isfinite(got[0]))
+    np.testing.assert_allclose(got[0], expected("acd"), rtol=1e-12)
+    st = node.statuses()[0]
+    assert st.level == ros_io.WARN and "degraded" in st.message
+
+
+def test_no_reference_and_no_P_holds_position_in_pid(ctx):
+    node, helper, ex, got, pubs = make(ctx, mode="acd_observer", input_timeout=0.1)
+    publish_state(pubs, 1_000_000, with_P=False, with_D=False)
+    assert spin_until(ex, lambda: len(got) == 1)
+    assert node.last_mode == "pid"
+    # holding q0 with q*' = 0: u = kD (0 - qd) (e = 0, integral 0)
+    np.testing.assert_allclose(got[0], 0.4 * (0 - QD), rtol=1e-12)
+    assert "no /reference_trajectory" in node.statuses()[0].message
+
+
+def test_bad_message_is_dropped_and_counted(ctx):
+    node, helper, ex, got, pubs = make(ctx, mode="pid", input_timeout=0.1)
+    bad = ros_io.arrays_to_joint_state(1_000_000, ["a", "b", "c"], Q, QD, np.zeros(3))
+    pubs["/joint_states"].publish(bad)
+    assert spin_until(ex, lambda: node.dropped == 1)
+    assert got == []
+
+
+def test_validate_parameters_names_the_field():
+    with pytest.raises(ConfigError, match=r"mode: must be one of"):
+        validate_parameters({"mode": "fast"})
+    with pytest.raises(ConfigError, match=r"kp: must be >= 0"):
+        validate_parameters({"kp": -1.0})
+    with pytest.raises(ConfigError, match=r"typo: unknown key"):
+        validate_parameters({"typo": 1})

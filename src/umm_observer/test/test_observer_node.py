@@ -1,0 +1,67 @@
+"""observer_node in-process: one disturbance per drive state, paired by stamp; P fallback."""
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from umm_dynamics import ros_io  # noqa: E402
+from umm_dynamics.config import ConfigError  # noqa: E402
+from umm_observer.observer_node import ObserverNode, validate_parameters  # noqa: E402
+
+NAMES = ["joint1", "joint2", "joint3"]
+
+
+@pytest.fixture
+def rig():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=32)
+    node = ObserverNode(context=ctx, parameter_overrides=[Parameter("pairing_timeout", value=0.2)])
+    helper = rclpy.create_node("observer_test_helper", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    ex.add_node(helper)
+    got = []
+    helper.create_subscription(JointState, "/observer/disturbance", got.append, 10)
+    ds = helper.create_publisher(JointState, "/drive_states", 10)
+    pt = helper.create_publisher(JointState, "/idp/torques", 10)
+    yield node, ex, got, ds, pt
+    rclpy.shutdown(context=ctx)
+
+
+def spin_until(ex, cond, limit=10.0):
+    end = time.monotonic() + limit
+    while time.monotonic() < end and not cond():
+        ex.spin_once(timeout_sec=0.02)
+    return cond()
+
+
+def test_lockstep_pairing_and_fallback(rig):
+    node, ex, got, ds, pt = rig
+    a = np.array([100.0, -50.0, 10.0])
+    for k in range(3):
+        stamp = k * 1_000_000
+        ds.publish(ros_io.arrays_to_joint_state(stamp, NAMES, np.zeros(3), a, np.full(3, 0.01)))
+        spin_until(ex, lambda: False, 0.05)
+        assert len(got) == k                      # waits for the P of this stamp
+        pt.publish(ros_io.arrays_to_joint_state(stamp, NAMES, effort=np.ones(3)))
+        assert spin_until(ex, lambda: len(got) == k + 1)
+        assert ros_io.stamp_to_ns(got[-1].header.stamp) == stamp
+        assert np.all(np.isfinite(got[-1].effort))
+    assert node.p_fallbacks == 0
+    # a state whose P never comes: published after the wall timeout with the latest P, WARN
+    ds.publish(ros_io.arrays_to_joint_state(3_000_000, NAMES, np.zeros(3), a, np.full(3, 0.01)))
+    assert spin_until(ex, lambda: len(got) == 4)
+    assert node.p_fallbacks == 1
+    assert node.statuses()[-1].level == ros_io.WARN
+
+
+def test_validate_parameters():
+    with pytest.raises(ConfigError, match="variant: must be one of"):
+        validate_parameters({"variant": "magic"})
+    with pytest.raises(ConfigError, match="g_star: must be > 0"):
+        validate_parameters({"g_star": 0.0})
