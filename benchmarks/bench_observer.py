@@ -3,8 +3,8 @@ observer's NRMS error and the detector's latency/false alarms (no ROS).
 
     python benchmarks/bench_observer.py [--modes pid,acd,...] [--scenarios sine,circle]
 
-Uses the temporary plant of src/umm_controller/test/closed_loop.py (to be switched to
-umm_sim.plant when it lands). Takes ~10 s per run on one core.
+The loop is src/umm_controller/test/closed_loop.py on umm_sim's Simulation (the plant
+sim_node runs), without ROS. Takes ~10 s per run on one core.
 """
 import argparse
 import os
@@ -13,7 +13,7 @@ import sys
 import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-for p in ("src/umm_dynamics", "src/umm_observer", "src/umm_controller", "src/umm_controller/test"):
+for p in ("src/umm_dynamics", "src/umm_observer", "src/umm_controller", "src/umm_sim", "src/umm_controller/test"):
     sys.path.insert(0, os.path.join(ROOT, p))
 
 import closed_loop as cl  # noqa: E402

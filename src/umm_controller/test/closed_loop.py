@@ -1,8 +1,8 @@
-"""Test/tuning helper: the paper's closed loop without ROS (lockstep, 1 ms).
+"""Test/tuning helper: the paper's closed loop without ROS, in lockstep at the control period.
 
-TEMPORARY plant: until umm_sim.plant is committed this integrates the coupled drive + arm
-model of NOTES.md section 1 itself (RK4, 4 substeps per control period) from the umm_dynamics
-arm (scaled 1.2) and Drives methods. Replace by umm_sim.plant when it lands (one plant only).
+The plant is umm_sim's (``umm_sim.simulation.Simulation``, the same code sim_node runs); this
+helper plays idp_node (P = arm.inverse_dynamics(q, qd, qdd*(t))), observer_node and
+controller_node in-process, and evaluates against the simulator's ground truth.
 """
 from __future__ import annotations
 
@@ -14,84 +14,44 @@ from umm_controller.control import ControllerParams, TACDController
 from umm_controller.ik import jerk, joint_reference
 from umm_controller.paths import tool_path
 from umm_observer.observer import ObserverParams, SlidingModeObserver
-
-COULOMB_WIDTH = 0.5   # rad/s rotor side, tanh smoothing of the plant's Coulomb friction
-
-
-class _Plant:
-    def __init__(self, arm, drives):
-        self.arm, self.drives = arm, drives
-
-    def deriv(self, q, qd, I, u):
-        d, arm = self.drives, self.arm
-        a = d.ip * qd
-        M = arm.mass_matrix(q) + np.diag(d.J * d.ip ** 2)
-        tau = d.ip * (d.km * I - d.kv * a - d.coulomb(a, COULOMB_WIDTH)) - arm.bias_torques(q, qd)
-        qdd = np.linalg.solve(M, tau)
-        Id = d.current_rate(u, a, I)
-        return qd, qdd, Id
+from umm_sim.simulation import Simulation
 
 
 def run(scenario_file: str, mode: str = "acd_observer", duration: float | None = None,
-        observer: ObserverParams = ObserverParams(), controller: dict | None = None, substeps: int = 4):
+        observer: ObserverParams = ObserverParams(), controller: dict | None = None):
     sc = load_scenario(scenario_file)
     arm = load_arm(sc.arm_urdf, sc.arm_hydro)
     nom = load_drives(sc.drives, arm.joint_names)
-    plant_arm = arm.scaled(**sc.hydro_scale)
-    T = sc.duration if duration is None else duration
     dt = sc.control_period
-    ref = joint_reference(arm, tool_path(sc.path, sc.file), sc.duration, dt)
+    ref = joint_reference(arm, tool_path(sc.path, sc.file), sc.duration, dt, seed=sc.initial_q)
+    p_ref = tool_path(sc.path, sc.file).positions(ref.t)
     qddd = jerk(ref)
     ctrl = TACDController(nom, ControllerParams(mode=mode, **(controller or {})))
     obs = SlidingModeObserver(nom, observer)
-    steps = int(round(T / dt))
-    q = ref.q[0].copy(); qd = ref.qd[0].copy() * 0; I = np.zeros(arm.n)
+    sim = Simulation(sc, arm=arm)
+    sim.start(ref.q[0] if sc.initial_q is None else sc.initial_q)
+    n = arm.n
+    steps = sim.steps if duration is None else int(round(duration / dt))
     out = {k: [] for k in ("t", "tool_err", "D_true", "D_hat", "u", "q_err", "alpha_dot", "motor_torque", "P")}
-    plant = _Plant(plant_arm, nom)
     for k in range(steps + 1):
-        t = k * dt
-        drv = nom
-        for ev in sc.events:
-            if t >= ev.time - 1e-12:
-                drv = nom.scaled(**ev.scale)
-        plant.drives = drv
-        a = nom.ip * qd
-        # sample: P_idp from measured state and desired acceleration; ground-truth D
-        qs, qds, qdds = ref.q[min(k, len(ref.t) - 1)], ref.qd[min(k, len(ref.t) - 1)], ref.qdd[min(k, len(ref.t) - 1)]
-        P = arm.inverse_dynamics(q, qd, qdds)
-        _, qdd_true, _ = plant.deriv(q, qd, I, np.zeros(arm.n))
-        P_true = plant_arm.inverse_dynamics(q, qd, qdd_true)
-        D_true = (drv.kv * a + drv.coulomb(a, COULOMB_WIDTH) + P_true / nom.ip
-                  - (nom.kv * a + nom.coulomb(a) + P / nom.ip))
-        Dh = obs.update(dt if k else 0.0, a, nom.km * I, P)
-        u = ctrl.step(dt, q, qd, a, qs, qds, qdds, qddd[min(k, len(ref.t) - 1)], P, Dh)
+        m = sim.measurement()
+        gt = sim.ground_truth()
+        t = gt[0]
+        qs, qds, qdds = ref.q[k], ref.qd[k], ref.qdd[k]
+        a = m["alpha_dot"]
+        P = arm.inverse_dynamics(m["q"], m["qd"], qdds)
+        load_true = gt[4:4 + n] + gt[4 + n:4 + 2 * n] + gt[4 + 2 * n:4 + 3 * n]
+        D_true = load_true - (nom.kv * a + nom.coulomb(a) + P / nom.ip)
+        Dh = obs.update(dt if k else 0.0, a, m["rotor_effort"], P)
+        u = ctrl.step(dt, m["q"], m["qd"], a, qs, qds, qdds, qddd[k], P, Dh)
         out["t"].append(t)
-        out["tool_err"].append(np.linalg.norm(arm.tool_position(q) - tool_path(sc.path, sc.file).positions(t)[0])
-                               if False else np.linalg.norm(plant_arm.tool_position(q) - ref_tool(sc, arm, ref, k)))
-        out["D_true"].append(D_true); out["D_hat"].append(Dh); out["u"].append(u); out["q_err"].append(qs - q)
-        out["alpha_dot"].append(a); out["motor_torque"].append(nom.km * I); out["P"].append(P)
-        if k == steps:
+        out["tool_err"].append(np.linalg.norm(gt[1:4] - p_ref[k]))
+        out["D_true"].append(D_true); out["D_hat"].append(Dh); out["u"].append(u); out["q_err"].append(qs - m["q"])
+        out["alpha_dot"].append(a); out["motor_torque"].append(m["rotor_effort"]); out["P"].append(P)
+        if k == steps or sim.finished:
             break
-        h = dt / substeps
-        for _ in range(substeps):
-            k1 = plant.deriv(q, qd, I, u)
-            k2 = plant.deriv(q + 0.5 * h * k1[0], qd + 0.5 * h * k1[1], I + 0.5 * h * k1[2], u)
-            k3 = plant.deriv(q + 0.5 * h * k2[0], qd + 0.5 * h * k2[1], I + 0.5 * h * k2[2], u)
-            k4 = plant.deriv(q + h * k3[0], qd + h * k3[1], I + h * k3[2], u)
-            q = q + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-            qd = qd + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-            I = I + h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+        sim.step(u)
     return {k: np.array(v) for k, v in out.items()}
-
-
-_tool_cache = {}
-
-
-def ref_tool(sc, arm, ref, k):
-    key = sc.file
-    if key not in _tool_cache:
-        _tool_cache[key] = tool_path(sc.path, sc.file).positions(ref.t)
-    return _tool_cache[key][min(k, len(ref.t) - 1)]
 
 
 def summary(res, t_from=0.5):
@@ -101,6 +61,7 @@ def summary(res, t_from=0.5):
 
 
 def observer_nrms(res, t_from=0.05):
+    """Per joint RMS(D^ - D_true) / RMS(D_true) after t_from."""
     m = res["t"] >= t_from - 1e-9
     err = res["D_hat"][m] - res["D_true"][m]
     return np.sqrt(np.mean(err ** 2, axis=0)) / np.sqrt(np.mean(res["D_true"][m] ** 2, axis=0))
