@@ -1,0 +1,250 @@
+"""The bag writer (umm_bringup.bag) against independent readers: mcap, mcap_ros2, rosbags.
+Messages are serialised by rosbags (not by the code under test) and decoded by the others."""
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from mcap.reader import NonSeekingReader, make_reader
+from mcap.exceptions import EndOfFile
+from mcap_ros2.reader import read_ros2_messages
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+
+from umm_bringup import bag as bagmod
+from umm_bringup.bag import BagWriter, qos_profile
+
+TS = get_typestore(Stores.ROS2_JAZZY)
+T = TS.types["builtin_interfaces/msg/Time"]
+H = TS.types["std_msgs/msg/Header"]
+
+
+def joint_state(k):
+    JS = TS.types["sensor_msgs/msg/JointState"]
+    m = JS(header=H(stamp=T(sec=k // 1000, nanosec=(k % 1000) * 1_000_000), frame_id=""),
+           name=["j1", "j2", "j3"], position=np.array([k, 2.0, 3.0]), velocity=np.array([0.1, 0.2, 0.3]),
+           effort=np.array([], dtype=float))
+    return TS.serialize_cdr(m, "sensor_msgs/msg/JointState")
+
+
+def path_msg(n):
+    P = TS.types["nav_msgs/msg/Path"]
+    PS = TS.types["geometry_msgs/msg/PoseStamped"]
+    Pose = TS.types["geometry_msgs/msg/Pose"]
+    Pt = TS.types["geometry_msgs/msg/Point"]
+    Q = TS.types["geometry_msgs/msg/Quaternion"]
+    poses = [PS(header=H(stamp=T(sec=0, nanosec=k), frame_id="base"),
+                pose=Pose(position=Pt(x=float(k), y=0.5, z=0.01), orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0)))
+             for k in range(n)]
+    return TS.serialize_cdr(P(header=H(stamp=T(sec=0, nanosec=0), frame_id="base"), poses=poses), "nav_msgs/msg/Path")
+
+
+def clock(k):
+    C = TS.types["rosgraph_msgs/msg/Clock"]
+    return TS.serialize_cdr(C(clock=T(sec=k // 1000, nanosec=(k % 1000) * 1_000_000)), "rosgraph_msgs/msg/Clock")
+
+
+LATCHED = qos_profile(depth=1, durability="transient_local")
+BEST_EFFORT = qos_profile(depth=1, reliability="best_effort")
+N = 6000
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    d = tmp_path_factory.mktemp("bags") / "run_a"
+    with BagWriter(str(d)) as b:
+        b.add_topic("/reference_path", "nav_msgs/msg/Path", [LATCHED])
+        b.add_topic("/joint_states", "sensor_msgs/msg/JointState", [qos_profile(), qos_profile(depth=5)])
+        b.add_topic("/clock", "rosgraph_msgs/msg/Clock", [BEST_EFFORT])
+        b.add_topic("/silent", "std_msgs/msg/Float64MultiArray", [])
+        b.write("/reference_path", path_msg(50), log_time=0, publish_time=0)
+        for k in range(1, N + 1):
+            b.write("/clock", clock(k), log_time=k * 1_000_000)
+            b.write("/joint_states", joint_state(k), log_time=k * 1_000_000 + 10, publish_time=k * 1_000_000)
+    return d
+
+
+def test_layout_and_metadata_yaml(recorded):
+    assert sorted(os.listdir(recorded)) == ["metadata.yaml", "run_a_0.mcap"]
+    info = yaml.safe_load((recorded / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    # every key the Jazzy reader requires, version 9
+    assert set(info) == {"version", "storage_identifier", "duration", "starting_time", "message_count",
+                         "topics_with_message_count", "compression_format", "compression_mode",
+                         "relative_file_paths", "files", "custom_data", "ros_distro"}
+    assert info["version"] == 9 and info["storage_identifier"] == "mcap" and info["ros_distro"] == "jazzy"
+    assert info["relative_file_paths"] == ["run_a_0.mcap"]
+    assert info["message_count"] == 1 + 2 * N
+    assert info["starting_time"]["nanoseconds_since_epoch"] == 0
+    assert info["duration"]["nanoseconds"] == N * 1_000_000 + 10
+    f = info["files"][0]
+    assert f["path"] == "run_a_0.mcap" and f["message_count"] == 1 + 2 * N
+    assert f["duration"] == info["duration"] and f["starting_time"] == info["starting_time"]
+    topics = {t["topic_metadata"]["name"]: t for t in info["topics_with_message_count"]}
+    assert {k: v["message_count"] for k, v in topics.items()} == {
+        "/reference_path": 1, "/joint_states": N, "/clock": N, "/silent": 0}
+    js = topics["/joint_states"]["topic_metadata"]
+    assert js["type"] == "sensor_msgs/msg/JointState" and js["serialization_format"] == "cdr"
+    assert isinstance(js["offered_qos_profiles"], list) and len(js["offered_qos_profiles"]) == 2
+    assert list(js["offered_qos_profiles"][0]) == [
+        "history", "depth", "reliability", "durability", "deadline", "lifespan", "liveliness",
+        "liveliness_lease_duration", "avoid_ros_namespace_conventions"]
+    assert js["offered_qos_profiles"][0]["deadline"] == {"sec": 9223372036, "nsec": 854775807}
+
+
+def test_mcap_records_match_metadata(recorded):
+    info = yaml.safe_load((recorded / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    with open(recorded / "run_a_0.mcap", "rb") as f:
+        r = make_reader(f)
+        assert r.get_header().profile == "ros2"
+        s = r.get_summary()
+        assert s.statistics.message_count == info["message_count"]
+        assert s.statistics.message_start_time == info["starting_time"]["nanoseconds_since_epoch"]
+        assert s.statistics.message_end_time - s.statistics.message_start_time == info["duration"]["nanoseconds"]
+        by_topic = {c.topic: c for c in s.channels.values()}
+        meta = {t["topic_metadata"]["name"]: t for t in info["topics_with_message_count"]}
+        for topic, ch in by_topic.items():
+            assert ch.message_encoding == "cdr"
+            assert set(ch.metadata) == {"offered_qos_profiles", "topic_type_hash"}
+            assert yaml.safe_load(ch.metadata["offered_qos_profiles"]) == meta[topic]["topic_metadata"]["offered_qos_profiles"]
+            assert ch.metadata["topic_type_hash"] == meta[topic]["topic_metadata"]["type_description_hash"]
+            assert s.statistics.channel_message_counts.get(ch.id, 0) == meta[topic]["message_count"]
+            sch = s.schemas[ch.schema_id]
+            assert sch.encoding == "ros2msg" and sch.name == meta[topic]["topic_metadata"]["type"]
+        # chunked, uncompressed, about 768 KiB each
+        assert len(s.chunk_indexes) >= 2
+        assert all(ci.compression == "" for ci in s.chunk_indexes)
+        assert all(ci.uncompressed_size <= 768 * 1024 + 4096 for ci in s.chunk_indexes)
+        assert max(ci.uncompressed_size for ci in s.chunk_indexes) > 700 * 1024
+        # the rosbag2 metadata record, at open and at close; the last one is metadata.yaml's content
+        recs = [m for m in r.iter_metadata() if m.name == "rosbag2"]
+        assert len(recs) == 2 and all(set(m.metadata) == {"serialized_metadata"} for m in recs)
+        assert yaml.safe_load(recs[-1].metadata["serialized_metadata"]) == info
+        assert yaml.safe_load(recs[0].metadata["serialized_metadata"])["message_count"] == 0
+
+
+def test_type_hashes_are_the_rosidl_ones(recorded):
+    # the RIHS01 hash the message package itself carries (independent of the writer's JSON lookup)
+    from nav_msgs.msg import Path as RosPath
+    from sensor_msgs.msg import JointState
+    with open(recorded / "run_a_0.mcap", "rb") as f:
+        chans = {c.topic: c for c in make_reader(f).get_summary().channels.values()}
+    for topic, cls in (("/joint_states", JointState), ("/reference_path", RosPath)):
+        expected = _rosidl_hash(cls)
+        assert chans[topic].metadata["topic_type_hash"] == expected
+
+
+def _rosidl_hash(cls):
+    """The hash rclpy reports for a publisher of this type (graph information)."""
+    import rclpy
+    from rclpy.context import Context
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=44)
+    try:
+        node = rclpy.create_node("hash_probe", context=ctx, start_parameter_services=False)
+        node.create_publisher(cls, "/hash_probe", 1)
+        info = node.get_publishers_info_by_topic("/hash_probe")[0]
+        return str(info.topic_type_hash)
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
+def test_schema_texts_carry_every_dependency(recorded):
+    with open(recorded / "run_a_0.mcap", "rb") as f:
+        s = make_reader(f).get_summary()
+    text = {sc.name: sc.data.decode() for sc in s.schemas.values()}
+    path = text["nav_msgs/msg/Path"]
+    blocks = path.split("\n" + "=" * 80 + "\n")
+    assert blocks[0] == open(bagmod._interface_file("nav_msgs/msg/Path", ".msg")).read()
+    names = [b.splitlines()[0] for b in blocks[1:]]
+    assert sorted(names) == sorted({"MSG: geometry_msgs/PoseStamped", "MSG: geometry_msgs/Pose",
+                                    "MSG: geometry_msgs/Point", "MSG: geometry_msgs/Quaternion",
+                                    "MSG: std_msgs/Header", "MSG: builtin_interfaces/Time"})
+    assert len(names) == len(set(names))
+    # depth first, sorted: PoseStamped's subtree comes before std_msgs/Header
+    assert names.index("MSG: geometry_msgs/Point") < names.index("MSG: std_msgs/Header")
+
+
+def test_mcap_ros2_decodes_every_message(recorded):
+    counts, last = {}, {}
+    for m in read_ros2_messages(str(recorded / "run_a_0.mcap")):
+        counts[m.channel.topic] = counts.get(m.channel.topic, 0) + 1
+        last[m.channel.topic] = m
+    assert counts == {"/reference_path": 1, "/clock": N, "/joint_states": N}
+    js = last["/joint_states"].ros_msg
+    assert list(js.position) == [N, 2.0, 3.0] and list(js.name) == ["j1", "j2", "j3"]
+    assert last["/joint_states"].log_time_ns == N * 1_000_000 + 10
+    assert last["/joint_states"].publish_time_ns == N * 1_000_000
+    assert len(last["/reference_path"].ros_msg.poses) == 50
+    assert last["/reference_path"].ros_msg.poses[49].pose.position.x == 49.0
+
+
+def test_rosbags_opens_the_directory(recorded):
+    with AnyReader([Path(recorded)]) as r:
+        assert r.message_count == 1 + 2 * N
+        conns = {c.topic: c for c in r.connections}
+        assert conns["/joint_states"].msgcount == N and conns["/silent"].msgcount == 0
+        qos = conns["/reference_path"].ext.offered_qos_profiles[0]
+        assert qos.durability.name == "TRANSIENT_LOCAL" and qos.depth == 1
+        assert conns["/clock"].ext.offered_qos_profiles[0].reliability.name == "BEST_EFFORT"
+        n = 0
+        for c, t, raw in r.messages(connections=[conns["/joint_states"]]):
+            n += 1
+            msg = r.deserialize(raw, c.msgtype)
+            assert msg.position[0] == n and t == n * 1_000_000 + 10
+        assert n == N
+
+
+def test_killed_writer_leaves_the_complete_chunks_readable(tmp_path):
+    """SIGKILL in the middle of a recording: every message of each chunk written so far can be
+    read back in order; reindex makes the directory a complete bag again."""
+    d = tmp_path / "killed"
+    script = textwrap.dedent(f"""
+        import os, signal, sys
+        sys.path[:0] = {sys.path!r}
+        from test_bag import joint_state
+        from umm_bringup.bag import BagWriter, qos_profile
+        b = BagWriter({str(d)!r})
+        b.add_topic("/joint_states", "sensor_msgs/msg/JointState", [qos_profile()])
+        for k in range(1, 20001):
+            b.write("/joint_states", joint_state(k), log_time=k)
+        os.kill(os.getpid(), signal.SIGKILL)
+    """)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([os.path.dirname(__file__)] + sys.path))
+    p = subprocess.run([sys.executable, "-c", script], env=env, cwd=os.path.dirname(__file__), timeout=120)
+    assert p.returncode == -signal.SIGKILL
+    assert not (d / "metadata.yaml").exists()
+    got = []
+    with open(d / "killed_0.mcap", "rb") as f:
+        try:
+            for _schema, _channel, msg in NonSeekingReader(f).iter_messages(log_time_order=False):
+                got.append(msg.log_time)
+        except EndOfFile:
+            pass
+    # 20000 messages of ~116 bytes: at least two full 768 KiB chunks reached the disk; what was
+    # in the unfinished chunk is lost, nothing else
+    assert len(got) >= 10000 and len(got) < 20000
+    assert got == list(range(1, len(got) + 1))
+    info = bagmod.reindex(str(d))
+    assert info["message_count"] == len(got)
+    with AnyReader([Path(d)]) as r:
+        assert r.message_count == len(got)
+        last = None
+        for c, t, raw in r.messages():
+            last = r.deserialize(raw, c.msgtype)
+        assert last.position[0] == len(got)
+    assert sum(1 for _ in read_ros2_messages(str(d / "killed_0.mcap"))) == len(got)
+
+
+def test_unknown_type_is_a_clear_error(tmp_path):
+    with BagWriter(str(tmp_path / "x")) as b:
+        with pytest.raises(bagmod.BagError, match="no_such_msgs"):
+            b.add_topic("/x", "no_such_msgs/msg/Thing")
+        with pytest.raises(bagmod.BagError, match="before add_topic"):
+            b.write("/y", b"", 0)
+    with pytest.raises(bagmod.BagError, match="exists"):
+        BagWriter(str(tmp_path / "x"))

@@ -1,0 +1,123 @@
+"""The launcher validates everything before it starts anything: a bad scenario or parameter
+file gives one clear '<file>: <field>: <what>' line and no process, no bag directory."""
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from umm_bringup import launcher
+from umm_dynamics.config import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
+CIRCLE = ROOT / "config/scenarios/paper_circle.yaml"
+
+
+@pytest.fixture
+def no_start(monkeypatch):
+    def refuse(*a, **k):
+        raise AssertionError("a process was started")
+    monkeypatch.setattr(launcher, "NodeProcess", refuse)
+    monkeypatch.setattr(launcher, "GraphWatcher", refuse)
+
+
+def scenario_with(tmp_path, **changes):
+    data = yaml.safe_load(CIRCLE.read_text())
+    for k, v in changes.items():
+        data[k] = v
+    for key in ("urdf", "hydro"):
+        data["arm"][key] = str(ROOT / data["arm"][key])
+    data["drives"] = str(ROOT / data["drives"])
+    p = tmp_path / "user.yaml"
+    p.write_text(yaml.safe_dump(data))
+    return p
+
+
+def config_with(tmp_path, node, key, value):
+    d = tmp_path / "nodes"
+    shutil.copytree(ROOT / "config/nodes", d)
+    f = d / f"{node}.yaml"
+    data = yaml.safe_load(f.read_text())
+    data[node]["ros__parameters"][key] = value
+    f.write_text(yaml.safe_dump(data))
+    return d, f
+
+
+@pytest.mark.parametrize("changes, field, text", [
+    ({"duration": -1.0}, "duration", "must be > 0"),
+    ({"durration": 4.0}, "durration", "unknown key"),
+    ({"control_period": 0.0017}, "duration", "whole number of control periods"),
+])
+def test_bad_scenario(tmp_path, no_start, changes, field, text):
+    p = scenario_with(tmp_path, **changes)
+    with pytest.raises(ConfigError) as e:
+        launcher.run(str(p), "pid", bags_dir=str(tmp_path / "bags"), progress=False)
+    assert str(e.value).startswith(f"{p}: {field}: ") and text in str(e.value)
+    assert not (tmp_path / "bags").exists()
+
+
+def test_missing_scenario_file(tmp_path, no_start):
+    with pytest.raises(ConfigError, match="file not found"):
+        launcher.run(str(tmp_path / "nope.yaml"), "pid", bags_dir=str(tmp_path / "bags"), progress=False)
+
+
+@pytest.mark.parametrize("node, key, value, text", [
+    ("observer_node", "g_star", -5.0, "g_star"),
+    ("controller_node", "kp", "high", "kp"),
+    ("sim_node", "use_sim_time", True, "use_sim_time"),
+    ("idp_node", "evalution", "measured", "unknown key"),
+    ("recorder_node", "queue_depth", 0, "queue_depth"),
+])
+def test_bad_parameter_file(tmp_path, no_start, node, key, value, text):
+    d, f = config_with(tmp_path, node, key, value)
+    with pytest.raises(ConfigError) as e:
+        launcher.run(str(CIRCLE), "acd", bags_dir=str(tmp_path / "bags"), config_dir=str(d), progress=False)
+    msg = str(e.value)
+    assert msg.startswith(f"{f}: ") and text in msg
+    assert not (tmp_path / "bags").exists()
+
+
+def test_controller_mode_from_the_command_line_is_checked(tmp_path, no_start):
+    with pytest.raises(ConfigError, match="--mode"):
+        launcher.run(str(CIRCLE), "fuzzy", bags_dir=str(tmp_path / "bags"), progress=False)
+    with pytest.raises(ConfigError, match="NODE:KEY:=VALUE"):
+        launcher.run(str(CIRCLE), "pid", bags_dir=str(tmp_path / "bags"), extra=["g_star=1"], progress=False)
+    with pytest.raises(ConfigError, match="observer_node.ros__parameters.g_star"):
+        launcher.run(str(CIRCLE), "pid", bags_dir=str(tmp_path / "bags"), extra=["observer_node:g_star:=-1.0"],
+                     progress=False)
+
+
+def test_a_package_missing_from_the_install_is_named(tmp_path, no_start, monkeypatch):
+    prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p and "umm_sim" not in p]
+    monkeypatch.setenv("AMENT_PREFIX_PATH", os.pathsep.join(prefixes) or str(tmp_path))
+    monkeypatch.setenv("PATH", "/usr/bin:/bin")     # no ros2 command: the launcher's own lookup
+    with pytest.raises(launcher.LaunchError) as e:
+        launcher.run(str(CIRCLE), "pid", bags_dir=str(tmp_path / "bags"), progress=False)
+    assert e.value.node == "sim_node" and "Package 'umm_sim' not found" in str(e.value)
+    assert e.value.code == launcher.EXIT_CONFIG
+    assert not (tmp_path / "bags").exists()
+
+
+def test_command_line_is_launch_ros_style(tmp_path):
+    specs, _sc = launcher.plan(str(CIRCLE), "acd_observer_ff", str(tmp_path / "run"))
+    by = {s.name: s for s in specs}
+    argv = launcher.command_line(by["controller_node"], use_ros2=True)
+    assert argv[:4] == ["ros2", "run", "umm_controller", "controller_node"]
+    assert argv[4:9] == ["--ros-args", "-r", "__node:=controller_node", "--params-file",
+                         str(ROOT / "config/nodes/controller_node.yaml")]
+    assert "mode:=acd_observer_ff" in argv
+    sim = launcher.command_line(by["sim_node"], use_ros2=True)
+    assert f"scenario:={CIRCLE}" in sim and "expected_subscribers:=3" in sim
+    assert [s.name for s in specs][-1] == "sim_node" and specs[0].name == "recorder_node"
+
+
+def test_cli_exit_code_and_message(tmp_path):
+    p = scenario_with(tmp_path, duration="long")
+    r = subprocess.run([sys.executable, "-m", "umm_bringup.launcher", str(p), "--bags", str(tmp_path / "bags")],
+                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == launcher.EXIT_CONFIG
+    assert r.stderr.strip() == f"launch_experiment: {p}: duration: must be a number, got 'long' (nothing started)"
+    assert not (tmp_path / "bags").exists()
