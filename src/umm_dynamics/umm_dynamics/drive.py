@@ -18,7 +18,7 @@ import math
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
-from numba import njit, vectorize
+from numba import njit
 
 from .config import ConfigError, Section, load_yaml, sequence_of_names
 
@@ -40,7 +40,7 @@ _POSITIVE = ("J", "R", "L", "kg", "ip", "kw", "km", "u_max", "i_max")
 
 
 # -- eq. 1, one drive, compiled: the single definition shared by :class:`Drives` (NumPy,
-# broadcasting through the ufuncs below) and by compiled integrators (umm_sim's plant) ------
+# broadcasting through the flat kernels below) and by compiled integrators (umm_sim's plant) ------
 @njit(cache=True)
 def coulomb_torque(Mfr, alpha_dot, width):
     """Mc(alpha') of eq. 1 for one drive: Mfr sign(alpha') (0 at 0), or with ``width`` > 0
@@ -60,14 +60,38 @@ def armature_current_rate(armature_voltage, kw, alpha_dot, R, current, L):
     return (armature_voltage - kw * alpha_dot - R * current) / L
 
 
-@vectorize(["float64(float64, float64, float64)"], cache=True)
-def _coulomb_ufunc(Mfr, alpha_dot, width):
-    return coulomb_torque(Mfr, alpha_dot, width)
+@njit(cache=True)
+def _coulomb_flat(Mfr, alpha_dot, width, out):
+    for i in range(out.shape[0]):
+        out[i] = coulomb_torque(Mfr[i], alpha_dot[i], width)
 
 
-@vectorize(["float64(float64, float64, float64, float64, float64, float64)"], cache=True)
-def _current_rate_ufunc(armature_voltage, kw, alpha_dot, R, current, L):
-    return armature_current_rate(armature_voltage, kw, alpha_dot, R, current, L)
+@njit(cache=True)
+def _current_rate_flat(armature_voltage, kw, alpha_dot, R, current, L, out):
+    for i in range(out.shape[0]):
+        out[i] = armature_current_rate(armature_voltage[i], kw[i], alpha_dot[i], R[i], current[i], L[i])
+
+
+def _flatten(*arrays):
+    """Broadcast the arguments (NumPy rules) and flatten them for the flat kernels above."""
+    b = np.broadcast_arrays(*[np.asarray(a, dtype=float) for a in arrays])
+    return [np.ascontiguousarray(x).ravel() for x in b], b[0].shape
+
+
+def _coulomb_broadcast(Mfr, alpha_dot, width):
+    (m, a), shape = _flatten(Mfr, alpha_dot)
+    out = np.empty(m.shape[0])
+    _coulomb_flat(m, a, float(width), out)
+    return out.reshape(shape)
+
+
+def _current_rate_broadcast(armature_voltage, kw, alpha_dot, R, current, L):
+    flat, shape = _flatten(armature_voltage, kw, alpha_dot, R, current, L)
+    out = np.empty(flat[0].shape[0])
+    _current_rate_flat(*flat, out)
+    return out.reshape(shape)
+
+
 _NONNEGATIVE = ("kv", "Mfr")
 
 
@@ -96,7 +120,7 @@ class Drives:
     def coulomb(self, alpha_dot, width: float = 0.0) -> np.ndarray:
         """Mc(alpha') of eq. 1: Mfr sign(alpha') (0 at 0); with ``width`` > 0 the smoothed
         Mfr tanh(alpha'/width) used by the simulator (width in rad/s, rotor side)."""
-        return _coulomb_ufunc(self.Mfr, np.asarray(alpha_dot, dtype=float), float(width))
+        return _coulomb_broadcast(self.Mfr, np.asarray(alpha_dot, dtype=float), float(width))
 
     def motor_torque(self, current) -> np.ndarray:
         """km I: electromagnetic torque on the rotor (N m, rotor side)."""
@@ -109,7 +133,7 @@ class Drives:
 
     def current_rate(self, u, alpha_dot, current) -> np.ndarray:
         """I' of eq. 1: (kg u - kw alpha' - R I) / L."""
-        return _current_rate_ufunc(self.kg * np.asarray(u, dtype=float), self.kw,
+        return _current_rate_broadcast(self.kg * np.asarray(u, dtype=float), self.kw,
                                    np.asarray(alpha_dot, dtype=float), self.R,
                                    np.asarray(current, dtype=float), self.L)
 
