@@ -13,8 +13,10 @@ M_h and b_h are the plant arm's mass matrix (added mass and inertia inside) and 
 :mod:`umm_dynamics.drive`. One compiled call (:func:`advance`) does all internal steps of a
 control period.
 
-Method: classic fourth-order Runge-Kutta on (q, q', I) plus four energy integrals, M_h and
-b_h evaluated at every stage. Coulomb friction: Mfr tanh(alpha'/w) with the documented width
+Method: classic fourth-order Runge-Kutta on (q, q', I) plus four energy integrals; b_h and
+the drive terms at every stage, M_h once per internal step at the predicted midpoint
+q + h/2 q' (M_h changes on the arm's time scale; freezing it at the midpoint keeps the method
+second order in that term, measured indistinguishable from M_h per stage: docs/sim.md). Coulomb friction: Mfr tanh(alpha'/w) with the documented width
 w (rad/s, rotor side; docs/sim.md). Limits per joint: |u| <= u_max (the command is clipped,
 counted as voltage saturation), |I| <= i_max (a current-limiting amplifier: at the limit the
 armature voltage folds back to the value that holds I' = 0, and a step that crosses the limit
@@ -49,13 +51,17 @@ def pack_drives(drives: Drives) -> np.ndarray:
 
 
 @njit(cache=True)
-def rates(K, w_all, w_drag, energy, dp, width, u, y, dy, limited):
+def rates(K, w_all, w_drag, energy, dp, width, u, y, dy, limited, Mh):
     """dy/dt of the state y = [q, q', I, energies] under the held command u (already clipped
-    to u_max). Sets ``limited[i]`` when drive i runs at its current limit."""
+    to u_max), with the arm mass matrix ``Mh`` (None: M_h(q) of this y). Sets ``limited[i]``
+    when drive i runs at its current limit."""
     n = dp.shape[0]
     q = y[0:n]
     qd = y[n:2 * n]
-    M = hd.mass_matrix(K, q, w_all)
+    if Mh is None:
+        M = hd.mass_matrix(K, q, w_all)
+    else:
+        M = Mh.copy()
     f = -hd.bias(K, q, qd, w_all)
     p_in = 0.0
     p_cu = 0.0
@@ -97,29 +103,34 @@ def rates(K, w_all, w_drag, energy, dp, width, u, y, dy, limited):
 
 @njit(cache=True)
 def advance(K, w_all, w_drag, energy, dp, width, u, y, h, nsteps, limited):
-    """RK4 over ``nsteps`` internal steps of ``h`` with ``u`` held; y is updated in place."""
+    """RK4 over ``nsteps`` internal steps of ``h`` with ``u`` held (M_h at the step's predicted
+    midpoint); y is updated in place."""
     m = y.shape[0]
     k1 = np.empty(m)
     k2 = np.empty(m)
     k3 = np.empty(m)
     k4 = np.empty(m)
     ys = np.empty(m)
+    n = dp.shape[0]
+    qm = np.empty(n)
     for _ in range(nsteps):
-        rates(K, w_all, w_drag, energy, dp, width, u, y, k1, limited)
+        for j in range(n):
+            qm[j] = y[j] + 0.5 * h * y[n + j]
+        M = hd.mass_matrix(K, qm, w_all)
+        rates(K, w_all, w_drag, energy, dp, width, u, y, k1, limited, M)
         for j in range(m):
             ys[j] = y[j] + 0.5 * h * k1[j]
-        rates(K, w_all, w_drag, energy, dp, width, u, ys, k2, limited)
+        rates(K, w_all, w_drag, energy, dp, width, u, ys, k2, limited, M)
         for j in range(m):
             ys[j] = y[j] + 0.5 * h * k2[j]
-        rates(K, w_all, w_drag, energy, dp, width, u, ys, k3, limited)
+        rates(K, w_all, w_drag, energy, dp, width, u, ys, k3, limited, M)
         for j in range(m):
             ys[j] = y[j] + h * k3[j]
-        rates(K, w_all, w_drag, energy, dp, width, u, ys, k4, limited)
+        rates(K, w_all, w_drag, energy, dp, width, u, ys, k4, limited, M)
         for j in range(m):
             y[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
         # current limit: a step that crossed i_max is projected back onto it; the amplifier
         # absorbs the magnetic energy 0.5 L (I^2 - i_max^2) (booked as negative input)
-        n = dp.shape[0]
         for i in range(n):
             imax = dp[i, P_IMAX]
             cur = y[2 * n + i]
@@ -236,7 +247,7 @@ class Plant:
         """q'' of the present state."""
         dy = np.empty_like(self.y)
         rates(self.arm.K, self.arm.weights, self._w_drag, False, self._dp, self.width,
-              np.zeros(self.n), self.y, dy, np.zeros(self.n, dtype=np.bool_))
+              np.zeros(self.n), self.y, dy, np.zeros(self.n, dtype=np.bool_), None)
         return dy[self.n:2 * self.n]
 
     def loads(self) -> dict:

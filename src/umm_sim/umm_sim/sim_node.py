@@ -155,7 +155,11 @@ class SimNode(Node):
         self.initial_q = ref.q[0].copy()
 
     def _try_start(self) -> None:
-        if self.started or self.initial_q is None:
+        if self.started:
+            return
+        if self.initial_q is None:
+            self.get_logger().info("waiting for /reference_trajectory (the scenario gives no initial_q)",
+                                   throttle_duration_sec=5.0)
             return
         ready = (self.count_publishers("/drive_commands") >= 1
                  and self.count_subscribers("/joint_states") >= self.params.expected_subscribers)
