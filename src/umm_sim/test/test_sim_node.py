@@ -146,3 +146,10 @@ def test_bad_scenario_exits_2_before_publishing(tmp_path, capsys):
     assert rc == 2
     err = capsys.readouterr().err
     assert str(bad) in err and "duration" in err and "must be > 0" in err
+
+
+def test_free_running_publishes_every_state_once(tmp_path):
+    scenario = write_scenario(tmp_path, name="free", duration=0.05, events=[])
+    r = run(tmp_path, scenario, 23, extra_params=[Parameter("mode", value="free_running")])
+    assert [s[0] for s in as_tuples(r["states"])] == [k * 1_000_000 for k in range(51)]
+    assert r["exit_code"] == 0 and r["counters"]["steps"] == 50
