@@ -250,3 +250,11 @@ def test_validate_parameters_names_the_field():
         validate_parameters({"internal_stp": 1e-4})
     p = validate_parameters({})
     assert p.mode == "lockstep" and p.internal_step == 1e-4 and p.expected_subscribers == 1
+
+
+def test_a_non_finite_plant_state_stops_the_run(tmp_path):
+    sim = Simulation(short_scenario(tmp_path))
+    sim.start([0.1, 0.6, -1.0])
+    sim.plant.y[4] = math.nan
+    with pytest.raises(FloatingPointError, match="non-finite in the step from t = 0.0000 s"):
+        sim.step([0.0, 0.0, 0.0])

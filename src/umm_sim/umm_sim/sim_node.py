@@ -235,7 +235,13 @@ class SimNode(Node):
     # ------------------------------------------------------------------ stepping
     def _advance(self, u) -> None:
         self._waiting_since = None
-        self.sim.step(u)
+        try:
+            self.sim.step(u)
+        except FloatingPointError as exc:
+            self.get_logger().error(str(exc))
+            self._diagnose(force_level=ros_io.ERROR, text=str(exc))
+            self._finish(exit_code=1)
+            return
         self._publish_state()
         if self.sim.finished:
             self._finish()
@@ -279,20 +285,22 @@ class SimNode(Node):
         st = ros_io.diagnostic_status(self.get_name(), "drives", level, text, "umm_sim", c)
         self.diag_pub.publish(ros_io.diagnostic_array(self.sim.stamp_ns, [st]))
 
-    def _finish(self) -> None:
+    def _finish(self, exit_code: int = 0) -> None:
         wall = time.monotonic() - self._wall_start
         c = self.counters()
-        sim_time = self.sim.steps * self.sim.dt
-        self.summary_line = (f"sim_node: {self.scenario.name} done: steps={c['steps']} rejected={c['rejected']} "
+        sim_time = self.sim.k * self.sim.dt
+        status = "done" if exit_code == 0 else "FAILED"
+        self.summary_line = (f"sim_node: {self.scenario.name} {status}: steps={c['steps']} rejected={c['rejected']} "
                              f"timeouts={c['timeouts']} voltage_saturations={c['voltage_saturations']} "
                              f"current_saturations={c['current_saturations']} max|u|={c['max_abs_u']:.4g} V "
                              f"wall={wall:.3f} s real_time_factor={sim_time / max(wall, 1e-9):.3g}")
         print(self.summary_line, flush=True)
-        self._diagnose()
+        if exit_code == 0:
+            self._diagnose()
         if self._watch_timer is not None:
             self._watch_timer.cancel()
         self.done = True
-        self.exit_code = 0
+        self.exit_code = exit_code
         self.done_event.set()
 
 

@@ -136,6 +136,9 @@ class Simulation:
         if self.finished:
             raise RuntimeError(f"the run has ended (state {self.k} of {self.steps})")
         u_app, v_sat, i_sat = self.plant.advance(u, self.dt)
+        if not np.all(np.isfinite(self.plant.y)):
+            raise FloatingPointError(f"the plant state became non-finite in the step from t = {self.k * self.dt:.4f} s "
+                                     f"(command {np.asarray(u).tolist()}); internal_step or coulomb_width too large?")
         self.u_applied = u_app
         self.saturated = v_sat | i_sat
         self.voltage_saturations += v_sat
