@@ -135,8 +135,12 @@ class Simulation:
         """Advance state k -> k+1 with command u held (V at the amplifier input)."""
         if self.finished:
             raise RuntimeError(f"the run has ended (state {self.k} of {self.steps})")
-        u_app, v_sat, i_sat = self.plant.advance(u, self.dt)
-        if not np.all(np.isfinite(self.plant.y)):
+        try:
+            u_app, v_sat, i_sat = self.plant.advance(u, self.dt)
+            finite = bool(np.all(np.isfinite(self.plant.y)))
+        except np.linalg.LinAlgError:      # the solve met a non-finite mass matrix
+            finite = False
+        if not finite:
             raise FloatingPointError(f"the plant state became non-finite in the step from t = {self.k * self.dt:.4f} s "
                                      f"(command {np.asarray(u).tolist()}); internal_step or coulomb_width too large?")
         self.u_applied = u_app
