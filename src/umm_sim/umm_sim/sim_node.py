@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -102,7 +102,7 @@ class SimNode(Node):
         self.params = p = validate_parameters(read_parameters(self, DEFAULTS))
         scenario = load_scenario(p.scenario)
         if p.arm_urdf:
-            scenario = _with_arm(scenario, p.arm_urdf, p.arm_hydro)
+            scenario = replace(scenario, arm_urdf=p.arm_urdf, arm_hydro=p.arm_hydro)
         self.sim = Simulation(scenario, internal_step=p.internal_step, coulomb_width=p.coulomb_width,
                               drives_file=p.drives or None)
         self.scenario = scenario
@@ -302,11 +302,6 @@ class SimNode(Node):
         self.done = True
         self.exit_code = exit_code
         self.done_event.set()
-
-
-def _with_arm(scenario, urdf, hydro):
-    from dataclasses import replace
-    return replace(scenario, arm_urdf=urdf, arm_hydro=hydro)
 
 
 def main(args=None) -> int:
