@@ -53,15 +53,12 @@ def pack_drives(drives: Drives) -> np.ndarray:
 @njit(cache=True)
 def rates(K, w_all, w_drag, energy, dp, width, u, y, dy, limited, Mh):
     """dy/dt of the state y = [q, q', I, energies] under the held command u (already clipped
-    to u_max), with the arm mass matrix ``Mh`` (None: M_h(q) of this y). Sets ``limited[i]``
-    when drive i runs at its current limit."""
+    to u_max), with the arm mass matrix ``Mh`` = M_h(q) (evaluated by the caller, see
+    :func:`advance`). Sets ``limited[i]`` when drive i runs at its current limit."""
     n = dp.shape[0]
     q = y[0:n]
     qd = y[n:2 * n]
-    if Mh is None:
-        M = hd.mass_matrix(K, q, w_all)
-    else:
-        M = Mh.copy()
+    M = Mh.copy()
     f = -hd.bias(K, q, qd, w_all)
     p_in = 0.0
     p_cu = 0.0
@@ -247,7 +244,7 @@ class Plant:
         """q'' of the present state."""
         dy = np.empty_like(self.y)
         rates(self.arm.K, self.arm.weights, self._w_drag, False, self._dp, self.width,
-              np.zeros(self.n), self.y, dy, np.zeros(self.n, dtype=np.bool_), None)
+              np.zeros(self.n), self.y, dy, np.zeros(self.n, dtype=np.bool_), self.arm.mass_matrix(self.q))
         return dy[self.n:2 * self.n]
 
     def loads(self) -> dict:
