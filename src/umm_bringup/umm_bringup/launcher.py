@@ -166,6 +166,15 @@ def plan(scenario_path: str, mode: str, run_dir: str, config_dir: str = "config/
     return specs, scenario
 
 
+def without_recorder(specs: list) -> list:
+    """The plan minus the recorder, sim_node's expected_subscribers adjusted."""
+    specs = [s for s in specs if s.name != "recorder_node"]
+    names = {s.name for s in specs}
+    sim = next(s for s in specs if s.name == "sim_node")
+    sim.overrides["expected_subscribers"] = sum(1 for n in GRAPH["/joint_states"][1] if n in names)
+    return specs
+
+
 def _unique(items):
     out = []
     for i in items:
@@ -315,6 +324,49 @@ def stop(processes: list, timeout: float = STOP_TIMEOUT, log=None) -> dict:
     return {p.name: p.poll() for p in processes}
 
 
+def _group_cpu_ticks(pgids: set) -> int | None:
+    """utime + stime (clock ticks) of every process in these process groups, from /proc."""
+    total = 0
+    try:
+        entries = os.listdir("/proc")
+    except OSError:
+        return None
+    for e in entries:
+        if not e.isdigit():
+            continue
+        try:
+            with open(f"/proc/{e}/stat", "rb") as f:
+                fields = f.read().rsplit(b")", 1)[1].split()
+        except OSError:
+            continue
+        # after the ')': state ppid pgrp ... utime(12) stime(13), 0-based from 'state'
+        if int(fields[2]) in pgids:
+            total += int(fields[11]) + int(fields[12])
+    return total
+
+
+def wait_idle(processes: list, window: float = 0.5, threshold: float = 0.03, limit: float = 30.0) -> float:
+    """Wait until these nodes are done with what they have queued: their process groups used
+    less than ``threshold`` of a core over ``window`` s (at most ``limit`` s). Nodes off the
+    lockstep chain (the observer in pid/acd modes, the recorder) may still be working through a
+    backlog when the simulator ends; stopping them then would lose their last messages.
+    Returns the time waited."""
+    t0 = time.monotonic()
+    pgids = {p.pgid for p in processes if p.poll() is None}
+    hz = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+    last = _group_cpu_ticks(pgids)
+    if last is None:
+        time.sleep(1.0)
+        return time.monotonic() - t0
+    while time.monotonic() - t0 < limit:
+        time.sleep(window)
+        now = _group_cpu_ticks(pgids)
+        if (now - last) / hz < threshold * window * max(len(pgids), 1):
+            break
+        last = now
+    return time.monotonic() - t0
+
+
 # ------------------------------------------------------------------ the graph
 class GraphWatcher:
     """An rclpy node of the launcher in the run's domain: graph queries and /clock progress."""
@@ -358,6 +410,7 @@ class GraphWatcher:
         return out
 
     def missing(self, nodes: set, snapshot: dict | None = None) -> list:
+        # (only edges between started nodes count: a run without recorder has no recorder edges)
         """Contract edges among ``nodes`` not yet in the graph, as readable strings."""
         snap = snapshot or self.snapshot()
         gaps = []
@@ -393,16 +446,21 @@ def child_env(domain_id: int, log_dir: str) -> dict:
 def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, bags_dir: str = "bags",
         config_dir: str = "config/nodes", extra: list | None = None, overwrite: bool = False,
         domain_id: int | None = None, startup_timeout: float = 90.0, timeout: float | None = None,
-        use_ros2: bool | None = None, progress=True, log=print) -> RunResult:
-    """One run; returns a RunResult or raises LaunchError (ConfigError before anything starts)."""
+        use_ros2: bool | None = None, progress=True, log=print, command=None,
+        record: bool = True) -> RunResult:
+    """One run; returns a RunResult or raises LaunchError (ConfigError before anything starts).
+    ``command(spec) -> argv`` replaces the ros2 run command line (benchmarks); ``record=False``
+    leaves the recorder out (no bag; benchmarks)."""
     scenario_name = os.path.splitext(os.path.basename(scenario))[0]
     run_name = run_name or f"{scenario_name}_{mode}"
     run_dir = os.path.abspath(os.path.join(resolve_path(bags_dir), run_name))
     specs, sc = plan(scenario, mode, run_dir, config_dir, extra)       # ConfigError: nothing started
+    if not record:
+        specs = without_recorder(specs)
     argvs = {}
     for spec in specs:
         try:
-            argvs[spec.name] = command_line(spec, use_ros2)
+            argvs[spec.name] = command(spec) if command else command_line(spec, use_ros2)
         except (ros2run.PackageNotFound, ros2run.NoExecutable, ros2run.MultipleExecutables, EnvironmentError) as exc:
             raise LaunchError(f"{spec.name}: ros2 run {spec.package} {spec.executable}: {exc}",
                               node=spec.name, code=EXIT_CONFIG) from None
@@ -491,11 +549,15 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         printer.update(int(round(sc.duration * 1e9)), time.monotonic() - t_run, force=True)
         printer.done()
         summary = next((ln for ln in sim.tail(50).splitlines() if ln.startswith("sim_node:")), "")
-        # 4. stop: the nodes, then the recorder (drains and finishes the bag)
+        # 4. stop: once every node worked off its queue, the nodes, then the recorder (drains, finishes the bag)
         status["phase"] = "stopping"
+        waited = wait_idle([p for n, p in procs.items() if n != "sim_node"])
+        if waited > 1.5:
+            printer.line(f"waited {waited:.1f} s for the nodes to work off their queues")
         others = [p for n, p in procs.items() if n != "recorder_node"]
         result_codes.update(stop(others, log=printer.line))
-        result_codes.update(stop([procs["recorder_node"]], log=printer.line))
+        if "recorder_node" in procs:
+            result_codes.update(stop([procs["recorder_node"]], log=printer.line))
         bad = {n: rc for n, rc in result_codes.items() if rc not in (0, None)}
         if bad:
             printer.line("nonzero exit on stop: " + ", ".join(f"{n} {describe_exit(rc)}" for n, rc in bad.items()))
@@ -503,7 +565,7 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         result = RunResult(run=run_name, directory=run_dir, bag=run_dir, domain_id=lock.domain_id, wall_time=wall,
                            exit_codes=result_codes, graph=graph, sim_summary=summary)
         _write_launch_record(run_dir, scenario, mode, argvs, result, None)
-        if not os.path.isfile(os.path.join(run_dir, "metadata.yaml")):
+        if record and not os.path.isfile(os.path.join(run_dir, "metadata.yaml")):
             raise LaunchError("recorder_node did not finish the bag (no metadata.yaml)", node="recorder_node",
                               tail=procs["recorder_node"].tail())
         printer.line(f"done in {wall:.1f} s: bag {run_dir}")

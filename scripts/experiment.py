@@ -1,0 +1,109 @@
+#!/usr/bin/env python3
+"""The paper's experiment (section 6) end to end: both paths x every mode, each run launched as
+separate node processes and recorded to bags/<path>_<mode>/, then the report from the bags
+only (report/README.md + PNG figures). Run by ./run.sh (command one), after scripts/setup.sh.
+
+    python scripts/experiment.py [--modes pid,acd,...] [--paths sine,circle] [--duration S]
+                                 [--executor events|main] [--in-process] [--report-only]
+
+--executor main starts every node with its own entry point through `ros2 run` (the launcher's
+default, what `launch_experiment` does); --executor events (default here) starts the same node
+classes through umm_bringup.noderunner with rclpy's EventsExecutor, ~2.3x faster with the
+node mains' SingleThreadedExecutor as they are now (benchmarks/bench_loop.py), which keeps the
+whole experiment within 5 minutes on 2 cores. --in-process puts all nodes in one process.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+os.environ.setdefault("UMM_ROOT", ROOT)
+
+from umm_bringup import launcher, report  # noqa: E402
+from umm_bringup.inprocess import CLASSES, run_in_process, short_scenario  # noqa: E402
+from umm_dynamics.config import ConfigError  # noqa: E402
+
+SCENARIOS = {"sine": "config/scenarios/paper_sine.yaml", "circle": "config/scenarios/paper_circle.yaml"}
+MODES = ("pid", "acd", "acd_observer", "acd_observer_ff")
+
+
+def events_command(spec):
+    """The node class through umm_bringup.noderunner with the EventsExecutor, same ROS arguments."""
+    module, cls = CLASSES[spec.name]
+    ros_args = launcher.command_line(spec, use_ros2=True)[4:]
+    return [sys.executable, "-m", "umm_bringup.noderunner", f"{module}:{cls}", "--executor", "events"] + ros_args
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--paths", default="sine,circle")
+    ap.add_argument("--modes", default=",".join(MODES))
+    ap.add_argument("--duration", type=float, help="shorter runs (s of sim time), for a quick look")
+    ap.add_argument("--executor", choices=("events", "main"), default="events")
+    ap.add_argument("--in-process", action="store_true", help="all nodes in one process (EventsExecutor)")
+    ap.add_argument("--bags", default=os.path.join(ROOT, "bags"))
+    ap.add_argument("--out", default=os.path.join(ROOT, "report"))
+    ap.add_argument("--report-only", action="store_true", help="only rebuild the report from existing bags")
+    a = ap.parse_args(argv)
+    paths = [p for p in a.paths.split(",") if p]
+    modes = [m for m in a.modes.split(",") if m]
+    runs = [(p, m) for p in paths for m in modes]
+    bags, notes = [], []
+    t_all = time.monotonic()
+    os.chdir(ROOT)
+    for i, (p, m) in enumerate(runs, 1):
+        scenario = os.path.join(ROOT, SCENARIOS[p])
+        name = f"paper_{p}_{m}"
+        bag = os.path.join(a.bags, name)
+        if a.report_only:
+            bags.append(bag)
+            continue
+        if a.duration:
+            scenario = short_scenario(scenario, a.duration, os.path.join(a.bags, "scenarios"))
+        print(f"[experiment] run {i}/{len(runs)}: {p} path, mode {m} "
+              f"({time.monotonic() - t_all:.0f} s so far)", flush=True)
+        t0 = time.monotonic()
+        try:
+            if a.in_process:
+                res = run_in_process(scenario, m, run_dir=bag, executor="events")
+                launcher._write_launch_record(bag, scenario, m, {}, None, None)
+                wall, rtf = time.monotonic() - t0, res.real_time_factor
+            else:
+                res = launcher.run(scenario, m, run_name=name, bags_dir=a.bags, overwrite=True,
+                                   command=events_command if a.executor == "events" else None)
+                wall = res.wall_time
+                rtf = _rtf(res.sim_summary)
+        except ConfigError as exc:
+            print(f"experiment: {exc} (nothing started)", file=sys.stderr)
+            return 2
+        except launcher.LaunchError as exc:
+            print(exc.report(), file=sys.stderr)
+            return exc.code
+        bags.append(bag)
+        notes.append(f"| {p} | {m} | {wall:.1f} | {rtf if rtf is not None else float('nan'):.2f} |")
+    print(f"[experiment] {len(bags)} bags; writing the report to {a.out}", flush=True)
+    extra = []
+    if notes:
+        layout = "one process" if a.in_process else f"separate processes ({a.executor} executor)"
+        extra = ["## Run times", "", f"Layout: {layout}; whole experiment {time.monotonic() - t_all:.0f} s.", "",
+                 "| path | mode | wall s (start to stop) | loop real-time factor |", "|---|---|---|---|"] + notes + [""]
+    report.write_report(bags, a.out, extra)
+    print(f"[experiment] done in {time.monotonic() - t_all:.0f} s: {os.path.join(a.out, 'README.md')}")
+    return 0
+
+
+def _rtf(summary: str):
+    for tok in summary.split():
+        if tok.startswith("real_time_factor="):
+            try:
+                return float(tok.split("=", 1)[1])
+            except ValueError:
+                return None
+    return None
+
+
+if __name__ == "__main__":
+    sys.exit(main())

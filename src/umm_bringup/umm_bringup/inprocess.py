@@ -1,0 +1,140 @@
+"""All nodes of a run in one process and one executor (integration tests, benchmark, and
+``scripts/experiment.py --in-process``). Same plan, overrides and validation as the launcher
+(launcher.plan); the nodes are the packages' node classes, constructed with
+``parameter_overrides`` and a private rclpy Context in their own ROS domain.
+"""
+from __future__ import annotations
+
+import importlib
+import os
+import time
+from dataclasses import dataclass
+
+import yaml
+
+from umm_dynamics.config import load_yaml, ros_parameters
+
+from . import launcher
+
+CLASSES = {
+    "recorder_node": ("umm_bringup.recorder_node", "RecorderNode"),
+    "reference_node": ("umm_controller.reference_node", "ReferenceNode"),
+    "idp_node": ("umm_dynamics.idp_node", "IdpNode"),
+    "observer_node": ("umm_observer.observer_node", "ObserverNode"),
+    "controller_node": ("umm_controller.controller_node", "ControllerNode"),
+    "sim_node": ("umm_sim.sim_node", "SimNode"),
+}
+
+
+@dataclass
+class InProcessResult:
+    nodes: dict
+    wall_time: float       # from the simulation's start to its end
+    sim_time: float
+    bag: str | None
+    counts: dict
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.sim_time / max(self.wall_time, 1e-9)
+
+
+def short_scenario(scenario: str, duration: float, out_dir: str) -> str:
+    """A copy of a scenario with another duration (files made absolute), e.g. 0.5 s of the circle."""
+    data = load_yaml(scenario)
+    root = os.environ.get("UMM_ROOT", os.getcwd())
+
+    def absolute(p):
+        return p if os.path.isabs(p) else os.path.normpath(os.path.join(root, p))
+
+    data["duration"] = float(duration)
+    data["arm"] = {k: absolute(v) for k, v in data["arm"].items()}
+    data["drives"] = absolute(data["drives"])
+    data["events"] = [e for e in data.get("events", []) or [] if float(e["time"]) <= duration]
+    os.makedirs(out_dir, exist_ok=True)
+    out = os.path.join(out_dir, f"{data['name']}_{duration:g}s.yaml")
+    with open(out, "w", encoding="utf-8") as f:
+        yaml.safe_dump(data, f, sort_keys=False)
+    return out
+
+
+def parameters(spec) -> list:
+    from rclpy.parameter import Parameter
+    section = ros_parameters(spec.params_file, spec.name)
+    values = dict(section.data)
+    values.update(spec.overrides)
+    return [Parameter(k, value=v) for k, v in values.items()]
+
+
+def make_executor(kind: str, context):
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    if kind == "multi":
+        from rclpy.executors import MultiThreadedExecutor
+        return MultiThreadedExecutor(context=context)
+    from rclpy.executors import SingleThreadedExecutor
+    return SingleThreadedExecutor(context=context)
+
+
+def run_in_process(scenario: str, mode: str, run_dir: str | None = None, executor: str = "events",
+                   domain_id: int = 48, config_dir: str = "config/nodes", extra: list | None = None,
+                   timeout: float = 600.0, record: bool = True, keep=None) -> InProcessResult:
+    """Build every node in one Context/executor, spin until sim_node is done, stop (the recorder
+    drained and its bag finished). ``keep(nodes)`` is called before the nodes are destroyed."""
+    import rclpy
+    from rclpy.context import Context
+
+    if run_dir is None:
+        record = False
+        run_dir = os.path.join("/tmp", "umm_inprocess_unused")
+    specs, _sc = launcher.plan(scenario, mode, run_dir, config_dir, extra)
+    if not record:
+        specs = launcher.without_recorder(specs)
+    elif os.path.exists(os.path.join(run_dir, "metadata.yaml")):
+        import shutil
+        shutil.rmtree(run_dir)
+    ctx = Context()
+    rclpy.init(args=[], context=ctx, domain_id=domain_id)
+    nodes = {}
+    ex = None
+    try:
+        for spec in specs:
+            module, cls = CLASSES[spec.name]
+            klass = getattr(importlib.import_module(module), cls)
+            nodes[spec.name] = klass(context=ctx, parameter_overrides=parameters(spec))
+        ex = make_executor(executor, ctx)
+        for n in nodes.values():
+            ex.add_node(n)
+        sim = nodes["sim_node"]
+        t_end = time.monotonic() + timeout
+        while not sim.started and time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.01)
+        t0 = time.monotonic()
+        while not sim.done and time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.1)
+        wall = time.monotonic() - t0
+        if not sim.done:
+            raise launcher.LaunchError(f"sim_node not done within {timeout} s (in-process)", node="sim_node")
+        # let the last answers (the controller's reply to the final state, ...) arrive
+        for _ in range(50):
+            ex.spin_once(timeout_sec=0.01)
+        counts = {}
+        if "recorder_node" in nodes:
+            from .recorder_node import drain
+            drain(ex, nodes["recorder_node"], idle=0.3)
+            nodes["recorder_node"].finish()
+            counts = nodes["recorder_node"].counts()
+        if keep is not None:
+            keep(nodes)
+        return InProcessResult(nodes=nodes, wall_time=wall, sim_time=sim.sim.steps * sim.sim.dt,
+                               bag=run_dir if record else None, counts=counts)
+    finally:
+        if ex is not None:
+            ex.shutdown()
+        for n in nodes.values():
+            try:
+                n.destroy_node()
+            except Exception:
+                pass
+        rclpy.try_shutdown(context=ctx)

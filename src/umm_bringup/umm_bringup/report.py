@@ -1,0 +1,415 @@
+"""The experiment's report from bags only (so it works on a bag recorded on real drives).
+
+    python -m umm_bringup.report bags/paper_sine_pid bags/paper_circle_acd ... --out report/
+
+Per bag: tool error eps(t) = |p_tool(t) - p*(t)|, with p_tool from /sim/ground_truth (the true
+plant) or, without it (real drives), forward kinematics of /joint_states with the arm model
+copied into the bag's inputs/; p*(t) from /reference_path (nav_msgs/Path with stamps, cubic
+interpolation). Observer: /observer/disturbance (ip D^, N m output shaft) against the true D
+reconstructed from /sim/ground_truth (friction above nominal + arm-load error of the computed P
+from /idp/torques), the fault instant from the ground truth's kv/Mfr, the detection from the
+observer's /diagnostics. Output: PNG figures and README.md with the tables (docs/launcher.md).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from dataclasses import dataclass, field
+
+import numpy as np
+import yaml
+
+PAPER_MAX_MM = {"sine": {"pid": 32.0, "acd": 15.0, "acd_observer": 4.0},
+                "circle": {"pid": 24.0, "acd": 12.0, "acd_observer": 3.0}}
+MODE_ORDER = ("pid", "acd", "acd_observer", "acd_observer_ff")
+MODE_STYLE = {"pid": ("k", "pid (no compensator)"), "acd": ("g", "acd (computed P)"),
+              "acd_observer": ("r", "acd_observer (P + observers)"),
+              "acd_observer_ff": ("b", "acd_observer_ff (+ feed-forward)")}
+SKIP = 0.5      # s: "after transients", the paper's maxima exclude the start
+TOPICS = ("/sim/ground_truth", "/reference_path", "/joint_states", "/drive_states", "/idp/torques",
+          "/observer/disturbance", "/diagnostics")
+
+
+@dataclass
+class RunData:
+    directory: str
+    label: str
+    path: str                 # sine / circle / scenario name
+    mode: str
+    t: np.ndarray             # s, state times
+    tool: np.ndarray          # (m, 3) actual tool position
+    tool_source: str          # ground_truth | forward_kinematics
+    ref_t: np.ndarray
+    ref_p: np.ndarray         # (k, 3)
+    joint_names: list = field(default_factory=list)
+    truth: dict | None = None           # label -> array (m,)
+    d_hat: tuple | None = None          # (t, (m, n)) ip D^ from /observer/disturbance
+    drive_states: tuple | None = None   # (t, alpha_dot (m, n))
+    idp: tuple | None = None            # (t, P (m, n))
+    diagnostics: list = field(default_factory=list)  # (t, name, level, message, values)
+    ip: float | None = None
+    nominal: dict | None = None         # kv, Mfr per joint (nominal drive model)
+
+    def error(self) -> np.ndarray:
+        return np.linalg.norm(self.tool - interpolate(self.ref_t, self.ref_p, self.t), axis=1)
+
+
+# ------------------------------------------------------------------ reading
+def bag_files(directory: str) -> list:
+    meta = os.path.join(directory, "metadata.yaml")
+    if os.path.isfile(meta):
+        info = yaml.safe_load(open(meta, encoding="utf-8"))["rosbag2_bagfile_information"]
+        return [os.path.join(directory, p) for p in info["relative_file_paths"]]
+    files = sorted(f for f in os.listdir(directory) if f.endswith(".mcap"))
+    if not files:
+        raise FileNotFoundError(f"{directory}: no metadata.yaml and no .mcap file")
+    return [os.path.join(directory, f) for f in files]
+
+
+def stamp(msg) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def read_bag(directory: str, label: str | None = None) -> RunData:
+    from mcap_ros2.reader import read_ros2_messages
+    rec = {t: [] for t in TOPICS}
+    for f in bag_files(directory):
+        for m in read_ros2_messages(f, topics=list(TOPICS)):
+            rec[m.channel.topic].append(m.ros_msg)
+    launch = {}
+    lp = os.path.join(directory, "launch.yaml")
+    if os.path.isfile(lp):
+        launch = yaml.safe_load(open(lp, encoding="utf-8")) or {}
+    scenario = os.path.splitext(os.path.basename(launch.get("scenario", "")))[0]
+    path = {"paper_sine": "sine", "paper_circle": "circle"}.get(scenario, scenario or os.path.basename(directory))
+    mode = launch.get("mode", "")
+    label = label or (f"{path} {mode}".strip())
+    if not rec["/reference_path"]:
+        raise ValueError(f"{directory}: no /reference_path in the bag: nothing to compare the tool with")
+    ref = rec["/reference_path"][-1]
+    ref_t = np.array([p.header.stamp.sec + p.header.stamp.nanosec * 1e-9 for p in ref.poses])
+    ref_p = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z] for p in ref.poses])
+    run = RunData(directory=directory, label=label, path=path, mode=mode, t=np.zeros(0), tool=np.zeros((0, 3)),
+                  tool_source="", ref_t=ref_t, ref_p=ref_p)
+    if rec["/joint_states"]:
+        run.joint_names = list(rec["/joint_states"][0].name)
+    if rec["/sim/ground_truth"]:
+        labels = rec["/sim/ground_truth"][0].layout.dim[0].label.split(",")
+        data = np.array([m.data for m in rec["/sim/ground_truth"]], dtype=float)
+        run.truth = {lab: data[:, i] for i, lab in enumerate(labels)}
+        run.t = run.truth["t"]
+        run.tool = np.column_stack([run.truth["tool_x"], run.truth["tool_y"], run.truth["tool_z"]])
+        run.tool_source = "ground_truth"
+    elif rec["/joint_states"]:
+        arm = arm_from_inputs(directory)
+        run.t = np.array([stamp(m) for m in rec["/joint_states"]])
+        run.tool = np.array([arm.tool_position(_ordered(m, arm.joint_names)) for m in rec["/joint_states"]])
+        run.tool_source = "forward_kinematics"
+    else:
+        raise ValueError(f"{directory}: neither /sim/ground_truth nor /joint_states: no tool position")
+    run.d_hat = _joint_series(rec["/observer/disturbance"], "effort", run.joint_names)
+    run.drive_states = _joint_series(rec["/drive_states"], "velocity", run.joint_names)
+    run.idp = _joint_series(rec["/idp/torques"], "effort", run.joint_names)
+    for m in rec["/diagnostics"]:
+        for st in m.status:
+            level = st.level if isinstance(st.level, int) else int.from_bytes(bytes(st.level), "little")
+            run.diagnostics.append((stamp(m), st.name, level, st.message, {kv.key: kv.value for kv in st.values}))
+    nominal = nominal_drives(directory, run.joint_names)
+    if nominal is not None:
+        run.ip, run.nominal = nominal
+    return run
+
+
+def _ordered(msg, names):
+    return np.array([msg.position[list(msg.name).index(j)] for j in names])
+
+
+def _joint_series(msgs, fld, names):
+    if not msgs or not names:
+        return None
+    t = np.array([stamp(m) for m in msgs])
+    vals = np.array([[getattr(m, fld)[list(m.name).index(j)] for j in names] for m in msgs], dtype=float)
+    return t, vals
+
+
+def _inputs(directory: str, section: str):
+    """The scenario copied into the bag (inputs/), for the arm and drive files, or None."""
+    from umm_dynamics.config import load_yaml
+    d = os.path.join(directory, "inputs")
+    if not os.path.isdir(d):
+        return None
+    for f in sorted(os.listdir(d)):
+        if f.endswith(".yaml"):
+            try:
+                data = load_yaml(os.path.join(d, f))
+            except Exception:
+                continue
+            if "duration" in data and section in data:
+                return d, data
+    return None
+
+
+def arm_from_inputs(directory: str):
+    from umm_dynamics import load_arm
+    found = _inputs(directory, "arm")
+    if found is None:
+        raise ValueError(f"{directory}: no /sim/ground_truth and no arm model in inputs/ for forward kinematics")
+    d, data = found
+    return load_arm(os.path.join(d, os.path.basename(data["arm"]["urdf"])),
+                    os.path.join(d, os.path.basename(data["arm"]["hydro"])))
+
+
+def nominal_drives(directory: str, joint_names):
+    """(ip, {kv, Mfr}) of the nominal drive model copied into inputs/, or None."""
+    from umm_dynamics import load_drives
+    found = _inputs(directory, "drives")
+    if found is None or not joint_names:
+        return None
+    d, data = found
+    try:
+        drives = load_drives(os.path.join(d, os.path.basename(data["drives"])), joint_names)
+    except Exception:
+        return None
+    return np.asarray(drives.ip, dtype=float), {"kv": np.asarray(drives.kv, dtype=float),
+                                                "Mfr": np.asarray(drives.Mfr, dtype=float)}
+
+
+# ------------------------------------------------------------------ analysis
+def interpolate(t_ref, p_ref, t):
+    """Cubic (Catmull-Rom) interpolation of the reference path at times t (held outside)."""
+    t = np.clip(np.asarray(t, dtype=float), t_ref[0], t_ref[-1])
+    if len(t_ref) < 4:
+        return np.column_stack([np.interp(t, t_ref, p_ref[:, i]) for i in range(3)])
+    i = np.clip(np.searchsorted(t_ref, t, side="right") - 1, 0, len(t_ref) - 2)
+    t0, t1 = t_ref[i], t_ref[i + 1]
+    h = t1 - t0
+    s = ((t - t0) / h)[:, None]
+    p0, p1 = p_ref[i], p_ref[i + 1]
+    pm = p_ref[np.maximum(i - 1, 0)]
+    pp = p_ref[np.minimum(i + 2, len(t_ref) - 1)]
+    tm, tp = t_ref[np.maximum(i - 1, 0)], t_ref[np.minimum(i + 2, len(t_ref) - 1)]
+    m0 = ((p1 - pm) / np.maximum(t1 - tm, 1e-12)[:, None]) * h[:, None]
+    m1 = ((pp - p0) / np.maximum(tp - t0, 1e-12)[:, None]) * h[:, None]
+    s2, s3 = s * s, s * s * s
+    return ((2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * m0 + (-2 * s3 + 3 * s2) * p1 + (s3 - s2) * m1)
+
+
+def error_stats(run: RunData) -> dict:
+    e = run.error()
+    keep = run.t >= SKIP
+    after = e[keep] if np.any(keep) else e
+    return {"max_mm": 1e3 * float(np.max(after)), "rms_mm": 1e3 * float(np.sqrt(np.mean(after ** 2))),
+            "max_all_mm": 1e3 * float(np.max(e))}
+
+
+def fault_time(run: RunData) -> float | None:
+    """First state where the plant's kv or Mfr differ from their initial values (ground truth)."""
+    if run.truth is None:
+        return None
+    first = None
+    for c in (k for k in run.truth if k.startswith(("kv.", "Mfr."))):
+        v = run.truth[c]
+        idx = np.nonzero(np.abs(v - v[0]) > 1e-9 * max(abs(v[0]), 1e-12))[0]
+        if idx.size:
+            t = float(run.t[idx[0]])
+            first = t if first is None else min(first, t)
+    return first
+
+
+def true_disturbance(run: RunData):
+    """(t, (m, n)) the true ip D (N m, output shaft): friction above the nominal model plus the
+    error of the computed P, from /sim/ground_truth and /idp/torques; None if not reconstructible."""
+    if run.truth is None or run.idp is None or run.nominal is None:
+        return None
+    names = run.joint_names
+    col = lambda g: np.column_stack([run.truth[f"{g}.{j}"] for j in names])  # noqa: E731
+    viscous, coulomb, load = col("viscous"), col("coulomb"), col("arm_load")
+    kv, mfr = col("kv"), col("Mfr")
+    excess = viscous * (1 - run.nominal["kv"] / kv) + coulomb * (1 - run.nominal["Mfr"] / mfr)
+    t_idp, p_idp = run.idp
+    p_at = np.column_stack([np.interp(run.t, t_idp, p_idp[:, j]) for j in range(len(names))])
+    d_rotor = excess + load - p_at / run.ip
+    return run.t, d_rotor * run.ip
+
+
+def observer_stats(run: RunData) -> dict | None:
+    truth = true_disturbance(run)
+    if truth is None or run.d_hat is None:
+        return None
+    t, d = truth
+    th, dh = run.d_hat
+    dh_at = np.column_stack([np.interp(t, th, dh[:, j]) for j in range(dh.shape[1])])
+    keep = t >= 0.3
+    err = dh_at[keep] - d[keep]
+    tf = fault_time(run)
+    out = {"rms_err": np.sqrt(np.mean(err ** 2, axis=0)), "max_err": np.max(np.abs(err), axis=0),
+           "rms_true": np.sqrt(np.mean(d[keep] ** 2, axis=0)), "fault_time": tf, "detections": {}}
+    if tf is not None:
+        for ts, name, level, _msg, values in run.diagnostics:
+            if not name.startswith("observer_node:") or level < 1 or ts < tf:
+                continue
+            joint = name.split(":", 1)[1].strip()
+            if joint in run.joint_names and joint not in out["detections"]:
+                first = values.get("first_detection_s")
+                tdet = float(first) if first not in (None, "", "nan") and math.isfinite(float(first)) else ts
+                out["detections"][joint] = tdet - tf
+    return out
+
+
+# ------------------------------------------------------------------ output
+def figures(runs: list, out: str) -> list:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    made = []
+    paths = [p for p in ("sine", "circle") if any(r.path == p for r in runs)] + \
+        sorted({r.path for r in runs} - {"sine", "circle"})
+    # Fig. 3: the paths (reference and the best mode's tool)
+    fig, axes = plt.subplots(1, len(paths), figsize=(5.5 * len(paths), 4.8), squeeze=False)
+    for ax, p in zip(axes[0], paths):
+        rs = [r for r in runs if r.path == p]
+        ax.plot(rs[0].ref_p[:, 0], rs[0].ref_p[:, 1], "k--", lw=1.2, label="reference p*(t)")
+        for r in sorted(rs, key=_mode_key):
+            c, lab = MODE_STYLE.get(r.mode, ("m", r.mode))
+            ax.plot(r.tool[:, 0], r.tool[:, 1], c, lw=0.8, alpha=0.8, label=f"tool, {r.mode}")
+        ax.set_xlabel("x, m"), ax.set_ylabel("y, m"), ax.set_title(f"{p}: tool path (z = {rs[0].ref_p[0, 2]:.2f} m)")
+        ax.axis("equal"), ax.grid(True, alpha=0.3), ax.legend(fontsize=7)
+    fig.tight_layout()
+    made.append(_save(fig, out, "fig3_paths.png"))
+    # Fig. 4 / Fig. 5: tool error vs time, all modes on one axis per path
+    for p in paths:
+        fig, ax = plt.subplots(figsize=(8, 4.2))
+        for r in sorted((r for r in runs if r.path == p), key=_mode_key):
+            c, lab = MODE_STYLE.get(r.mode, ("m", r.mode))
+            ax.plot(r.t, 1e3 * r.error(), c, lw=1.0, label=lab)
+        tf = next((fault_time(r) for r in runs if r.path == p and fault_time(r) is not None), None)
+        if tf is not None:
+            ax.axvline(tf, color="0.4", ls=":", lw=1, label=f"friction rise at {tf:.2f} s")
+        ax.set_xlabel("t, s"), ax.set_ylabel("tool error, mm")
+        name = {"sine": "fig4_sine_error.png", "circle": "fig5_circle_error.png"}.get(p, f"error_{p}.png")
+        ax.set_title(f"{p}: tool error |p_tool - p*| ({'Fig. 4' if p == 'sine' else 'Fig. 5' if p == 'circle' else ''})")
+        ax.grid(True, alpha=0.3), ax.legend(fontsize=8)
+        fig.tight_layout()
+        made.append(_save(fig, out, name))
+    # observers: estimate vs truth with the fault instant
+    for p in paths:
+        r = next((r for r in runs if r.path == p and r.mode == "acd_observer"), None) or \
+            next((r for r in runs if r.path == p and r.d_hat is not None), None)
+        truth = true_disturbance(r) if r is not None else None
+        if r is None or truth is None or r.d_hat is None:
+            continue
+        n = len(r.joint_names)
+        fig, axes = plt.subplots(n, 1, figsize=(8, 2.3 * n), sharex=True, squeeze=False)
+        tf = fault_time(r)
+        for j, ax in enumerate(axes[:, 0]):
+            ax.plot(truth[0], truth[1][:, j], "k", lw=1.0, label="true ip D (ground truth)")
+            ax.plot(r.d_hat[0], r.d_hat[1][:, j], "r", lw=0.8, alpha=0.8, label="observer ip D^")
+            if tf is not None:
+                ax.axvline(tf, color="0.4", ls=":", lw=1, label=f"fault at {tf:.2f} s")
+            ax.set_ylabel(f"{r.joint_names[j]}, N m"), ax.grid(True, alpha=0.3)
+        axes[0, 0].legend(fontsize=7, loc="upper left")
+        axes[0, 0].set_title(f"{p}, {r.mode}: observers' disturbance estimates vs ground truth")
+        axes[-1, 0].set_xlabel("t, s")
+        fig.tight_layout()
+        made.append(_save(fig, out, f"observer_{p}.png"))
+    plt.close("all")
+    return made
+
+
+def _mode_key(r):
+    return MODE_ORDER.index(r.mode) if r.mode in MODE_ORDER else len(MODE_ORDER)
+
+
+def _save(fig, out, name):
+    path = os.path.join(out, name)
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def markdown(runs: list, pictures: list, extra_lines: list | None = None) -> str:
+    paths = [p for p in ("sine", "circle") if any(r.path == p for r in runs)] + \
+        sorted({r.path for r in runs} - {"sine", "circle"})
+    modes = [m for m in MODE_ORDER if any(r.mode == m for r in runs)] + \
+        sorted({r.mode for r in runs} - set(MODE_ORDER))
+    lines = ["# umm: the paper's experiment (section 6), reproduced from the bags", ""]
+    lines += ["Generated by `umm_bringup.report` from the recorded bags only (`bags/<run>/`).",
+              f"Tool error eps(t) = |p_tool(t) - p*(t)|; max and RMS over t >= {SKIP} s (after transients);",
+              "paper values (max) in brackets.", ""]
+    lines.append("| path | " + " | ".join(f"{m} max / RMS, mm" for m in modes) + " |")
+    lines.append("|---|" + "---|" * len(modes))
+    for p in paths:
+        cells = []
+        for m in modes:
+            r = next((r for r in runs if r.path == p and r.mode == m), None)
+            if r is None:
+                cells.append("-")
+                continue
+            s = error_stats(r)
+            paper = PAPER_MAX_MM.get(p, {}).get(m)
+            cells.append(f"{s['max_mm']:.1f} / {s['rms_mm']:.1f}" + (f" ({paper:g})" if paper else ""))
+        lines.append(f"| {p} | " + " | ".join(cells) + " |")
+    lines.append("")
+    src = sorted({r.tool_source for r in runs})
+    lines.append(f"Tool position source: {', '.join(src)}; reference: /reference_path (cubic interpolation).")
+    lines.append("")
+    # observers
+    obs_rows = []
+    for r in sorted(runs, key=lambda r: (paths.index(r.path) if r.path in paths else 99, _mode_key(r))):
+        st = observer_stats(r)
+        if st is None or r.mode not in ("acd_observer", "acd_observer_ff"):
+            continue
+        for j, name in enumerate(r.joint_names):
+            det = st["detections"].get(name)
+            obs_rows.append(f"| {r.path} | {r.mode} | {name} | {st['rms_true'][j]:.3f} | {st['rms_err'][j]:.3f} | "
+                            f"{st['max_err'][j]:.3f} | "
+                            + (f"{1e3 * det:.0f} ms" if det is not None else "not detected") + " |")
+    if obs_rows:
+        tf = next((fault_time(r) for r in runs if fault_time(r) is not None), None)
+        lines += ["## Observers", "",
+                  "Estimate ip D^ (/observer/disturbance) against the true ip D reconstructed from /sim/ground_truth",
+                  "(friction above the nominal drive model + error of the computed P of /idp/torques), N m on the",
+                  f"output shaft, over t >= 0.3 s. Detection latency: first WARN/ERROR of the joint's",
+                  f"`observer_node: <joint>` diagnostics after the friction rise"
+                  + (f" at t = {tf:.3f} s" if tf is not None else "") + ".", "",
+                  "| path | mode | joint | RMS true D | RMS error | max error | detection latency |",
+                  "|---|---|---|---|---|---|---|"] + obs_rows + [""]
+    lines += ["## Figures", ""]
+    for pic in pictures:
+        lines.append(f"![{os.path.basename(pic)}]({os.path.basename(pic)})")
+        lines.append("")
+    lines += ["## Runs", "", "| run | bag | samples | tool source |", "|---|---|---|---|"]
+    for r in runs:
+        lines.append(f"| {r.label} | `{r.directory}` | {len(r.t)} | {r.tool_source} |")
+    lines.append("")
+    lines += list(extra_lines or [])
+    return "\n".join(lines) + "\n"
+
+
+def write_report(bags: list, out: str, extra_lines: list | None = None, log=print) -> str:
+    os.makedirs(out, exist_ok=True)
+    runs = []
+    for b in bags:
+        runs.append(read_bag(b))
+        log(f"[report] read {b}: {len(runs[-1].t)} states")
+    pics = figures(runs, out)
+    text = markdown(runs, pics, extra_lines)
+    path = os.path.join(out, "README.md")
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(text)
+    log(f"[report] {path} and {len(pics)} figures")
+    return path
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="umm_bringup.report", description="report from bags only")
+    ap.add_argument("bags", nargs="+", help="bag directories")
+    ap.add_argument("--out", default="report", help="output directory (default report/)")
+    a = ap.parse_args(argv)
+    write_report(a.bags, a.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
