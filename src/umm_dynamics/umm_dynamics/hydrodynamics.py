@@ -58,11 +58,6 @@ def _rodrigues(axis, angle, out):
 # Small fixed-size linear algebra written out: numba would call BLAS for `@` on 3x3 arrays,
 # which costs more than the arithmetic itself.
 @njit(cache=True, inline="always")
-def _cross(a, b):
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
-@njit(cache=True, inline="always")
 def _mv(R, x):
     return np.array([R[0, 0] * x[0] + R[0, 1] * x[1] + R[0, 2] * x[2],
                      R[1, 0] * x[0] + R[1, 1] * x[1] + R[1, 2] * x[2],
@@ -125,24 +120,27 @@ def all_finite3(a, b, c):
 
 
 @njit(cache=True)
-def quadratic_moments(a, b, l):
-    """G_m = integral_0^l s^m |a + b s| ds for m = 0, 1, 2 (closed form, vectors a, b)."""
-    A = a[0] * a[0] + a[1] * a[1] + a[2] * a[2]
-    C = b[0] * b[0] + b[1] * b[1] + b[2] * b[2]
-    B = 2.0 * (a[0] * b[0] + a[1] * b[1] + a[2] * b[2])
+def _quadratic_moments(a0, a1, a2, b0, b1, b2, l):
+    A = a0 * a0 + a1 * a1 + a2 * a2
+    C = b0 * b0 + b1 * b1 + b2 * b2
+    B = 2.0 * (a0 * b0 + a1 * b1 + a2 * b2)
     if C * l * l <= _TAYLOR_RATIO * A:
         if A == 0.0:
             return 0.0, 0.0, 0.0
         rA = math.sqrt(A)
         c1 = B / (2.0 * rA)
         c2 = C / (2.0 * rA) - B * B / (8.0 * A * rA)
-        g0 = rA * l + c1 * l ** 2 / 2.0 + c2 * l ** 3 / 3.0
-        g1 = rA * l ** 2 / 2.0 + c1 * l ** 3 / 3.0 + c2 * l ** 4 / 4.0
-        g2 = rA * l ** 3 / 3.0 + c1 * l ** 4 / 4.0 + c2 * l ** 5 / 5.0
+        l2 = l * l
+        l3 = l2 * l
+        g0 = rA * l + c1 * l2 / 2.0 + c2 * l3 / 3.0
+        g1 = rA * l2 / 2.0 + c1 * l3 / 3.0 + c2 * l3 * l / 4.0
+        g2 = rA * l3 / 3.0 + c1 * l3 * l / 4.0 + c2 * l3 * l2 / 5.0
         return g0, g1, g2
     s0 = B / (2.0 * C)
-    axb = _cross(a, b)
-    eta2 = (axb[0] * axb[0] + axb[1] * axb[1] + axb[2] * axb[2]) / (C * C)
+    x0 = a1 * b2 - a2 * b1
+    x1 = a2 * b0 - a0 * b2
+    x2 = a0 * b1 - a1 * b0
+    eta2 = (x0 * x0 + x1 * x1 + x2 * x2) / (C * C)
     eta = math.sqrt(eta2)
     t0 = s0
     t1 = s0 + l
@@ -153,55 +151,82 @@ def quadratic_moments(a, b, l):
     else:
         ash = 0.0
     j0 = 0.5 * (t1 * r1 - t0 * r0 + eta2 * ash)
-    j1 = (r1 ** 3 - r0 ** 3) / 3.0
+    j1 = (r1 * r1 * r1 - r0 * r0 * r0) / 3.0
     j2 = (t1 * (2.0 * t1 * t1 + eta2) * r1 - t0 * (2.0 * t0 * t0 + eta2) * r0) / 8.0 - eta2 * eta2 * ash / 8.0
     rC = math.sqrt(C)
     return rC * j0, rC * (j1 - s0 * j0), rC * (j2 - 2.0 * s0 * j1 + s0 * s0 * j0)
 
 
 @njit(cache=True)
-def cylinder_wrench(row, v, w, current_local, out_f, out_n, w_drag, w_roll):
-    """Wrench of the water on one wetted cylinder (force, moment about the joint origin),
-    lateral drag by strip theory plus roll drag, for the joint twist (v, w) in its frame."""
-    o = row[C_OX:C_OX + 3]
-    e = row[C_EX:C_EX + 3]
+def quadratic_moments(a, b, l):
+    """G_m = integral_0^l s^m |a + b s| ds for m = 0, 1, 2 (closed form, vectors a, b)."""
+    return _quadratic_moments(a[0], a[1], a[2], b[0], b[1], b[2], l)
+
+
+@njit(cache=True)
+def cylinder_wrench(row, v, w, cur, out, w_drag, w_roll):
+    """Subtract from ``out`` (the joint's spatial force, [f; n] about the joint origin) the
+    wrench of the water on one wetted cylinder: lateral drag by strip theory plus roll drag,
+    for the joint twist (v, w) in its frame and the water current ``cur`` in that frame."""
+    o0, o1, o2 = row[C_OX], row[C_OX + 1], row[C_OX + 2]
+    e0, e1, e2 = row[C_EX], row[C_EX + 1], row[C_EX + 2]
     length = row[C_LEN]
     law = int(row[C_LAW])
     coef = row[C_COEF]
-    F = np.zeros(3)
-    M1 = np.zeros(3)  # integral of s f(s) ds
+    F0 = F1 = F2 = 0.0
+    M0 = M1 = M2 = 0.0  # integral of s f(s) ds
     if law != LAW_NONE and w_drag != 0.0:
-        ap = v + _cross(w, o) - current_local
-        a = ap - (ap[0] * e[0] + ap[1] * e[1] + ap[2] * e[2]) * e
-        b = _cross(w, e)
+        # velocity of the cylinder's start relative to the water, and its normal part a;
+        # the normal velocity along the cylinder is a + b s with b = w x e
+        p0 = v[0] + w[1] * o2 - w[2] * o1 - cur[0]
+        p1 = v[1] + w[2] * o0 - w[0] * o2 - cur[1]
+        p2 = v[2] + w[0] * o1 - w[1] * o0 - cur[2]
+        pe = p0 * e0 + p1 * e1 + p2 * e2
+        a0, a1, a2 = p0 - pe * e0, p1 - pe * e1, p2 - pe * e2
+        b0 = w[1] * e2 - w[2] * e1
+        b1 = w[2] * e0 - w[0] * e2
+        b2 = w[0] * e1 - w[1] * e0
         nseg = int(row[C_NSEG])
         if nseg <= 0:  # closed form
             if law == LAW_QUADRATIC:
-                g0, g1, g2 = quadratic_moments(a, b, length)
-                F = -coef * (a * g0 + b * g1)
-                M1 = -coef * (a * g1 + b * g2)
+                g0, g1, g2 = _quadratic_moments(a0, a1, a2, b0, b1, b2, length)
             else:
-                F = -coef * (a * length + b * (length ** 2 / 2.0))
-                M1 = -coef * (a * (length ** 2 / 2.0) + b * (length ** 3 / 3.0))
+                g0, g1, g2 = length, length * length / 2.0, length ** 3 / 3.0
+            F0, F1, F2 = a0 * g0 + b0 * g1, a1 * g0 + b1 * g1, a2 * g0 + b2 * g1
+            M0, M1, M2 = a0 * g1 + b0 * g2, a1 * g1 + b1 * g2, a2 * g1 + b2 * g2
         else:  # the paper's N equal segments, force at each segment's midpoint
             ds = length / nseg
             for j in range(nseg):
                 s = (j + 0.5) * ds
-                vn = a + b * s
+                n0, n1, n2 = a0 + b0 * s, a1 + b1 * s, a2 + b2 * s
+                k = ds
                 if law == LAW_QUADRATIC:
-                    f = -coef * math.sqrt(vn[0] ** 2 + vn[1] ** 2 + vn[2] ** 2) * vn * ds
-                else:
-                    f = -coef * vn * ds
-                F += f
-                M1 += s * f
-        F *= w_drag
-        M1 *= w_drag
-    nmom = _cross(o, F) + _cross(e, M1)
+                    k *= math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+                F0 += k * n0
+                F1 += k * n1
+                F2 += k * n2
+                M0 += k * s * n0
+                M1 += k * s * n1
+                M2 += k * s * n2
+        # water force on the cylinder: -coef * (these integrals)
+        c = -coef * w_drag
+        F0, F1, F2, M0, M1, M2 = c * F0, c * F1, c * F2, c * M0, c * M1, c * M2
+    # moment about the joint origin: o x F + e x integral(s f)
+    n0 = o1 * F2 - o2 * F1 + e1 * M2 - e2 * M1
+    n1 = o2 * F0 - o0 * F2 + e2 * M0 - e0 * M2
+    n2 = o0 * F1 - o1 * F0 + e0 * M1 - e1 * M0
     if row[C_ROLL] != 0.0 and w_roll != 0.0:
-        wa = w[0] * e[0] + w[1] * e[1] + w[2] * e[2]
-        nmom -= (w_roll * row[C_ROLL] * abs(wa) * wa) * e
-    out_f += F
-    out_n += nmom
+        wa = w[0] * e0 + w[1] * e1 + w[2] * e2
+        mr = w_roll * row[C_ROLL] * abs(wa) * wa
+        n0 -= mr * e0
+        n1 -= mr * e1
+        n2 -= mr * e2
+    out[0] -= F0
+    out[1] -= F1
+    out[2] -= F2
+    out[3] -= n0
+    out[4] -= n1
+    out[5] -= n2
 
 
 @njit(cache=True, inline="always")
@@ -310,17 +335,14 @@ def _rnea_core(K, q, qd, qdd, weights, Rloc, ploc, Rw, pw):
             if wb != 0.0:
                 _add_point_force(g_loc, grav[i, 5:8], -wb * grav[i, 4], fi)
     if weights[W_DRAG] != 0.0 or weights[W_ROLL] != 0.0:
-        fw = np.zeros(3)
-        nw = np.zeros(3)
-        current_world = env[3:6]
+        cur = np.empty(3)
         for c in range(cyl.shape[0]):
             i = int(cyl[c, C_JOINT])
-            fw[:] = 0.0
-            nw[:] = 0.0
-            cur = _mtv(Rw[i], current_world)
-            cylinder_wrench(cyl[c], vel[i, :3], vel[i, 3:], cur, fw, nw, weights[W_DRAG], weights[W_ROLL])
-            frc[i, :3] -= fw
-            frc[i, 3:] -= nw
+            Rwi = Rw[i]
+            for r in range(3):
+                cur[r] = Rwi[0, r] * env[3] + Rwi[1, r] * env[4] + Rwi[2, r] * env[5]
+            vi = vel[i]
+            cylinder_wrench(cyl[c], vi[:3], vi[3:], cur, frc[i], weights[W_DRAG], weights[W_ROLL])
     tau = np.empty(n)
     for i in range(n - 1, -1, -1):
         acc_t = 0.0
