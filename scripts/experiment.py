@@ -23,18 +23,12 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 os.environ.setdefault("UMM_ROOT", ROOT)
 
 from umm_bringup import launcher, report  # noqa: E402
-from umm_bringup.inprocess import CLASSES, run_in_process, short_scenario  # noqa: E402
+from umm_bringup.inprocess import run_in_process, short_scenario  # noqa: E402
+from umm_bringup.noderunner import command as events_command  # noqa: E402
 from umm_dynamics.config import ConfigError  # noqa: E402
 
 SCENARIOS = {"sine": "config/scenarios/paper_sine.yaml", "circle": "config/scenarios/paper_circle.yaml"}
 MODES = ("pid", "acd", "acd_observer", "acd_observer_ff")
-
-
-def events_command(spec):
-    """The node class through umm_bringup.noderunner with the EventsExecutor, same ROS arguments."""
-    module, cls = CLASSES[spec.name]
-    ros_args = launcher.command_line(spec, use_ros2=True)[4:]
-    return [sys.executable, "-m", "umm_bringup.noderunner", f"{module}:{cls}", "--executor", "events"] + ros_args
 
 
 def main(argv=None) -> int:

@@ -12,6 +12,16 @@ import importlib
 import sys
 
 
+def command(spec, executor: str = "events") -> list:
+    """A launcher command line (``launcher.run(command=...)``) running the node class of
+    ``spec`` through this module, with the same ROS arguments as ``ros2 run`` would get."""
+    from . import launcher
+    from .inprocess import CLASSES
+    module, cls = CLASSES[spec.name]
+    ros_args = launcher.command_line(spec, use_ros2=True)[4:]
+    return [sys.executable, "-m", "umm_bringup.noderunner", f"{module}:{cls}", "--executor", executor] + ros_args
+
+
 def wait_acked(node, timeout: float = 2.0) -> None:
     """Before a node that ends on its own (sim_node) exits: wait until every reliable subscriber
     acknowledged what it published, or the last samples die with the DataWriter."""

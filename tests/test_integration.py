@@ -1,0 +1,185 @@
+"""The whole system: in one process (all nodes, one executor, 0.5 s of the circle per mode),
+through the launcher in separate processes (short circle, bag checked), and with a node killed
+mid-run. The tool error is measured against the analytic circle (paper eq. 25), not against
+anything the code computed."""
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from mcap_ros2.reader import read_ros2_messages
+from rosbags.highlevel import AnyReader
+
+from umm_bringup import launcher
+from umm_bringup.inprocess import run_in_process, short_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+CIRCLE = str(ROOT / "config/scenarios/paper_circle.yaml")
+DT = 0.001
+# max tool error over 0.25 s <= t <= 0.5 s of the circle; the paper's circle maxima are 24 / 12 / 3 mm
+# after transients (pid / acd / acd_observer); 0.5 s is still inside the observers' transient
+BOUNDS_MM = {"pid": 24.0, "acd": 12.0, "acd_observer": 6.0, "acd_observer_ff": 2.0}
+STAMPED = ("/joint_states", "/drive_states", "/idp/torques", "/observer/disturbance", "/observer/residual")
+
+
+def circle(t):
+    return np.column_stack([0.3 * np.sin(1.5 * t) + 0.4, 0.3 * np.cos(1.5 * t) + 0.4, np.full_like(t, 0.01)])
+
+
+def bag_messages(bag_dir):
+    out = {}
+    for f in sorted(Path(bag_dir).glob("*.mcap")):
+        for m in read_ros2_messages(str(f)):
+            out.setdefault(m.channel.topic, []).append(m.ros_msg)
+    return out
+
+
+def check_every_step_once(msgs, steps, last_command_may_miss=False):
+    """Each per-step topic holds every state 0..steps exactly once: nothing lost, nothing twice.
+    ``last_command_may_miss``: the node mains (umm_dynamics.node_runtime.run_node) exit without
+    waiting for their last samples to be acknowledged, so sim_node's final state may never reach
+    the controller, which then never answers it (reported to the lead; noderunner waits)."""
+    want = list(range(steps + 1))
+    for topic in STAMPED:
+        ks = sorted(round((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9) / DT) for m in msgs[topic])
+        if last_command_may_miss and topic not in ("/joint_states", "/drive_states"):
+            assert ks in (want, want[:-1]), f"{topic}: {len(ks)} messages, expected states 0..{steps} once each"
+            continue
+        assert ks == want, f"{topic}: {len(ks)} messages, expected states 0..{steps} once each"
+    gt = sorted(round(m.data[0] / DT) for m in msgs["/sim/ground_truth"])
+    assert gt == want
+    # one command per state (the type has no stamp)
+    assert len(msgs["/drive_commands"]) in ((steps, steps + 1) if last_command_may_miss else (steps + 1,))
+    assert len(msgs["/reference_trajectory"]) == 1 and len(msgs["/reference_path"]) == 1
+
+
+def tool_error_mm(msgs):
+    gt = np.array([m.data for m in msgs["/sim/ground_truth"]])
+    labels = msgs["/sim/ground_truth"][0].layout.dim[0].label.split(",")
+    t = gt[:, labels.index("t")]
+    tool = gt[:, [labels.index("tool_x"), labels.index("tool_y"), labels.index("tool_z")]]
+    return t, 1e3 * np.linalg.norm(tool - circle(t), axis=1)
+
+
+@pytest.fixture(scope="module")
+def short_circle(tmp_path_factory):
+    return short_scenario(CIRCLE, 0.5, str(tmp_path_factory.mktemp("scenarios")))
+
+
+@pytest.mark.parametrize("mode", list(BOUNDS_MM))
+def test_in_process_closed_loop(tmp_path, short_circle, mode):
+    seen = {}
+
+    def keep(nodes):
+        seen.update({n: getattr(node, "published", None) for n, node in nodes.items()})
+        seen["steps"] = nodes["sim_node"].sim.steps
+
+    bag = tmp_path / f"circle_{mode}"
+    res = run_in_process(short_circle, mode, run_dir=str(bag), executor="events", domain_id=41, keep=keep)
+    steps = seen["steps"]
+    assert steps == 500
+    msgs = bag_messages(bag)
+    check_every_step_once(msgs, steps)
+    # the recorder's counts are the bag's, and equal what the publishing nodes counted
+    for topic, n in res.counts.items():
+        assert len(msgs.get(topic, [])) == n
+    if seen.get("idp_node") is not None:
+        assert seen["idp_node"] == len(msgs["/idp/torques"])
+    if seen.get("controller_node") is not None:
+        assert seen["controller_node"] == len(msgs["/drive_commands"])
+    t, e = tool_error_mm(msgs)
+    assert np.max(e[t >= 0.25]) <= BOUNDS_MM[mode], f"{mode}: max tool error {np.max(e[t >= 0.25]):.2f} mm"
+    assert np.all(np.isfinite(e))
+
+
+@pytest.mark.parametrize("entry", ["main", "events"])
+def test_launcher_end_to_end(tmp_path, entry):
+    """Separate processes through the launcher, recorded; the bag and the run record checked.
+    entry "main": the nodes' own entry points via ros2 run (launch_experiment's default);
+    "events": the node classes with the EventsExecutor (scripts/experiment.py's default)."""
+    from umm_bringup.noderunner import command as events_command
+    sc = short_scenario(CIRCLE, 0.3, str(tmp_path / "sc"))
+    res = launcher.run(sc, "acd_observer", run_name="e2e", bags_dir=str(tmp_path / "bags"), domain_id=42,
+                       progress=False, command=events_command if entry == "events" else None)
+    bag = Path(res.bag)
+    assert set(res.exit_codes) == {"recorder_node", "reference_node", "idp_node", "observer_node",
+                                   "controller_node", "sim_node"}
+    assert all(rc == 0 for rc in res.exit_codes.values()), res.exit_codes
+    msgs = bag_messages(bag)
+    check_every_step_once(msgs, 300, last_command_may_miss=(entry == "main"))
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    counts = {t["topic_metadata"]["name"]: t["message_count"] for t in info["topics_with_message_count"]}
+    assert counts == {t: len(v) for t, v in msgs.items()} | {t: 0 for t in counts if t not in msgs}
+    with AnyReader([bag]) as r:
+        assert r.message_count == info["message_count"]
+    # traceable: the inputs, one log per node, the launch record with the connected graph
+    for f in ("paper_arm.urdf", "paper_drives.yaml", os.path.basename(sc), "sim_node.yaml", "controller_node.yaml"):
+        assert (bag / "inputs" / f).is_file()
+    for n in res.exit_codes:
+        assert (bag / "logs" / f"{n}.log").stat().st_size > 0
+    record = yaml.safe_load((bag / "launch.yaml").read_text())
+    assert record["graph"]["/drive_commands"]["publishers"] == ["controller_node"]
+    assert "mode:=acd_observer" in record["commands"]["controller_node"]
+    assert not _processes_in_domain(42)
+
+
+def _processes_in_domain(domain):
+    """PIDs of live processes whose environment has ROS_DOMAIN_ID=<domain> (orphans of a run)."""
+    found = []
+    for e in os.listdir("/proc"):
+        if not e.isdigit() or int(e) == os.getpid():
+            continue
+        try:
+            env = open(f"/proc/{e}/environ", "rb").read().split(b"\0")
+            state = open(f"/proc/{e}/stat", "rb").read().rsplit(b")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if f"ROS_DOMAIN_ID={domain}".encode() in env and state != b"Z":
+            found.append(int(e))
+    return found
+
+
+def test_node_killed_mid_run(tmp_path):
+    """SIGKILL the observer while the loop runs: the launcher names it, shows its log, stops the
+    rest; the bag is finished and readable; nothing is left running."""
+    sc = short_scenario(CIRCLE, 2.0, str(tmp_path / "sc"))
+    bags = tmp_path / "bags"
+    killed = {}
+
+    def killer():
+        log = bags / "fault" / "logs" / "sim_node.log"
+        t_end = time.monotonic() + 120
+        while time.monotonic() < t_end:
+            if log.exists() and "start:" in log.read_text(errors="replace"):
+                break
+            time.sleep(0.05)
+        time.sleep(0.5)
+        for pid in _processes_in_domain(43):
+            try:
+                cmd = open(f"/proc/{pid}/cmdline", "rb").read()
+            except OSError:
+                continue
+            if b"__node:=observer_node" in cmd:
+                os.kill(pid, signal.SIGKILL)
+                killed["pid"] = pid
+
+    th = threading.Thread(target=killer, daemon=True)
+    th.start()
+    with pytest.raises(launcher.LaunchError) as e:
+        launcher.run(sc, "acd_observer", run_name="fault", bags_dir=str(bags), domain_id=43, progress=False)
+    th.join(timeout=10)
+    assert killed, "the observer was never found"
+    err = e.value
+    assert err.node == "observer_node" and "killed by SIGKILL" in str(err) and err.code == 1
+    assert "observer_node" in err.tail and err.report().count("\n") >= 3
+    bag = bags / "fault"
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    with AnyReader([bag]) as r:
+        assert r.message_count == info["message_count"] > 0
+    record = yaml.safe_load((bag / "launch.yaml").read_text())
+    assert record["failed_node"] == "observer_node"
+    assert not _processes_in_domain(43)
