@@ -568,6 +568,9 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         if record and not os.path.isfile(os.path.join(run_dir, "metadata.yaml")):
             raise LaunchError("recorder_node did not finish the bag (no metadata.yaml)", node="recorder_node",
                               tail=procs["recorder_node"].tail())
+        if record:
+            for line in bag_gaps(run_dir, sc.steps):
+                printer.line("WARNING: " + line)
         printer.line(f"done in {wall:.1f} s: bag {run_dir}")
         return result
     except LaunchError as exc:
@@ -588,6 +591,23 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         lock.release()
         for s, h in old_handlers.items():
             signal.signal(s, h)
+
+
+PER_STEP_TOPICS = ("/clock", "/joint_states", "/drive_states", "/sim/ground_truth")
+
+
+def bag_gaps(run_dir: str, steps: int) -> list:
+    """The simulator's per-step topics with fewer than steps + 1 messages in the bag (a
+    publisher's keep-last history overran while the recorder was starved of CPU, see
+    docs/recording.md), as readable lines; [] when complete."""
+    try:
+        info = yaml.safe_load(open(os.path.join(run_dir, "metadata.yaml"), encoding="utf-8"))
+    except OSError:
+        return ["no metadata.yaml"]
+    counts = {t["topic_metadata"]["name"]: t["message_count"]
+              for t in info["rosbag2_bagfile_information"]["topics_with_message_count"]}
+    return [f"bag has {counts.get(t, 0)} of {steps + 1} states on {t}" for t in PER_STEP_TOPICS
+            if counts.get(t, 0) != steps + 1]
 
 
 def _main_thread() -> bool:

@@ -318,6 +318,14 @@ def figures(runs: list, out: str) -> list:
     return made
 
 
+def _latency(det) -> str:
+    if det is None:
+        return "not detected"
+    if det < 0:
+        return f"{1e3 * det:.0f} ms (flagged before the rise)"
+    return f"{1e3 * det:.0f} ms"
+
+
 def _mode_key(r):
     return MODE_ORDER.index(r.mode) if r.mode in MODE_ORDER else len(MODE_ORDER)
 
@@ -364,7 +372,7 @@ def markdown(runs: list, pictures: list, extra_lines: list | None = None) -> str
             det = st["detections"].get(name)
             obs_rows.append(f"| {r.path} | {r.mode} | {name} | {st['rms_true'][j]:.3f} | {st['rms_err'][j]:.3f} | "
                             f"{st['max_err'][j]:.3f} | "
-                            + (f"{1e3 * det:.0f} ms" if det is not None else "not detected") + " |")
+                            + _latency(det) + " |")
     if obs_rows:
         tf = next((fault_time(r) for r in runs if fault_time(r) is not None), None)
         lines += ["## Observers", "",
