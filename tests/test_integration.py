@@ -41,17 +41,18 @@ def bag_messages(bag_dir):
 def check_every_step_once(msgs, steps, last_command_may_miss=False):
     """Each per-step topic holds every state 0..steps exactly once: nothing lost, nothing twice.
     ``last_command_may_miss``: the node mains (umm_dynamics.node_runtime.run_node) exit without
-    waiting for their last samples to be acknowledged, so sim_node's final state may never reach
-    the controller, which then never answers it (reported to the lead; noderunner waits)."""
+    waiting for their last samples to be acknowledged, so sim_node's final state may reach neither
+    the recorder nor the controller, which then never answers it (reported to the lead;
+    noderunner waits for the acknowledgements)."""
     want = list(range(steps + 1))
     for topic in STAMPED:
         ks = sorted(round((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9) / DT) for m in msgs[topic])
-        if last_command_may_miss and topic not in ("/joint_states", "/drive_states"):
+        if last_command_may_miss:
             assert ks in (want, want[:-1]), f"{topic}: {len(ks)} messages, expected states 0..{steps} once each"
             continue
         assert ks == want, f"{topic}: {len(ks)} messages, expected states 0..{steps} once each"
     gt = sorted(round(m.data[0] / DT) for m in msgs["/sim/ground_truth"])
-    assert gt == want
+    assert gt in ((want, want[:-1]) if last_command_may_miss else (want,))
     # one command per state (the type has no stamp)
     assert len(msgs["/drive_commands"]) in ((steps, steps + 1) if last_command_may_miss else (steps + 1,))
     assert len(msgs["/reference_trajectory"]) == 1 and len(msgs["/reference_path"]) == 1
