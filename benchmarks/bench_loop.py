@@ -7,8 +7,8 @@ processes, >= 3x in one process (2-core machine).
 
     python benchmarks/bench_loop.py [--duration 1.0] [--repeats 3] [--record] [--pings 1000]
 
-"separate processes, single" is what `launch_experiment` runs (each node's own main(), i.e.
-umm_dynamics.node_runtime.run_node); "events" runs the same node classes via umm_bringup.noderunner.
+Separate processes: what `launch_experiment` runs, each node's own entry point
+(umm_dynamics.node_runtime.run_node), the executor chosen through UMM_EXECUTOR.
 """
 from __future__ import annotations
 
@@ -28,13 +28,13 @@ DOMAIN = 49
 
 # ------------------------------------------------------------------ closed loop
 def loop_processes(scenario, executor, record, repeats):
-    from umm_bringup import launcher, noderunner
+    from umm_bringup import launcher
+    os.environ["UMM_EXECUTOR"] = executor      # inherited by the node processes (run_node)
     out = []
     for k in range(repeats):
         with tempfile.TemporaryDirectory() as d:
-            cmd = None if executor == "single" else (lambda spec: noderunner.command(spec, executor))
             res = launcher.run(scenario, "acd_observer", run_name=f"bench{k}", bags_dir=d, progress=False,
-                               command=cmd, record=record)
+                               record=record)
         rtf = next(float(t.split("=")[1]) for t in res.sim_summary.split() if t.startswith("real_time_factor="))
         out.append(rtf)
     return out
@@ -56,7 +56,7 @@ def pong(executor: str, domain: int) -> int:
     import rclpy
     from rclpy.context import Context
     from sensor_msgs.msg import JointState
-    from umm_bringup.inprocess import make_executor
+    from umm_dynamics.node_runtime import make_executor
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
     node = rclpy.create_node("bench_pong", context=ctx)
@@ -77,7 +77,7 @@ def hop_latency(executor: str, separate: bool, pings: int) -> float:
     import rclpy
     from rclpy.context import Context
     from sensor_msgs.msg import JointState
-    from umm_bringup.inprocess import make_executor
+    from umm_dynamics.node_runtime import make_executor
     domain = DOMAIN - 1
     proc = None
     ctx = Context()

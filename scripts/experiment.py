@@ -4,13 +4,12 @@ separate node processes and recorded to bags/<path>_<mode>/, then the report fro
 only (report/README.md + PNG figures). Run by ./run.sh (command one), after scripts/setup.sh.
 
     python scripts/experiment.py [--modes pid,acd,...] [--paths sine,circle] [--duration S]
-                                 [--executor events|main] [--in-process] [--report-only]
+                                 [--executor events|single] [--in-process] [--report-only]
 
---executor main starts every node with its own entry point through `ros2 run` (the launcher's
-default, what `launch_experiment` does); --executor events (default here) starts the same node
-classes through umm_bringup.noderunner with rclpy's EventsExecutor, ~2.3x faster with the
-node mains' SingleThreadedExecutor as they are now (benchmarks/bench_loop.py), which keeps the
-whole experiment within 5 minutes on 2 cores. --in-process puts all nodes in one process.
+Every node is started with its own entry point as `ros2 run <pkg> <exe> --ros-args ...` (or
+exactly as ros2run would, without ros2cli). --executor picks the executor the nodes spin
+(UMM_EXECUTOR: rclpy's EventsExecutor by default, ~2.7x faster than the SingleThreadedExecutor,
+benchmarks/bench_loop.py). --in-process puts all nodes in one process.
 """
 from __future__ import annotations
 
@@ -24,7 +23,6 @@ os.environ.setdefault("UMM_ROOT", ROOT)
 
 from umm_bringup import launcher, report  # noqa: E402
 from umm_bringup.inprocess import run_in_process, short_scenario  # noqa: E402
-from umm_bringup.noderunner import command as events_command  # noqa: E402
 from umm_dynamics.config import ConfigError  # noqa: E402
 
 SCENARIOS = {"sine": "config/scenarios/paper_sine.yaml", "circle": "config/scenarios/paper_circle.yaml"}
@@ -36,7 +34,7 @@ def main(argv=None) -> int:
     ap.add_argument("--paths", default="sine,circle")
     ap.add_argument("--modes", default=",".join(MODES))
     ap.add_argument("--duration", type=float, help="shorter runs (s of sim time), for a quick look")
-    ap.add_argument("--executor", choices=("events", "main"), default="events")
+    ap.add_argument("--executor", choices=("events", "single"), default="events")
     ap.add_argument("--in-process", action="store_true", help="all nodes in one process (EventsExecutor)")
     ap.add_argument("--bags", default=os.path.join(ROOT, "bags"))
     ap.add_argument("--out", default=os.path.join(ROOT, "report"))
@@ -48,6 +46,7 @@ def main(argv=None) -> int:
     bags, notes = [], []
     t_all = time.monotonic()
     os.chdir(ROOT)
+    os.environ["UMM_EXECUTOR"] = a.executor      # inherited by every node process
     for i, (p, m) in enumerate(runs, 1):
         scenario = os.path.join(ROOT, SCENARIOS[p])
         name = f"paper_{p}_{m}"
@@ -62,12 +61,11 @@ def main(argv=None) -> int:
         t0 = time.monotonic()
         try:
             if a.in_process:
-                res = run_in_process(scenario, m, run_dir=bag, executor="events")
+                res = run_in_process(scenario, m, run_dir=bag, executor=a.executor)
                 launcher._write_launch_record(bag, scenario, m, {}, None, None)
                 wall, rtf = time.monotonic() - t0, res.real_time_factor
             else:
-                res = launcher.run(scenario, m, run_name=name, bags_dir=a.bags, overwrite=True,
-                                   command=events_command if a.executor == "events" else None)
+                res = launcher.run(scenario, m, run_name=name, bags_dir=a.bags, overwrite=True)
                 wall = res.wall_time
                 rtf = _rtf(res.sim_summary)
         except ConfigError as exc:

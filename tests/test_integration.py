@@ -38,23 +38,17 @@ def bag_messages(bag_dir):
     return out
 
 
-def check_every_step_once(msgs, steps, last_command_may_miss=False):
-    """Each per-step topic holds every state 0..steps exactly once: nothing lost, nothing twice.
-    ``last_command_may_miss``: the node mains (umm_dynamics.node_runtime.run_node) exit without
-    waiting for their last samples to be acknowledged, so sim_node's final state may reach neither
-    the recorder nor the controller, which then never answers it (reported to the lead;
-    noderunner waits for the acknowledgements)."""
+def check_every_step_once(msgs, steps):
+    """Each per-step topic holds every state 0..steps exactly once: nothing lost, nothing twice
+    (sim_node waits for its last samples to be acknowledged before it exits)."""
     want = list(range(steps + 1))
     for topic in STAMPED:
         ks = sorted(round((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9) / DT) for m in msgs[topic])
-        if last_command_may_miss:
-            assert ks in (want, want[:-1]), f"{topic}: {len(ks)} messages, expected states 0..{steps} once each"
-            continue
         assert ks == want, f"{topic}: {len(ks)} messages, expected states 0..{steps} once each"
     gt = sorted(round(m.data[0] / DT) for m in msgs["/sim/ground_truth"])
-    assert gt in ((want, want[:-1]) if last_command_may_miss else (want,))
+    assert gt == want
     # one command per state (the type has no stamp)
-    assert len(msgs["/drive_commands"]) in ((steps, steps + 1) if last_command_may_miss else (steps + 1,))
+    assert len(msgs["/drive_commands"]) == steps + 1
     assert len(msgs["/reference_trajectory"]) == 1 and len(msgs["/reference_path"]) == 1
 
 
@@ -97,21 +91,18 @@ def test_in_process_closed_loop(tmp_path, short_circle, mode):
     assert np.all(np.isfinite(e))
 
 
-@pytest.mark.parametrize("entry", ["main", "events"])
-def test_launcher_end_to_end(tmp_path, entry):
-    """Separate processes through the launcher, recorded; the bag and the run record checked.
-    entry "main": the nodes' own entry points via ros2 run (launch_experiment's default);
-    "events": the node classes with the EventsExecutor (scripts/experiment.py's default)."""
-    from umm_bringup.noderunner import command as events_command
+def test_launcher_end_to_end(tmp_path):
+    """Separate processes through the launcher (each node's own entry point, ros2 run
+    semantics), recorded; the bag and the run record checked."""
     sc = short_scenario(CIRCLE, 0.3, str(tmp_path / "sc"))
     res = launcher.run(sc, "acd_observer", run_name="e2e", bags_dir=str(tmp_path / "bags"), domain_id=42,
-                       progress=False, command=events_command if entry == "events" else None)
+                       progress=False)
     bag = Path(res.bag)
     assert set(res.exit_codes) == {"recorder_node", "reference_node", "idp_node", "observer_node",
                                    "controller_node", "sim_node"}
     assert all(rc == 0 for rc in res.exit_codes.values()), res.exit_codes
     msgs = bag_messages(bag)
-    check_every_step_once(msgs, 300, last_command_may_miss=(entry == "main"))
+    check_every_step_once(msgs, 300)
     info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     counts = {t["topic_metadata"]["name"]: t["message_count"] for t in info["topics_with_message_count"]}
     assert counts == {t: len(v) for t, v in msgs.items()} | {t: 0 for t in counts if t not in msgs}

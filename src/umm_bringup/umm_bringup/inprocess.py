@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import yaml
 
 from umm_dynamics.config import load_yaml, ros_parameters
+from umm_dynamics.node_runtime import make_executor
 
 from . import launcher
 
@@ -64,17 +65,6 @@ def parameters(spec) -> list:
     values = dict(section.data)
     values.update(spec.overrides)
     return [Parameter(k, value=v) for k, v in values.items()]
-
-
-def make_executor(kind: str, context):
-    if kind == "events":
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor(context=context)
-    if kind == "multi":
-        from rclpy.executors import MultiThreadedExecutor
-        return MultiThreadedExecutor(context=context)
-    from rclpy.executors import SingleThreadedExecutor
-    return SingleThreadedExecutor(context=context)
 
 
 def run_in_process(scenario: str, mode: str, run_dir: str | None = None, executor: str = "events",

@@ -34,6 +34,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 
 from umm_dynamics.config import ConfigError, Section, resolve_path
+from umm_dynamics.node_runtime import EXIT_CONFIG, make_executor
 
 from .bag import INFINITE, BagWriter, cdr_stamp, qos_profile, starts_with_stamp
 
@@ -236,18 +237,9 @@ def drain(executor, node: RecorderNode, idle: float = 0.3, limit: float = 10.0) 
             last, t_last = n, time.monotonic()
 
 
-def make_executor(kind: str = "events"):
-    """'events' (rclpy.experimental.EventsExecutor, much faster) or 'single'."""
-    if kind == "events":
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor()
-    from rclpy.executors import SingleThreadedExecutor
-    return SingleThreadedExecutor()
-
-
 def main(args=None) -> int:
-    """Record until SIGINT/SIGTERM, drain the queues, finish the bag. Exit 0, or 1 on a
-    parameter error (printed as '<file>: <field>: <what>')."""
+    """Record until SIGINT/SIGTERM, drain the queues, finish the bag. Exit 0, or
+    parameter error 2 (printed as '<file>: <field>: <what>')."""
     stop = {"flag": False}
 
     def on_signal(signum, frame):
@@ -261,9 +253,9 @@ def main(args=None) -> int:
         try:
             node = RecorderNode()
         except ConfigError as exc:
-            print(f"recorder_node: {exc}", file=sys.stderr)
-            return 1
-        executor = make_executor(os.environ.get("UMM_EXECUTOR", "events"))
+            print(f"[ERROR] {exc}", file=sys.stderr, flush=True)
+            return EXIT_CONFIG
+        executor = make_executor()
         executor.add_node(node)
         while not stop["flag"] and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)

@@ -4,13 +4,20 @@ A node class builds itself from validated parameters; :func:`run_node` turns a
 ConfigError raised while constructing into a one-line message and exit code 2 (nothing was
 started), spins until shutdown (SIGINT/SIGTERM, or the node asking to stop), and returns the
 exit code ``ros2 run`` passes on.
+
+Executor: rclpy's ``EventsExecutor`` (rclpy >= 7.1, C++ event queue) by default: measured in
+benchmarks/bench_loop.py it cuts the per-hop latency in one process from ~240 us to ~25 us and
+speeds the closed loop ~2.7x. ``UMM_EXECUTOR=single`` selects the SingleThreadedExecutor (older
+rclpy has no EventsExecutor and falls back to it by itself).
 """
 from __future__ import annotations
 
+import os
 import sys
 from typing import Any, Callable
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
@@ -42,6 +49,32 @@ def read_parameters(node: Node, defaults: dict[str, Any]) -> Section:
     return Section(values, source, f"{node.get_name()}.ros__parameters")
 
 
+def make_executor(kind: str | None = None, context=None):
+    """``events`` (default, or ``UMM_EXECUTOR``) or ``single``."""
+    kind = kind or os.environ.get("UMM_EXECUTOR", "events")
+    if kind == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:  # rclpy before 7.1
+            kind = "single"
+        else:
+            return EventsExecutor(context=context)
+    if kind != "single":
+        raise ValueError(f"UMM_EXECUTOR must be 'events' or 'single', got {kind!r}")
+    return SingleThreadedExecutor(context=context)
+
+
+def wait_acked(node: Node, timeout: float = 2.0) -> None:
+    """Before a node that ends on its own exits (sim_node at the scenario's end): wait until
+    every reliable subscriber acknowledged what it published, else the last samples die with
+    the DataWriter and the recorder or the controller never sees the final state."""
+    for pub in list(node.publishers):
+        try:
+            pub.wait_for_all_acked(Duration(seconds=timeout))
+        except Exception:  # best-effort publisher or context already shut down
+            pass
+
+
 def run_node(factory: Callable[..., Node], args=None) -> int:
     """rclpy.init, build the node, spin it until shutdown or ``node.exit_code`` is set."""
     rclpy.init(args=args)
@@ -52,10 +85,12 @@ def run_node(factory: Callable[..., Node], args=None) -> int:
         except ConfigError as exc:
             print(f"[ERROR] {exc}", file=sys.stderr, flush=True)
             return EXIT_CONFIG
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
         while rclpy.ok() and getattr(node, "exit_code", None) is None:
             executor.spin_once(timeout_sec=0.1)
+        if rclpy.ok():
+            wait_acked(node)
         return int(getattr(node, "exit_code", None) or 0)
     except (KeyboardInterrupt, ExternalShutdownException):
         return int(getattr(node, "exit_code", None) or 0)
