@@ -14,7 +14,8 @@ from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 from umm_dynamics import load_drives, ros_io  # noqa: E402
 from umm_dynamics.trajectory import JointReference  # noqa: E402
 from umm_controller.control import ControllerParams, TACDController  # noqa: E402
-from umm_controller.controller_node import ControllerNode, reference_qos, validate_parameters  # noqa: E402
+from umm_controller.controller_node import ControllerNode, validate_parameters  # noqa: E402
+from umm_dynamics.node_runtime import latched_qos  # noqa: E402
 from umm_dynamics.config import ConfigError  # noqa: E402
 
 NAMES = ["joint1", "joint2", "joint3"]
@@ -40,7 +41,7 @@ def make(ctx, **params):
     helper.create_subscription(Float64MultiArray, "/drive_commands", lambda m: got.append(list(m.data)), 10)
     pubs = {t: helper.create_publisher(JointState, t, 10)
             for t in ("/joint_states", "/drive_states", "/idp/torques", "/observer/disturbance")}
-    pubs["ref"] = helper.create_publisher(JointTrajectory, "/reference_trajectory", reference_qos())
+    pubs["ref"] = helper.create_publisher(JointTrajectory, "/reference_trajectory", latched_qos())
     return node, helper, ex, got, pubs
 
 

@@ -12,7 +12,8 @@ from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
 from umm_dynamics import ros_io  # noqa: E402
 from umm_dynamics.config import ConfigError  # noqa: E402
-from umm_controller.reference_node import ReferenceNode, latched_qos, validate_parameters  # noqa: E402
+from umm_controller.reference_node import ReferenceNode, validate_parameters  # noqa: E402
+from umm_dynamics.node_runtime import latched_qos  # noqa: E402
 
 
 def test_reference_published_once_for_late_subscribers():

@@ -17,7 +17,6 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
@@ -25,7 +24,7 @@ from trajectory_msgs.msg import JointTrajectory
 from umm_dynamics import load_drives, ros_io
 from umm_dynamics.config import Section, resolve_path
 from umm_dynamics.model import load_arm
-from umm_dynamics.node_runtime import read_parameters, run_node
+from umm_dynamics.node_runtime import latched_qos, read_parameters, run_node, state_qos
 from umm_dynamics.trajectory import JointReference
 
 from .control import MODES, NEEDS, ControllerParams, TACDController, degraded_mode
@@ -82,9 +81,6 @@ def validate_parameters(s) -> ControllerNodeParams:
     return p
 
 
-def reference_qos() -> QoSProfile:
-    return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
 
 class ControllerNode(Node):
     """The TACD of every joint plus its adaptive compensator, lockstep on the state's stamp."""
@@ -108,13 +104,13 @@ class ControllerNode(Node):
         self.last_mode = self.mode
         self._inputs = {}           # stamp -> {"js": (q, qd), "ds": alpha', "P": .., "D": .., "t0": wall}
         self._last_stamp = None
-        self.pub = self.create_publisher(Float64MultiArray, "/drive_commands", 10)
+        self.pub = self.create_publisher(Float64MultiArray, "/drive_commands", state_qos())
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(JointTrajectory, "/reference_trajectory", self._on_reference, reference_qos())
-        self.create_subscription(JointState, "/joint_states", self._on_joint_states, 10)
-        self.create_subscription(JointState, "/drive_states", self._on_drive_states, 10)
-        self.create_subscription(JointState, "/idp/torques", self._on_torques, 10)
-        self.create_subscription(JointState, "/observer/disturbance", self._on_disturbance, 10)
+        self.create_subscription(JointTrajectory, "/reference_trajectory", self._on_reference, latched_qos())
+        self.create_subscription(JointState, "/joint_states", self._on_joint_states, state_qos())
+        self.create_subscription(JointState, "/drive_states", self._on_drive_states, state_qos())
+        self.create_subscription(JointState, "/idp/torques", self._on_torques, state_qos())
+        self.create_subscription(JointState, "/observer/disturbance", self._on_disturbance, state_qos())
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(min(0.02, self.params.input_timeout / 2), self._check_timeouts, clock=wall)
         self.create_timer(self.params.diagnostics_period, self._report, clock=wall)

@@ -12,13 +12,12 @@ from dataclasses import dataclass
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from trajectory_msgs.msg import JointTrajectory
 
 from umm_dynamics import ros_io
 from umm_dynamics.config import ConfigError, Section, resolve_path
 from umm_dynamics.model import load_arm
-from umm_dynamics.node_runtime import read_parameters, run_node
+from umm_dynamics.node_runtime import latched_qos, read_parameters, run_node
 from umm_dynamics.scenario import load_scenario
 
 from .ik import IKError, joint_reference
@@ -59,9 +58,6 @@ def build_reference(scenario_file: str):
         raise ConfigError(sc.file, "path", str(exc)) from None
     return sc, arm, path, ref
 
-
-def latched_qos() -> QoSProfile:
-    return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class ReferenceNode(Node):

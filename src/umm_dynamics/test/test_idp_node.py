@@ -12,7 +12,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from umm_dynamics import load_arm, ros_io
 from umm_dynamics.config import ConfigError
-from umm_dynamics.idp_node import IdpNode, reference_qos, validate_parameters
+from umm_dynamics.idp_node import IdpNode, validate_parameters
+from umm_dynamics.node_runtime import latched_qos
 from umm_dynamics.trajectory import JointReference
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "..", ".."))
@@ -45,7 +46,7 @@ def test_idp_node_answers_each_state_and_drops_bad_ones(ctx):
     ex.add_node(peer)
     got = []
     peer.create_subscription(JointState, "/idp/torques", got.append, 10)
-    ref_pub = peer.create_publisher(JointTrajectory, "/reference_trajectory", reference_qos())
+    ref_pub = peer.create_publisher(JointTrajectory, "/reference_trajectory", latched_qos())
     state_pub = peer.create_publisher(JointState, "/joint_states", 10)
     t = np.linspace(0.0, 1.0, 1001)
     ref = JointReference(arm.joint_names, t, np.outer(t, [0.1, 0.2, 0.3]), np.tile([0.1, 0.2, 0.3], (1001, 1)),

@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 from diagnostic_msgs.msg import DiagnosticArray
@@ -22,7 +21,7 @@ import numpy as np
 from . import ros_io
 from .config import Section, resolve_path
 from .model import load_arm
-from .node_runtime import read_parameters, run_node
+from .node_runtime import latched_qos, read_parameters, run_node, state_qos
 
 EVALUATIONS = ("measured", "desired")
 DEFAULTS = {
@@ -54,9 +53,6 @@ def validate_parameters(s: Section) -> IdpParams:
     return p
 
 
-def reference_qos() -> QoSProfile:
-    return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
 
 class IdpNode(Node):
     """Hydrodynamic inverse dynamics calculator (the paper's BPC block of Fig. 2)."""
@@ -71,10 +67,10 @@ class IdpNode(Node):
         self.published = 0
         self.exit_code = None
         self._zero = np.zeros(self.arm.n)
-        self.pub = self.create_publisher(JointState, "/idp/torques", 10)
+        self.pub = self.create_publisher(JointState, "/idp/torques", state_qos())
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(JointTrajectory, "/reference_trajectory", self._on_reference, reference_qos())
-        self.create_subscription(JointState, "/joint_states", self._on_state, 10)
+        self.create_subscription(JointTrajectory, "/reference_trajectory", self._on_reference, latched_qos())
+        self.create_subscription(JointState, "/joint_states", self._on_state, state_qos())
         self.create_timer(self.params.diagnostics_period, self._report)
 
     def _on_reference(self, msg: JointTrajectory) -> None:

@@ -20,10 +20,34 @@ import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .config import ConfigError, Section
 
 EXIT_CONFIG = 2
+
+#: History depth of the per-step topics (docs/topics.md). Deep enough that a subscriber starved
+#: of CPU for ~100 ms (the recorder on a loaded 2-core machine, or a node off the lockstep chain
+#: in pid mode) loses nothing; the cost is memory only.
+STATE_DEPTH = 100
+
+
+def state_qos() -> QoSProfile:
+    """Reliable, volatile, keep last STATE_DEPTH: every per-step topic, both ends."""
+    return QoSProfile(depth=STATE_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+
+
+def latched_qos() -> QoSProfile:
+    """Reliable, transient local, depth 1: /reference_trajectory and /reference_path, so a node
+    that starts later still gets the reference."""
+    return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
+
+
+def clock_qos() -> QoSProfile:
+    """/clock as rosgraph publishes it: best effort, depth 1."""
+    return QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
 
 
 def params_file_from_args(args) -> str | None:

@@ -26,7 +26,7 @@ from sensor_msgs.msg import JointState
 from umm_dynamics import load_drives, ros_io
 from umm_dynamics.config import ConfigError, Section, resolve_path
 from umm_dynamics.model import load_arm
-from umm_dynamics.node_runtime import read_parameters, run_node
+from umm_dynamics.node_runtime import read_parameters, run_node, state_qos
 
 from .observer import (VARIANTS, DetectorParams, FaultDetector, ObserverParams,
                        SlidingModeObserver)
@@ -107,11 +107,11 @@ class ObserverNode(Node):
         self._latest_P = None
         self._last_stamp = None
         self._levels = np.zeros(self.drives.n, dtype=int)
-        self.pub = self.create_publisher(JointState, "/observer/disturbance", 10)
-        self.res_pub = self.create_publisher(JointState, "/observer/residual", 10)
+        self.pub = self.create_publisher(JointState, "/observer/disturbance", state_qos())
+        self.res_pub = self.create_publisher(JointState, "/observer/residual", state_qos())
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(JointState, "/drive_states", self._on_drive_state, 10)
-        self.create_subscription(JointState, "/idp/torques", self._on_torques, 10)
+        self.create_subscription(JointState, "/drive_states", self._on_drive_state, state_qos())
+        self.create_subscription(JointState, "/idp/torques", self._on_torques, state_qos())
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(min(0.05, self.params.pairing_timeout / 2), self._check_timeouts, clock=wall)
         self.create_timer(self.params.diagnostics_period, self._report, clock=wall)

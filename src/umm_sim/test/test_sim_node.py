@@ -14,7 +14,7 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from umm_dynamics import load_arm, ros_io
-from umm_dynamics.idp_node import reference_qos
+from umm_dynamics.node_runtime import latched_qos
 from umm_dynamics.trajectory import JointReference
 from umm_sim.sim_node import SimNode, main
 
@@ -80,7 +80,7 @@ def run(tmp_path, scenario, domain, misbehave=None, reference=None, extra_params
         ex.add_node(sim)
         ex.add_node(ctl.node)
         if reference is not None:
-            latched = ctl.node.create_publisher(JointTrajectory, "/reference_trajectory", reference_qos())
+            latched = ctl.node.create_publisher(JointTrajectory, "/reference_trajectory", latched_qos())
             latched.publish(ros_io.reference_to_msg(reference))
         end = time.monotonic() + 60.0
         while not sim.done and time.monotonic() < end:

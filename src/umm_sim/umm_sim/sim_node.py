@@ -20,7 +20,6 @@ from dataclasses import dataclass, replace
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -28,8 +27,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from umm_dynamics import ros_io
 from umm_dynamics.config import ConfigError, Section, resolve_path
-from umm_dynamics.idp_node import reference_qos
-from umm_dynamics.node_runtime import read_parameters, run_node
+from umm_dynamics.node_runtime import clock_qos, latched_qos, read_parameters, run_node, state_qos
 from umm_dynamics.scenario import load_scenario
 
 from .plant import COULOMB_WIDTH, INTERNAL_STEP
@@ -127,17 +125,15 @@ class SimNode(Node):
         self._was_saturated = False
         self._diag_every = max(1, int(round(p.diagnostics_period / self.sim.dt)))
         # publishers only after everything loaded
-        state_qos = 10
         self.clock_pub = self.create_publisher(
-            Clock, "/clock", QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
-                                        history=HistoryPolicy.KEEP_LAST))
-        self.joint_pub = self.create_publisher(JointState, "/joint_states", state_qos)
-        self.drive_pub = self.create_publisher(JointState, "/drive_states", state_qos)
-        self.truth_pub = self.create_publisher(Float64MultiArray, "/sim/ground_truth", state_qos)
+            Clock, "/clock", clock_qos())
+        self.joint_pub = self.create_publisher(JointState, "/joint_states", state_qos())
+        self.drive_pub = self.create_publisher(JointState, "/drive_states", state_qos())
+        self.truth_pub = self.create_publisher(Float64MultiArray, "/sim/ground_truth", state_qos())
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(Float64MultiArray, "/drive_commands", self._on_command, 10)
+        self.create_subscription(Float64MultiArray, "/drive_commands", self._on_command, state_qos())
         if self.initial_q is None:
-            self.create_subscription(JointTrajectory, "/reference_trajectory", self._on_reference, reference_qos())
+            self.create_subscription(JointTrajectory, "/reference_trajectory", self._on_reference, latched_qos())
         self._start_timer = self.create_timer(0.01, self._try_start)
         self._watch_timer = None
         self._truth_label = ",".join(self.sim.ground_truth_labels())
