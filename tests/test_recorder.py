@@ -143,8 +143,7 @@ def _publish_to(proc, domain, n):
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_recorder_process_finishes_the_bag_on_sigint_and_sigterm(tmp_path, sig):
-    if not os.environ.get("AMENT_PREFIX_PATH"):
-        pytest.skip("no colcon install sourced")
+    assert os.environ.get("AMENT_PREFIX_PATH"), "run the tests through ./test.sh (colcon install sourced)"
     bag_dir = tmp_path / "rec_p"
     proc = _recorder_process(bag_dir, 46)
     try:
@@ -163,8 +162,7 @@ def test_recorder_process_finishes_the_bag_on_sigint_and_sigterm(tmp_path, sig):
 
 
 def test_recorder_process_killed_leaves_a_recoverable_bag(tmp_path):
-    if not os.environ.get("AMENT_PREFIX_PATH"):
-        pytest.skip("no colcon install sourced")
+    assert os.environ.get("AMENT_PREFIX_PATH"), "run the tests through ./test.sh (colcon install sourced)"
     bag_dir = tmp_path / "rec_k"
     proc = _recorder_process(bag_dir, 47)
     try:

@@ -114,8 +114,7 @@ def test_command_line_uses_ros2_run_when_it_exists(prefixes, tmp_path):
 
 
 def test_the_projects_nodes_resolve_in_the_colcon_install():
-    if not os.environ.get("AMENT_PREFIX_PATH"):
-        pytest.skip("no colcon install sourced")
+    assert os.environ.get("AMENT_PREFIX_PATH"), "run the tests through ./test.sh (colcon install sourced)"
     for pkg, exe in [("umm_sim", "sim_node"), ("umm_dynamics", "idp_node"), ("umm_observer", "observer_node"),
                      ("umm_controller", "controller_node"), ("umm_controller", "reference_node"),
                      ("umm_bringup", "recorder_node")]:

@@ -14,5 +14,6 @@ controller_node:
     estimate_derivative: false  # eq. 22 only: also L D^' (destabilises with the observer; docs)
     derivative_tau: 0.002       # s, filtered derivatives of eq. 22
     control_period: 0.001       # s, dt of the very first step
-    input_timeout: 0.2          # s wall time before a state is computed with the inputs it has
+    input_timeout: 1.0          # s wall time before a state is computed with the inputs it has
+    wait_for_all_inputs: true   # lockstep: wait for P and D^ in every mode (same pipeline, nothing lost)
     diagnostics_period: 1.0     # s wall time

@@ -6,8 +6,8 @@ Per bag: tool error eps(t) = |p_tool(t) - p*(t)|, with p_tool from /sim/ground_t
 plant) or, without it (real drives), forward kinematics of /joint_states with the arm model
 copied into the bag's inputs/; p*(t) from /reference_path (nav_msgs/Path with stamps, cubic
 interpolation). Observer: /observer/disturbance (ip D^, N m output shaft) against the true D
-reconstructed from /sim/ground_truth (friction above nominal + arm-load error of the computed P
-from /idp/torques), the fault instant from the ground truth's kv/Mfr, the detection from the
+reconstructed from /sim/ground_truth (the plant's friction minus the nominal eq. 1 friction
+kv alpha' + Mfr sign(alpha') + arm-load error of the computed P from /idp/torques), the fault instant from the ground truth's kv/Mfr, the detection from the
 observer's /diagnostics. Output: PNG figures and README.md with the tables (docs/launcher.md).
 """
 from __future__ import annotations
@@ -28,6 +28,9 @@ MODE_STYLE = {"pid": ("k", "pid (no compensator)"), "acd": ("g", "acd (computed 
               "acd_observer": ("r", "acd_observer (P + observers)"),
               "acd_observer_ff": ("b", "acd_observer_ff (+ feed-forward)")}
 SKIP = 0.5      # s: "after transients", the paper's maxima exclude the start
+OBS_SKIP = 0.05  # s: observer accuracy "after the first 50 ms" (issue 4)
+NRMS_GOAL = 0.10  # normalised RMS error goal of the observers (issue 4)
+STAMP_TOL = 5e-7  # s: stamps within this of the fault instant are at it (float seconds of ns stamps)
 TOPICS = ("/sim/ground_truth", "/reference_path", "/joint_states", "/drive_states", "/idp/torques",
           "/observer/disturbance", "/diagnostics")
 
@@ -219,42 +222,124 @@ def fault_time(run: RunData) -> float | None:
 
 
 def true_disturbance(run: RunData):
-    """(t, (m, n)) the true ip D (N m, output shaft): friction above the nominal model plus the
-    error of the computed P, from /sim/ground_truth and /idp/torques; None if not reconstructible."""
+    """(t, (m, n)) the true ip D (N m, output shaft), D as NOTES.md section 1 defines it: all the
+    nominal drive model (eq. 1, Mc = Mfr sign(alpha')) does not know, i.e. the plant's friction
+    (ground truth viscous + coulomb, whatever its shape, e.g. the simulator's Mfr tanh(alpha'/w))
+    minus the nominal kv alpha' + Mfr sign(alpha'), plus the error of the computed P (true arm
+    load - P of /idp/torques); alpha' = viscous / kv of the ground truth. None if not
+    reconstructible."""
     if run.truth is None or run.idp is None or run.nominal is None:
         return None
     names = run.joint_names
     col = lambda g: np.column_stack([run.truth[f"{g}.{j}"] for j in names])  # noqa: E731
     viscous, coulomb, load = col("viscous"), col("coulomb"), col("arm_load")
-    kv, mfr = col("kv"), col("Mfr")
-    excess = viscous * (1 - run.nominal["kv"] / kv) + coulomb * (1 - run.nominal["Mfr"] / mfr)
+    kv = col("kv")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        alpha_dot = np.where(kv > 0, viscous / kv, 0.0)
+    if run.drive_states is not None and np.any(kv <= 0):     # no viscous term: the measured speed
+        t_ds, v_ds = run.drive_states
+        meas = np.column_stack([np.interp(run.t, t_ds, v_ds[:, j]) for j in range(len(names))])
+        alpha_dot = np.where(kv > 0, alpha_dot, meas)
+    nominal_friction = run.nominal["kv"] * alpha_dot + run.nominal["Mfr"] * np.sign(alpha_dot)
+    excess = viscous + coulomb - nominal_friction
     t_idp, p_idp = run.idp
     p_at = np.column_stack([np.interp(run.t, t_idp, p_idp[:, j]) for j in range(len(names))])
     d_rotor = excess + load - p_at / run.ip
     return run.t, d_rotor * run.ip
 
 
+def alarm_levels(run: RunData, joint: str, node: str = "observer_node") -> list:
+    """[(t, level)] of the joint's `<node>: <joint>` statuses on /diagnostics, in stamp order
+    (stable, so the bag's order breaks ties), and the detector's first_detection_s (or None)."""
+    samples, first = [], None
+    for ts, name, level, _msg, values in run.diagnostics:
+        head, _, task = name.partition(":")
+        if head.strip() != node or task.strip() != joint:
+            continue
+        samples.append((float(ts), int(level)))
+        fd = values.get("first_detection_s")
+        try:
+            fd = float(fd)
+        except (TypeError, ValueError):
+            fd = float("nan")
+        if math.isfinite(fd):
+            first = fd if first is None else min(first, fd)
+    samples.sort(key=lambda s: s[0])
+    return samples, first
+
+
+def detection_summary(samples, fault_t: float | None, first_detection: float | None = None,
+                      tol: float = STAMP_TOL) -> dict:
+    """Alarm episodes of one joint from its diagnostic levels [(t, level)] (OK = 0, WARN = 1,
+    ERROR = 2; the detector starts OK, so a first status at WARN is a rising edge too).
+
+    An episode starts at a rising edge (OK -> WARN/ERROR; WARN <-> ERROR is the same episode).
+    Returns rising_edges (times), false_alarms (edges strictly before the fault), flagged_at_fault
+    (the level in force just before the fault instant is not OK) with flagged_since (the start of
+    that episode), latency (first edge at or after the fault minus the fault time, s, or None) and
+    detection_time. Times within tol of the fault count as at the fault. first_detection (the
+    detector's first_detection_s, its own time of its first raise) adds that raise when no status
+    shows it (the level-change status was lost and a later periodic one shows the alarm)."""
+    def rising(seq):
+        found, prev = [], 0
+        for t, lvl in seq:
+            if prev == 0 and lvl > 0:
+                found.append(t)
+            prev = lvl
+        return found
+
+    samples = sorted(samples, key=lambda s: s[0])
+    edges = rising(samples)
+    if first_detection is not None and (not edges or first_detection < edges[0] - tol):
+        # the status of the first raise is missing: the detector's own time is exact
+        samples = sorted(samples + [(first_detection, 1)], key=lambda s: s[0])
+        edges = rising(samples)
+    out = {"rising_edges": edges, "false_alarms": None, "flagged_at_fault": False, "flagged_since": None,
+           "latency": None, "detection_time": None}
+    if fault_t is None:
+        out["false_alarms"] = len(edges)       # no fault in the run: every alarm is false
+        return out
+    before = [t for t in edges if t < fault_t - tol]
+    out["false_alarms"] = len(before)
+    level_before = 0
+    for t, lvl in samples:
+        if t >= fault_t - tol:
+            break
+        level_before = lvl
+    if before and level_before > 0:
+        out["flagged_at_fault"], out["flagged_since"] = True, before[-1]
+    after = [t for t in edges if t >= fault_t - tol]
+    if after:
+        out["detection_time"] = after[0]
+        out["latency"] = max(after[0] - fault_t, 0.0)
+    return out
+
+
 def observer_stats(run: RunData) -> dict | None:
+    """Per joint (arrays over run.joint_names): RMS of the true ip D, RMS and max of the error
+    ip D^ - ip D over t >= OBS_SKIP, nrms = RMS(error) / RMS(true) (issue 4's accuracy metric,
+    goal NRMS_GOAL), and per joint name the detection summary (detection_summary) against the
+    fault instant of the ground truth."""
     truth = true_disturbance(run)
     if truth is None or run.d_hat is None:
         return None
     t, d = truth
     th, dh = run.d_hat
     dh_at = np.column_stack([np.interp(t, th, dh[:, j]) for j in range(dh.shape[1])])
-    keep = t >= 0.3
+    # compare where both exist (no held estimate past the last /observer/disturbance)
+    keep = (t >= OBS_SKIP - STAMP_TOL) & (t >= th[0] - STAMP_TOL) & (t <= th[-1] + STAMP_TOL)
     err = dh_at[keep] - d[keep]
+    rms_err = np.sqrt(np.mean(err ** 2, axis=0))
+    rms_true = np.sqrt(np.mean(d[keep] ** 2, axis=0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        nrms = np.where(rms_true > 0, rms_err / rms_true, np.nan)
     tf = fault_time(run)
-    out = {"rms_err": np.sqrt(np.mean(err ** 2, axis=0)), "max_err": np.max(np.abs(err), axis=0),
-           "rms_true": np.sqrt(np.mean(d[keep] ** 2, axis=0)), "fault_time": tf, "detections": {}}
-    if tf is not None:
-        for ts, name, level, _msg, values in run.diagnostics:
-            if not name.startswith("observer_node:") or level < 1 or ts < tf:
-                continue
-            joint = name.split(":", 1)[1].strip()
-            if joint in run.joint_names and joint not in out["detections"]:
-                first = values.get("first_detection_s")
-                tdet = float(first) if first not in (None, "", "nan") and math.isfinite(float(first)) else ts
-                out["detections"][joint] = tdet - tf
+    out = {"rms_err": rms_err, "max_err": np.max(np.abs(err), axis=0), "rms_true": rms_true, "nrms": nrms,
+           "t_max_err": t[keep][np.argmax(np.abs(err), axis=0)], "window_s": OBS_SKIP,
+           "fault_time": tf, "detections": {}}
+    for name in run.joint_names:
+        samples, first = alarm_levels(run, name)
+        out["detections"][name] = detection_summary(samples, tf, first)
     return out
 
 
@@ -318,12 +403,27 @@ def figures(runs: list, out: str) -> list:
     return made
 
 
-def _latency(det) -> str:
-    if det is None:
+def _latency(det: dict, fault_t: float | None) -> str:
+    """The detection cell: latency from the fault instant to the first rising edge at or after it,
+    or that the joint was already flagged at the fault (by a false alarm), never a negative time."""
+    if fault_t is None:
+        return "no fault in the run"
+    if det["flagged_at_fault"]:
+        text = f"already flagged (false alarm at {det['flagged_since']:.3f} s)"
+        if det["latency"] is not None:
+            text += f"; cleared, raised again after {1e3 * det['latency']:.0f} ms"
+        return text
+    if det["latency"] is None:
         return "not detected"
-    if det < 0:
-        return f"{1e3 * det:.0f} ms (flagged before the rise)"
-    return f"{1e3 * det:.0f} ms"
+    return f"{1e3 * det['latency']:.0f} ms"
+
+
+def _false_alarms(det: dict) -> str:
+    n = det["false_alarms"]
+    if not n:
+        return "0"
+    before = det["rising_edges"][:n]
+    return f"{n} (at " + ", ".join(f"{t:.3f}" for t in before[:3]) + (" ..." if n > 3 else "") + " s)"
 
 
 def _mode_key(r):
@@ -364,8 +464,9 @@ def error_table(runs: list) -> list:
 
 
 def observer_table(runs: list) -> list:
-    """Markdown lines: observer accuracy (RMS error, normalised RMS error) and detection latency
-    per joint, for the runs with the observers in the loop."""
+    """Markdown lines per joint of the runs with the observers in the loop: issue 4's accuracy
+    (normalised RMS error over t >= OBS_SKIP against NRMS_GOAL, with the RMS and max behind it)
+    and detection (false alarms before the fault, latency after it)."""
     paths, _ = _order(runs)
     rows = []
     for r in sorted(runs, key=lambda r: (paths.index(r.path) if r.path in paths else 99, _mode_key(r))):
@@ -373,14 +474,17 @@ def observer_table(runs: list) -> list:
         if st is None or r.mode not in ("acd_observer", "acd_observer_ff"):
             continue
         for j, name in enumerate(r.joint_names):
-            det = st["detections"].get(name)
-            nrms = 100.0 * st["rms_err"][j] / st["rms_true"][j] if st["rms_true"][j] > 0 else float("nan")
-            rows.append(f"| {r.path} | {r.mode} | {name} | {st['rms_true'][j]:.3f} | {st['rms_err'][j]:.3f} | "
-                        f"{nrms:.1f} % | {st['max_err'][j]:.3f} | " + _latency(det) + " |")
+            det = st["detections"][name]
+            nrms = st["nrms"][j]
+            mark = "-" if not math.isfinite(nrms) else ("pass" if nrms <= NRMS_GOAL else "**miss**")
+            rows.append(f"| {r.path} | {r.mode} | {name} | {100.0 * nrms:.1f} % | {mark} | "
+                        f"{st['rms_true'][j]:.3f} | {st['rms_err'][j]:.3f} | {st['max_err'][j]:.3f} "
+                        f"({st['t_max_err'][j]:.3f} s) | {_false_alarms(det)} | {_latency(det, st['fault_time'])} |")
     if not rows:
         return []
-    return ["| path | mode | joint | RMS true ip D, N m | RMS error, N m | normalised RMS error | max error, N m "
-            "| detection latency |", "|---|---|---|---|---|---|---|---|"] + rows
+    return [f"| path | mode | joint | NRMS error | <= {100 * NRMS_GOAL:g} % | RMS true ip D, N m | RMS error, N m "
+            "| max error, N m (at t) | false alarms before the fault | detection latency |",
+            "|---|---|---|---|---|---|---|---|---|---|"] + rows
 
 
 def markdown(runs: list, pictures: list, extra_lines: list | None = None) -> str:
@@ -396,11 +500,16 @@ def markdown(runs: list, pictures: list, extra_lines: list | None = None) -> str
     if obs:
         tf = next((fault_time(r) for r in runs if fault_time(r) is not None), None)
         lines += ["## Observers", "",
-                  "Estimate ip D^ (/observer/disturbance) against the true ip D reconstructed from /sim/ground_truth",
-                  "(friction above the nominal drive model + error of the computed P of /idp/torques), N m on the",
-                  "output shaft, over t >= 0.3 s. Detection latency: first WARN/ERROR of the joint's",
-                  "`observer_node: <joint>` diagnostics after the friction rise"
-                  + (f" at t = {tf:.3f} s" if tf is not None else "") + ".", ""] + obs + [""]
+                  "Estimate ip D^ (/observer/disturbance) against the true ip D reconstructed from /sim/ground_truth:",
+                  "the plant's friction minus the nominal model's kv alpha' + Mfr sign(alpha') (NOTES.md eq. 1), plus",
+                  "the error of the computed P of /idp/torques; N m on the output shaft,",
+                  f"over t >= {OBS_SKIP:g} s (after the first {1e3 * OBS_SKIP:.0f} ms).",
+                  f"NRMS error = RMS(ip D^ - ip D) / RMS(ip D) per joint, goal <= {100 * NRMS_GOAL:g} % (issue 4).",
+                  "Detection from the joint's `observer_node: <joint>` statuses on /diagnostics; an alarm episode",
+                  "starts at a rising edge OK -> WARN/ERROR. False alarms: episodes starting before the fault",
+                  "instant" + (f" (t = {tf:.3f} s, the friction rise)" if tf is not None else "")
+                  + "; latency: from the fault instant to the first rising edge at or after it;",
+                  "\"already flagged\" when a false alarm is still in force at the fault instant.", ""] + obs + [""]
     lines += ["## Figures", ""]
     for pic in pictures:
         lines.append(f"![{os.path.basename(pic)}]({os.path.basename(pic)})")

@@ -1,10 +1,11 @@
 """controller_node in-process: one command per state, lockstep pairing, missing-input fallback."""
+import itertools
 import time
 
 import numpy as np
 import pytest
 
-rclpy = pytest.importorskip("rclpy")
+import rclpy  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
@@ -22,10 +23,15 @@ NAMES = ["joint1", "joint2", "joint3"]
 DOMAIN = 31
 
 
+_domains = itertools.cycle(range(DOMAIN, 40))
+
+
 @pytest.fixture
 def ctx():
+    """A fresh context per test, each in its own domain: a latched reference published by one
+    test must not reach the next one while DDS forgets the old participants."""
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=DOMAIN)
+    rclpy.init(context=context, domain_id=next(_domains))
     yield context
     rclpy.shutdown(context=context)
 
@@ -124,3 +130,50 @@ def test_validate_parameters_names_the_field():
         validate_parameters({"kp": -1.0})
     with pytest.raises(ConfigError, match=r"typo: unknown key"):
         validate_parameters({"typo": 1})
+
+
+def test_dead_observer_costs_one_timeout_then_no_waiting(ctx):
+    """wait_for_all_inputs: the first state without D^ waits input_timeout, the next ones are
+    answered at once (in the degraded mode) until a D^ message comes back."""
+    node, helper, ex, got, pubs = make(ctx, mode="acd_observer", input_timeout=0.5)
+    pubs["ref"].publish(ros_io.reference_to_msg(REF))
+    assert spin_until(ex, lambda: node.reference is not None)
+    publish_state(pubs, 500_000_000, with_D=False)
+    assert spin_until(ex, lambda: len(got) == 1)
+    t0 = time.monotonic()
+    publish_state(pubs, 501_000_000, with_D=False)
+    assert spin_until(ex, lambda: len(got) == 2)
+    assert time.monotonic() - t0 < 0.5 and node.last_mode == "acd"    # did not wait again
+    publish_state(pubs, 502_000_000, with_D=True)                     # the observer is back:
+    assert spin_until(ex, lambda: len(got) == 3 and "D" not in node._missing)
+    publish_state(pubs, 503_000_000, with_D=True)                     # waited for from now on
+    assert spin_until(ex, lambda: len(got) == 4)
+    assert node.last_mode == "acd_observer"
+    node.destroy_node()
+    helper.destroy_node()
+
+
+def test_pid_mode_waits_for_every_input_by_default(ctx):
+    """Lockstep: every mode runs the same pipeline, so idp/observer answer every state."""
+    node, helper, ex, got, pubs = make(ctx, mode="pid", input_timeout=30.0)
+    pubs["ref"].publish(ros_io.reference_to_msg(REF))
+    assert spin_until(ex, lambda: node.reference is not None)
+    publish_state(pubs, 500_000_000, with_P=False, with_D=False)
+    spin_until(ex, lambda: False, 0.3)
+    assert got == []                        # waiting for P and D^ although pid uses neither
+    publish_state(pubs, 500_000_000, with_P=True, with_D=True)
+    assert spin_until(ex, lambda: len(got) == 1) and node.degraded == 0
+    node.destroy_node()
+    helper.destroy_node()
+
+
+def test_stale_state_is_dropped_not_a_reset(ctx):
+    node, helper, ex, got, pubs = make(ctx, mode="pid", input_timeout=30.0, wait_for_all_inputs=False)
+    publish_state(pubs, 2_000_000)
+    assert spin_until(ex, lambda: len(got) == 1)
+    publish_state(pubs, 1_000_000)
+    assert spin_until(ex, lambda: node.dropped == 1)
+    spin_until(ex, lambda: False, 0.2)
+    assert len(got) == 1
+    node.destroy_node()
+    helper.destroy_node()

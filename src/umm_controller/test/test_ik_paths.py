@@ -15,8 +15,6 @@ ARMS = {"paper": ("config/paper_arm.urdf", "config/paper_arm_hydro.yaml"),
 @pytest.fixture(scope="module", params=sorted(ARMS))
 def arm(request):
     urdf, hydro = ARMS[request.param]
-    if not os.path.isfile(urdf):
-        pytest.skip(f"{urdf} not in the checkout yet")
     return load_arm(urdf, hydro)
 
 
@@ -102,8 +100,6 @@ def test_joint_reference_consistent_with_the_tool_path():
 
 
 def test_joint_reference_on_arm6_waypoints():
-    if not os.path.isfile(ARMS["arm6"][0]):
-        pytest.skip("arm6 not in the checkout yet")
     arm = load_arm(*ARMS["arm6"])
     p0 = arm.tool_position(np.array([0.0, 0.4, 0.8, 0.0, 0.5, 0.0]))
     path = WaypointPath([p0, p0 + [0.0, 0.1, 0.0], p0 + [0.05, 0.1, -0.05]], 0.2)

@@ -4,7 +4,7 @@ Modes (the paper's three curves plus one):
   pid              u = PID(q* - q)                                  (black curve)
   acd              u = eq. 23 with the computed P, D^ = 0, + PID    (green)
   acd_observer     u = eq. 23 with P and the observers' D^, + PID   (red)
-  acd_observer_ff  u = eq. 22 with P and D^ + PID + u^_ff, u^_ff = eq. 20 evaluated on the
+  acd_observer_ff  u = eq. 23 (or 22) with P and D^ + PID + u^_ff, u^_ff = eq. 20 evaluated on the
                    reference (alpha* = ip q*: L J alpha*''' + J R alpha*'' + kw km alpha*') / (kg km)
 The total command is clamped to +-u_max of the drives; the PID's anti-windup sees the total.
 """
@@ -41,7 +41,7 @@ class ControllerParams:
     kp: float = 10.0            # V/rad, paper
     ki: float = 0.01            # V/(rad s), paper
     kd: float = 0.4             # V s/rad, paper
-    full_compensator: bool = False   # eq. 22 instead of eq. 23 (the _ff mode always uses eq. 22)
+    full_compensator: bool = False   # eq. 22 instead of eq. 23, in every compensated mode
     derivative_tau: float = 0.002    # s, filtered derivatives of eq. 22
     estimate_derivative: bool = False  # eq. 22: include L D^' (off: L P'/ip only)
     i_clamp: float = 1.0             # V, |integral term| limit

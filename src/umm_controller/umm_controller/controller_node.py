@@ -2,9 +2,14 @@
 
 One /drive_commands per /joint_states, computed from the inputs carrying that state's stamp
 (/joint_states, /drive_states, /idp/torques, /observer/disturbance) and the reference
-sampled at the stamp. A state waits until every input its mode needs is in; after
-``input_timeout`` s of wall time (or when a newer state arrives) it is computed with what is
-there, in the mode those inputs allow (control.degraded_mode), with WARN on /diagnostics.
+sampled at the stamp. A state waits until every input is in (``wait_for_all_inputs``, the
+default: every mode runs the same pipeline, so in a lockstep run idp_node and observer_node
+answer every state even in ``pid`` mode and nothing is lost or timing-dependent; false: only
+the inputs the mode uses). After ``input_timeout`` s of wall time (or when a newer state
+arrives) it is computed with what is there, in the mode those inputs allow
+(control.degraded_mode), with WARN on /diagnostics; an input that timed out is then not
+waited for again until one of its messages arrives (a dead node costs one timeout, not one
+per step).
 No reference yet: hold the first measured position (q* = q0, q*' = 0). A non-finite command is
 never published (zeros instead, counted). docs/controller.md.
 """
@@ -43,7 +48,8 @@ DEFAULTS = {
     "estimate_derivative": False,
     "derivative_tau": 0.002,
     "control_period": 0.001,
-    "input_timeout": 0.2,
+    "input_timeout": 1.0,
+    "wait_for_all_inputs": True,
     "diagnostics_period": 1.0,
 }
 
@@ -56,6 +62,7 @@ class ControllerNodeParams:
     controller: ControllerParams
     control_period: float
     input_timeout: float
+    wait_for_all_inputs: bool
     diagnostics_period: float
 
 
@@ -74,6 +81,7 @@ def validate_parameters(s) -> ControllerNodeParams:
     p = ControllerNodeParams(**files, controller=c,
                              control_period=s.float("control_period", DEFAULTS["control_period"], min=0.0, strict=True),
                              input_timeout=s.float("input_timeout", DEFAULTS["input_timeout"], min=0.0, strict=True),
+                             wait_for_all_inputs=s.bool("wait_for_all_inputs", DEFAULTS["wait_for_all_inputs"]),
                              diagnostics_period=s.float("diagnostics_period", DEFAULTS["diagnostics_period"],
                                                         min=0.0, strict=True))
     s.raw("use_sim_time", False)
@@ -92,6 +100,7 @@ class ControllerNode(Node):
         self.joint_names = list(arm.joint_names)
         self.drives = load_drives(self.params.drives, self.joint_names)
         self.core = TACDController(self.drives, self.params.controller)
+        self.drives.coulomb(np.zeros(self.drives.n))   # load the compiled eq. 1 helpers before the first state
         self.mode = self.params.controller.mode
         self.exit_code = None
         self.reference = None
@@ -104,6 +113,7 @@ class ControllerNode(Node):
         self.last_mode = self.mode
         self._inputs = {}           # stamp -> {"js": (q, qd), "ds": alpha', "P": .., "D": .., "t0": wall}
         self._last_stamp = None
+        self._missing = set()       # inputs that timed out: not waited for until they come back
         self.pub = self.create_publisher(Float64MultiArray, "/drive_commands", state_qos())
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(JointTrajectory, "/reference_trajectory", self._on_reference, latched_qos())
@@ -149,7 +159,12 @@ class ControllerNode(Node):
         if stamp is None:
             return
         if self._last_stamp is not None and stamp <= self._last_stamp:
-            self._reset_run()
+            if stamp != 0:   # a stale or repeated state: not a new run
+                self.dropped += 1
+                self.get_logger().warn(f"/joint_states stamp {stamp * 1e-9:.3f} s is not newer than "
+                                       f"{self._last_stamp * 1e-9:.3f} s: dropped", throttle_duration_sec=1.0)
+                return
+            self._reset_run()   # stamp 0 again: a new run (simulator restarted)
         # a newer state: older states still waiting will not get their inputs in time
         for s in sorted(self._inputs):
             if s < stamp and "js" in self._inputs[s]:
@@ -159,24 +174,36 @@ class ControllerNode(Node):
 
     def _on_drive_states(self, msg: JointState) -> None:
         stamp, a = self._parse("/drive_states", msg, ("velocity",))
+        if stamp is not None:
+            self._arrived("ds")      # the source is alive, even if this message is too late
         if stamp is not None and not self._stale(stamp):
             self._bucket(stamp)["ds"] = a["velocity"]
             self._try(stamp)
 
     def _on_torques(self, msg: JointState) -> None:
         stamp, a = self._parse("/idp/torques", msg, ("effort",))
+        if stamp is not None:
+            self._arrived("P")
         if stamp is not None and not self._stale(stamp):
             self._bucket(stamp)["P"] = a["effort"]
             self._try(stamp)
 
     def _on_disturbance(self, msg: JointState) -> None:
         stamp, a = self._parse("/observer/disturbance", msg, ("effort",))
+        if stamp is not None:
+            self._arrived("D")
         if stamp is not None and not self._stale(stamp):
             self._bucket(stamp)["D"] = a["effort"] / self.drives.ip    # rotor side
             self._try(stamp)
 
+    def _arrived(self, key: str) -> None:
+        if key in self._missing:
+            self._missing.discard(key)
+            self.get_logger().info(f"input {key} is back")
+
     def _needs(self) -> tuple:
-        return ("js", "ds") + NEEDS[self.mode]
+        extra = ("P", "D") if self.params.wait_for_all_inputs else NEEDS[self.mode]
+        return tuple(k for k in ("js", "ds") + extra if k not in self._missing)
 
     def _try(self, stamp: int) -> None:
         b = self._inputs.get(stamp)
@@ -191,6 +218,7 @@ class ControllerNode(Node):
         for s in sorted(self._inputs):
             b = self._inputs[s]
             if "js" in b and now - b["t0"] >= self.params.input_timeout:
+                self._missing.update(k for k in self._needs() if k not in b)
                 self._compute(s)
 
     def _reset_run(self) -> None:
@@ -205,7 +233,7 @@ class ControllerNode(Node):
         q, qd = b["js"]
         alpha_dot = b["ds"] if "ds" in b else self.drives.ip * qd
         mode = degraded_mode(self.mode, "P" in b, "D" in b)
-        if mode != self.mode or "ds" not in b:
+        if mode != self.mode or "ds" not in b or any(k in self._missing for k in NEEDS[self.mode]):
             self.degraded += 1
             self.get_logger().warn(f"stamp {stamp * 1e-9:.3f} s: inputs missing "
                                    f"({', '.join(k for k in self._needs() if k not in b)}): mode {mode}",

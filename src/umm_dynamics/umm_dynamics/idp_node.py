@@ -67,6 +67,8 @@ class IdpNode(Node):
         self.published = 0
         self.exit_code = None
         self._zero = np.zeros(self.arm.n)
+        self.arm.inverse_dynamics(self._zero, self._zero, self._zero)   # load the compiled kernel now,
+        # not in the first callback (that would delay the first state past the others' timeouts)
         self.pub = self.create_publisher(JointState, "/idp/torques", state_qos())
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(JointTrajectory, "/reference_trajectory", self._on_reference, latched_qos())

@@ -17,12 +17,13 @@ import sys
 from typing import Any, Callable
 
 import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .config import ConfigError, Section
+from .config import ConfigError, Section, ros_parameters
 
 EXIT_CONFIG = 2
 
@@ -62,15 +63,22 @@ def params_file_from_args(args) -> str | None:
 
 def read_parameters(node: Node, defaults: dict[str, Any]) -> Section:
     """Declare ``defaults`` on ``node`` (parameter files and -p overrides win) and return
-    their values as a Section for ``validate_parameters``; the Section names the parameter
-    file given on the command line, if any."""
+    their values as a Section for ``validate_parameters``, which checks types and ranges and
+    names the parameter file given on the command line. Keys of that file the node does not
+    know are included, so a typo is an error ("unknown key"), not silently ignored.
+    Parameters are declared with dynamic typing: ``-p period:=1`` (an integer for a float)
+    reaches the validation instead of raising rclpy's InvalidParameterTypeException."""
+    descriptor = ParameterDescriptor(dynamic_typing=True)
     values = {}
     for name, default in defaults.items():
         if not node.has_parameter(name):
-            node.declare_parameter(name, default)
+            node.declare_parameter(name, default, descriptor)
         values[name] = node.get_parameter(name).value
-    source = params_file_from_args(sys.argv) or f"parameters of {node.get_name()}"
-    return Section(values, source, f"{node.get_name()}.ros__parameters")
+    source = params_file_from_args(sys.argv)
+    if source:
+        for key, value in ros_parameters(source, node.get_name()).data.items():
+            values.setdefault(key, value)
+    return Section(values, source or f"parameters of {node.get_name()}", f"{node.get_name()}.ros__parameters")
 
 
 def make_executor(kind: str | None = None, context=None):

@@ -97,6 +97,7 @@ class ObserverNode(Node):
         self.joint_names = list(arm.joint_names)
         self.drives = load_drives(self.params.drives, self.joint_names)
         self.observer = SlidingModeObserver(self.drives, self.params.observer)
+        self.drives.coulomb(np.zeros(self.drives.n))   # load the compiled eq. 1 helpers before the first state
         self.detector = FaultDetector(self.drives, self.params.detector)
         self.exit_code = None
         self.dropped = 0
