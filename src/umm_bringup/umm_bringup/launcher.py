@@ -593,13 +593,15 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
             signal.signal(s, h)
 
 
-PER_STEP_TOPICS = ("/clock", "/joint_states", "/drive_states", "/sim/ground_truth")
+#: reliable topics with exactly one message per state in a lockstep run (/clock is best effort)
+PER_STEP_TOPICS = ("/joint_states", "/drive_states", "/sim/ground_truth", "/idp/torques",
+                   "/observer/disturbance", "/observer/residual", "/drive_commands")
 
 
 def bag_gaps(run_dir: str, steps: int) -> list:
-    """The simulator's per-step topics with fewer than steps + 1 messages in the bag (a
-    publisher's keep-last history overran while the recorder was starved of CPU, see
-    docs/recording.md), as readable lines; [] when complete."""
+    """The per-step topics without exactly steps + 1 messages in the bag (lost: a publisher's
+    keep-last history overran while the recorder was starved of CPU, or a node fell off the
+    lockstep chain; see docs/recording.md), as readable lines; [] when complete."""
     try:
         info = yaml.safe_load(open(os.path.join(run_dir, "metadata.yaml"), encoding="utf-8"))
     except OSError:
