@@ -65,7 +65,7 @@ def node_rtf(scenario_path, ref, h, repeats):
     from std_msgs.msg import Float64MultiArray
     from trajectory_msgs.msg import JointTrajectory
     from umm_dynamics import ros_io
-    from umm_dynamics.idp_node import reference_qos
+    from umm_dynamics.node_runtime import latched_qos as reference_qos
     from umm_sim.sim_node import SimNode
 
     rtfs = []

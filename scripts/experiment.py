@@ -117,7 +117,7 @@ def update_readme(readme: str, runs, pics, fig_dir: str) -> None:
     body += report.error_table(runs) + [""]
     obs = report.observer_table(runs)
     if obs:
-        body += ["Observers (estimate against the simulator's ground truth, after the first 0.3 s; "
+        body += ["Observers (estimate against the simulator's ground truth, after the first 50 ms; "
                  "detection latency after the t = 2 s friction rise):", ""] + obs + [""]
     body += [f"![{n}]({rel}/{n})" for n in shown] + ["", "Full report with every figure: `report/README.md` "
              "(regenerate from bags: `python -m umm_bringup.report bags/*/`)."]
