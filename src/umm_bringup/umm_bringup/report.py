@@ -7,8 +7,9 @@ plant) or, without it (real drives), forward kinematics of /joint_states with th
 copied into the bag's inputs/; p*(t) from /reference_path (nav_msgs/Path with stamps, cubic
 interpolation). Observer: /observer/disturbance (ip D^, N m output shaft) against the true D
 reconstructed from /sim/ground_truth (the plant's friction minus the nominal eq. 1 friction
-kv alpha' + Mfr sign(alpha') + arm-load error of the computed P from /idp/torques), the fault instant from the ground truth's kv/Mfr, the detection from the
-observer's /diagnostics. Output: PNG figures and README.md with the tables (docs/launcher.md).
+kv alpha' + Mfr sign(alpha'), plus the arm-load error of the computed P from /idp/torques), the
+fault instant from the ground truth's kv/Mfr, the alarm episodes from the observer's /diagnostics.
+Output: PNG figures and README.md with the tables (docs/launcher.md).
 """
 from __future__ import annotations
 
@@ -248,7 +249,7 @@ def true_disturbance(run: RunData):
     return run.t, d_rotor * run.ip
 
 
-def alarm_levels(run: RunData, joint: str, node: str = "observer_node") -> list:
+def alarm_levels(run: RunData, joint: str, node: str = "observer_node") -> tuple:
     """[(t, level)] of the joint's `<node>: <joint>` statuses on /diagnostics, in stamp order
     (stable, so the bag's order breaks ties), and the detector's first_detection_s (or None)."""
     samples, first = [], None
@@ -328,6 +329,8 @@ def observer_stats(run: RunData) -> dict | None:
     dh_at = np.column_stack([np.interp(t, th, dh[:, j]) for j in range(dh.shape[1])])
     # compare where both exist (no held estimate past the last /observer/disturbance)
     keep = (t >= OBS_SKIP - STAMP_TOL) & (t >= th[0] - STAMP_TOL) & (t <= th[-1] + STAMP_TOL)
+    if not np.any(keep):
+        return None
     err = dh_at[keep] - d[keep]
     rms_err = np.sqrt(np.mean(err ** 2, axis=0))
     rms_true = np.sqrt(np.mean(d[keep] ** 2, axis=0))

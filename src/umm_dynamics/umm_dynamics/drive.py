@@ -55,6 +55,13 @@ def coulomb_torque(Mfr, alpha_dot, width):
 
 
 @njit(cache=True)
+def rotor_drive_torque(km, current, kv, alpha_dot, coulomb):
+    """km I - kv alpha' - Mc(alpha') of eq. 1: the torque the motor delivers to the load
+    (rotor side), so that J alpha'' = rotor_drive_torque - P/ip - D."""
+    return km * current - kv * alpha_dot - coulomb
+
+
+@njit(cache=True)
 def armature_current_rate(armature_voltage, kw, alpha_dot, R, current, L):
     """I' of eq. 1 for one drive: (V - kw alpha' - R I) / L with V = kg u the armature voltage."""
     return (armature_voltage - kw * alpha_dot - R * current) / L
@@ -128,8 +135,8 @@ class Drives:
 
     def rotor_acceleration(self, current, alpha_dot, load_rotor, coulomb_width: float = 0.0):
         """alpha'' of eq. 1 for a rotor-side load torque ``load_rotor`` = P/ip + D."""
-        return (self.km * current - self.kv * alpha_dot
-                - self.coulomb(alpha_dot, coulomb_width) - load_rotor) / self.J
+        return (rotor_drive_torque(self.km, np.asarray(current, dtype=float), self.kv, np.asarray(alpha_dot, dtype=float),
+                                   self.coulomb(alpha_dot, coulomb_width)) - load_rotor) / self.J
 
     def current_rate(self, u, alpha_dot, current) -> np.ndarray:
         """I' of eq. 1: (kg u - kw alpha' - R I) / L."""

@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit
 
 from umm_dynamics import hydrodynamics as hd
-from umm_dynamics.drive import PARAMETERS, Drives, armature_current_rate, coulomb_torque
+from umm_dynamics.drive import PARAMETERS, Drives, armature_current_rate, coulomb_torque, rotor_drive_torque
 
 #: Default width of the smoothed Coulomb friction, rad/s at the rotor (0.001 rad/s at the
 #: output of the paper's ip = 100); docs/sim.md gives the reasons and the numbers.
@@ -71,7 +71,7 @@ def rates(K, w_all, w_drag, energy, dp, width, u, y, dy, limited, Mh):
         a = ip * qd[i]
         mc = coulomb_torque(dp[i, P_MFR], a, width)
         M[i, i] += J * ip * ip
-        f[i] += ip * (km * cur - kv * a - mc)
+        f[i] += ip * rotor_drive_torque(km, cur, kv, a, mc)
         V = dp[i, P_KG] * u[i]
         dI = armature_current_rate(V, kw, a, R, cur, L)
         if (cur >= imax and dI > 0.0) or (cur <= -imax and dI < 0.0):
