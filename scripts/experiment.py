@@ -120,7 +120,7 @@ def update_readme(readme: str, runs, pics, fig_dir: str) -> None:
         body += ["Observers (estimate against the simulator's ground truth, after the first 50 ms; "
                  "detection latency after the t = 2 s friction rise):", ""] + obs + [""]
     body += [f"![{n}]({rel}/{n})" for n in shown] + ["", "Full report with every figure: `report/README.md` "
-             "(regenerate from bags: `python -m umm_bringup.report bags/*/`)."]
+             "(regenerate from bags: `python -m umm_bringup.report bags/paper_*/`)."]
     i, j = text.index(begin) + len(begin), text.index(end)
     with open(readme, "w", encoding="utf-8") as f:
         f.write(text[:i] + "\n" + "\n".join(body) + "\n" + text[j:])

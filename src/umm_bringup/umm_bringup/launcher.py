@@ -37,7 +37,7 @@ from umm_dynamics.scenario import load_scenario
 from . import ros2run
 
 MODES = ("pid", "acd", "acd_observer", "acd_observer_ff")
-DOMAIN_RANGE = (100, 199)
+DOMAIN_RANGE = (70, 101)   # <= 101: higher ids overlap Linux's ephemeral ports; tests use 20-69
 STOP_TIMEOUT = 5.0
 EXIT_FAILED = 1
 EXIT_CONFIG = 2

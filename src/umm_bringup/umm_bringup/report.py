@@ -545,7 +545,11 @@ def main(argv=None) -> int:
     ap.add_argument("bags", nargs="+", help="bag directories")
     ap.add_argument("--out", default="report", help="output directory (default report/)")
     a = ap.parse_args(argv)
-    write_report(a.bags, a.out)
+    try:
+        write_report(a.bags, a.out)
+    except FileNotFoundError as exc:
+        print(f"umm_bringup.report: {exc}", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -141,7 +141,9 @@ class ControllerNode(Node):
             return None, None
 
     def _stale(self, stamp) -> bool:
-        return self._last_stamp is not None and stamp <= self._last_stamp and stamp not in self._inputs
+        # stamp 0 is never stale: it starts a new run, and its P or D^ may come before its state
+        return (self._last_stamp is not None and stamp != 0 and stamp <= self._last_stamp
+                and stamp not in self._inputs)
 
     def _on_reference(self, msg: JointTrajectory) -> None:
         try:
@@ -164,7 +166,10 @@ class ControllerNode(Node):
                 self.get_logger().warn(f"/joint_states stamp {stamp * 1e-9:.3f} s is not newer than "
                                        f"{self._last_stamp * 1e-9:.3f} s: dropped", throttle_duration_sec=1.0)
                 return
+            early = self._inputs.get(0)   # inputs of the new run's state 0 that came first
             self._reset_run()   # stamp 0 again: a new run (simulator restarted)
+            if early is not None:
+                self._inputs[0] = early
         # a newer state: older states still waiting will not get their inputs in time
         for s in sorted(self._inputs):
             if s < stamp and "js" in self._inputs[s]:

@@ -7,8 +7,8 @@ exit code ``ros2 run`` passes on.
 
 Executor: rclpy's ``EventsExecutor`` (rclpy >= 7.1, C++ event queue) by default: measured in
 benchmarks/bench_loop.py it cuts the per-hop latency in one process from ~240 us to ~25 us and
-speeds the closed loop ~2.7x. ``UMM_EXECUTOR=single`` selects the SingleThreadedExecutor (older
-rclpy has no EventsExecutor and falls back to it by itself).
+speeds the closed loop 2.3x in one process (1.6x across processes). ``UMM_EXECUTOR=single``
+selects the SingleThreadedExecutor (older rclpy has no EventsExecutor and falls back to it).
 """
 from __future__ import annotations
 
