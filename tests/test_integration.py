@@ -175,3 +175,27 @@ def test_node_killed_mid_run(tmp_path):
     record = yaml.safe_load((bag / "launch.yaml").read_text())
     assert record["failed_node"] == "observer_node"
     assert not _processes_in_domain(43)
+
+
+def test_six_joint_arm_in_process(tmp_path):
+    """The 6-DOF arm (config/arm6.*) with an unknown 1 kg payload: nothing in the system is
+    tied to three joints. Tool error against the analytic first side of the square: a straight
+    line with the minimum-jerk time scaling s = 10 r^3 - 15 r^4 + 6 r^5, r = t / T,
+    T = 1.875 L / v_peak (the waypoint path of docs/controller.md)."""
+    sc = short_scenario(str(ROOT / "config/scenarios/arm6_square.yaml"), 1.0, str(tmp_path / "sc"))
+    bag = tmp_path / "arm6"
+    run_in_process(sc, "acd_observer_ff", run_dir=str(bag), executor="events", domain_id=43)
+    msgs = bag_messages(bag)
+    check_every_step_once(msgs, 1000)
+    assert len(msgs["/joint_states"][0].name) == 6 and len(msgs["/drive_commands"][0].data) == 6
+    pts = yaml.safe_load(open(sc))["path"]["points"]
+    p0, p1 = np.array(pts[0]), np.array(pts[1])
+    T = 1.875 * np.linalg.norm(p1 - p0) / 0.2
+    gt = np.array([m.data for m in msgs["/sim/ground_truth"]])
+    labels = msgs["/sim/ground_truth"][0].layout.dim[0].label.split(",")
+    t = gt[:, labels.index("t")]
+    tool = gt[:, [labels.index("tool_x"), labels.index("tool_y"), labels.index("tool_z")]]
+    r = np.clip(t / T, 0.0, 1.0)[:, None]
+    ref = p0 + (p1 - p0) * (10 * r ** 3 - 15 * r ** 4 + 6 * r ** 5)
+    err_mm = 1e3 * np.linalg.norm(tool - ref, axis=1)
+    assert np.max(err_mm[t >= 0.25]) < 3.0, f"max tool error {np.max(err_mm[t >= 0.25]):.2f} mm"
