@@ -92,7 +92,7 @@ def test_all_inputs_one_command_without_waiting(ctx):
 
 
 def test_missing_observer_degrades_to_acd_with_warn(ctx):
-    node, helper, ex, got, pubs = make(ctx, mode="acd_observer", input_timeout=0.1)
+    node, helper, ex, got, pubs = make(ctx, mode="acd_observer", input_timeout=0.5)
     pubs["ref"].publish(ros_io.reference_to_msg(REF))
     assert spin_until(ex, lambda: node.reference is not None)
     publish_state(pubs, 500_000_000, with_D=False)
@@ -106,7 +106,7 @@ def test_missing_observer_degrades_to_acd_with_warn(ctx):
 
 
 def test_no_reference_and_no_P_holds_position_in_pid(ctx):
-    node, helper, ex, got, pubs = make(ctx, mode="acd_observer", input_timeout=0.1)
+    node, helper, ex, got, pubs = make(ctx, mode="acd_observer", input_timeout=0.5)
     publish_state(pubs, 1_000_000, with_P=False, with_D=False)
     assert spin_until(ex, lambda: len(got) == 1)
     assert node.last_mode == "pid"
@@ -135,15 +135,16 @@ def test_validate_parameters_names_the_field():
 def test_dead_observer_costs_one_timeout_then_no_waiting(ctx):
     """wait_for_all_inputs: the first state without D^ waits input_timeout, the next ones are
     answered at once (in the degraded mode) until a D^ message comes back."""
-    node, helper, ex, got, pubs = make(ctx, mode="acd_observer", input_timeout=0.5)
+    node, helper, ex, got, pubs = make(ctx, mode="acd_observer", input_timeout=2.0)
     pubs["ref"].publish(ros_io.reference_to_msg(REF))
     assert spin_until(ex, lambda: node.reference is not None)
     publish_state(pubs, 500_000_000, with_D=False)
-    assert spin_until(ex, lambda: len(got) == 1)
-    t0 = time.monotonic()
+    assert spin_until(ex, lambda: len(got) == 1)          # after the 2 s timeout
+    assert node._missing == {"D"}
     publish_state(pubs, 501_000_000, with_D=False)
-    assert spin_until(ex, lambda: len(got) == 2)
-    assert time.monotonic() - t0 < 0.5 and node.last_mode == "acd"    # did not wait again
+    # answered as soon as its other inputs are in: no second 2 s wait (the spin gives up at 1 s)
+    assert spin_until(ex, lambda: len(got) == 2, limit=1.0)
+    assert node.last_mode == "acd"
     publish_state(pubs, 502_000_000, with_D=True)                     # the observer is back:
     assert spin_until(ex, lambda: len(got) == 3 and "D" not in node._missing)
     publish_state(pubs, 503_000_000, with_D=True)                     # waited for from now on

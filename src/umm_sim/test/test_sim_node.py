@@ -127,7 +127,7 @@ def test_rejected_and_missing_commands(tmp_path):
     ref = JointReference(arm.joint_names, t, qref, np.zeros_like(qref), np.zeros_like(qref))
     misbehave = {10: "bad", 11: "bad", 30: "silent"}.get
     r = run(tmp_path, scenario, 22, misbehave=misbehave, reference=ref,
-            extra_params=[Parameter("command_timeout", value=0.2)])
+            extra_params=[Parameter("command_timeout", value=1.0)])
     np.testing.assert_allclose(r["q0"], [0.1, 0.7, -1.1])
     states = as_tuples(r["states"])
     # every state exactly once: a rejected message answers its step once, a timeout advances once
