@@ -34,7 +34,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 
 from umm_dynamics.config import ConfigError, Section, resolve_path
-from umm_dynamics.node_runtime import EXIT_CONFIG, make_executor
+from umm_dynamics.node_runtime import EXIT_CONFIG, init_rclpy, make_executor
 
 from .bag import INFINITE, BagWriter, cdr_stamp, qos_profile, starts_with_stamp
 
@@ -245,7 +245,8 @@ def main(args=None) -> int:
     def on_signal(signum, frame):
         stop["flag"] = True
 
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    if not init_rclpy(args, signal_handler_options=SignalHandlerOptions.NO):
+        return EXIT_CONFIG
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     node = None

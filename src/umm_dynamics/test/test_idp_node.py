@@ -76,3 +76,15 @@ def test_validate_parameters_names_the_field(tmp_path):
         validate_parameters({"evaluation": "guess"})
     with pytest.raises(ConfigError, match=r"unknown key"):
         validate_parameters({"arm_urfd": "x"})
+
+
+def test_bad_parameter_files_exit_2_with_file_and_field(tmp_path, capsys):
+    """Started as a process would be (main with a ROS command line): nothing starts."""
+    from umm_dynamics.idp_node import main
+    missing = tmp_path / "nope.yaml"
+    assert main(["idp_node", "--ros-args", "--params-file", str(missing)]) == 2
+    assert f"{missing}: file not found" in capsys.readouterr().err
+    typo = tmp_path / "typo.yaml"
+    typo.write_text("idp_node:\n  ros__parameters:\n    evaluatoin: measured\n")
+    assert main(["idp_node", "--ros-args", "--params-file", str(typo)]) == 2
+    assert f"{typo}: idp_node.ros__parameters.evaluatoin: unknown key" in capsys.readouterr().err

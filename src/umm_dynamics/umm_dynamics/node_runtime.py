@@ -23,9 +23,10 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .config import ConfigError, Section, ros_parameters
+from .config import ConfigError, Section, load_yaml, ros_parameters
 
 EXIT_CONFIG = 2
+_command_line = None   # the arguments init_rclpy was given, so read_parameters can name the file
 
 #: History depth of the per-step topics (docs/topics.md). Deep enough that a subscriber starved
 #: of CPU for ~100 ms (the recorder on a loaded 2-core machine, or a node off the lockstep chain
@@ -74,11 +75,15 @@ def read_parameters(node: Node, defaults: dict[str, Any]) -> Section:
         if not node.has_parameter(name):
             node.declare_parameter(name, default, descriptor)
         values[name] = node.get_parameter(name).value
-    source = params_file_from_args(sys.argv)
+    argv = _command_line if _command_line is not None else sys.argv
+    source = params_file_from_args(argv)
     if source:
         for key, value in ros_parameters(source, node.get_name()).data.items():
             values.setdefault(key, value)
-    return Section(values, source or f"parameters of {node.get_name()}", f"{node.get_name()}.ros__parameters")
+    label = source or f"parameters of {node.get_name()}"
+    if "-p" in argv or "--param" in argv:
+        label += " (with -p overrides)"
+    return Section(values, label, f"{node.get_name()}.ros__parameters")
 
 
 def make_executor(kind: str | None = None, context=None):
@@ -107,9 +112,30 @@ def wait_acked(node: Node, timeout: float = 2.0) -> None:
             pass
 
 
+def init_rclpy(args=None, **kwargs) -> bool:
+    """rclpy.init, but a missing or unparsable --params-file, or a command line rcl rejects,
+    is a one-line error on stderr (file and what is wrong) instead of rcl's traceback.
+    False when nothing was initialised; the caller exits with EXIT_CONFIG."""
+    global _command_line
+    _command_line = list(sys.argv if args is None else args)
+    params_file = params_file_from_args(_command_line)
+    try:
+        if params_file:
+            load_yaml(params_file)
+        rclpy.init(args=args, **kwargs)
+    except ConfigError as exc:
+        print(f"[ERROR] {exc}", file=sys.stderr, flush=True)
+        return False
+    except RuntimeError as exc:      # rclpy's RCLError
+        print(f"[ERROR] command line: {exc}", file=sys.stderr, flush=True)
+        return False
+    return True
+
+
 def run_node(factory: Callable[..., Node], args=None) -> int:
     """rclpy.init, build the node, spin it until shutdown or ``node.exit_code`` is set."""
-    rclpy.init(args=args)
+    if not init_rclpy(args):
+        return EXIT_CONFIG
     node = None
     try:
         try:
