@@ -83,7 +83,7 @@ def rates(K, w_all, w_drag, energy, dp, width, u, y, dy, limited, Mh):
             p_in += V * cur
             p_cu += R * cur * cur
             p_fr += (kv * a + mc) * a
-    qdd = np.linalg.solve(M, f)
+    qdd = hd.solve_spd(M, f)   # M = J ip^2 + M_h is symmetric positive definite
     for i in range(n):
         dy[i] = qd[i]
         dy[n + i] = qdd[i]

@@ -138,7 +138,7 @@ class Simulation:
         try:
             u_app, v_sat, i_sat = self.plant.advance(u, self.dt)
             finite = bool(np.all(np.isfinite(self.plant.y)))
-        except np.linalg.LinAlgError:      # the solve met a non-finite mass matrix
+        except ValueError:      # hydrodynamics.solve_spd met a non-finite mass matrix
             finite = False
         if not finite:
             raise FloatingPointError(f"the plant state became non-finite in the step from t = {self.k * self.dt:.4f} s "
