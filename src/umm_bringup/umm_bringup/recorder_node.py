@@ -34,7 +34,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 
 from umm_dynamics.config import ConfigError, Section, resolve_path
-from umm_dynamics.node_runtime import EXIT_CONFIG, init_rclpy, make_executor
+from umm_dynamics.node_runtime import EXIT_CONFIG, init_rclpy, make_executor, shutdown_rclpy
 
 from .bag import INFINITE, BagWriter, cdr_stamp, qos_profile, starts_with_stamp
 
@@ -269,8 +269,7 @@ def main(args=None) -> int:
         if node is not None:
             node.finish()
             node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        shutdown_rclpy()
 
 
 if __name__ == "__main__":

@@ -27,7 +27,7 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from umm_dynamics import load_drives, ros_io
-from umm_dynamics.config import Section, resolve_path
+from umm_dynamics.config import Section, as_section
 from umm_dynamics.model import load_arm
 from umm_dynamics.node_runtime import latched_qos, read_parameters, run_node, state_qos
 from umm_dynamics.trajectory import JointReference
@@ -68,9 +68,8 @@ class ControllerNodeParams:
 
 def validate_parameters(s) -> ControllerNodeParams:
     """Check controller_node's parameters (Section or dict); ConfigError naming the field."""
-    if isinstance(s, dict):
-        s = Section(s, "controller_node parameters")
-    files = {k: resolve_path(s.str(k, DEFAULTS[k])) for k in ("arm_urdf", "arm_hydro", "drives")}
+    s = as_section(s, "controller_node parameters")
+    files = {k: s.file_path(k, DEFAULTS[k]) for k in ("arm_urdf", "arm_hydro", "drives")}
     c = ControllerParams(mode=s.str("mode", DEFAULTS["mode"], choices=MODES),
                          kp=s.float("kp", DEFAULTS["kp"], min=0.0), ki=s.float("ki", DEFAULTS["ki"], min=0.0),
                          kd=s.float("kd", DEFAULTS["kd"], min=0.0),

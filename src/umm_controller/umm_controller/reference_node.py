@@ -15,7 +15,7 @@ from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory
 
 from umm_dynamics import ros_io
-from umm_dynamics.config import ConfigError, Section, resolve_path
+from umm_dynamics.config import ConfigError, as_section
 from umm_dynamics.model import load_arm
 from umm_dynamics.node_runtime import latched_qos, read_parameters, run_node
 from umm_dynamics.scenario import load_scenario
@@ -35,9 +35,8 @@ class ReferenceParams:
 
 def validate_parameters(s) -> ReferenceParams:
     """Check reference_node's parameters and the scenario's path section; ConfigError if bad."""
-    if isinstance(s, dict):
-        s = Section(s, "reference_node parameters")
-    p = ReferenceParams(scenario=resolve_path(s.str("scenario", DEFAULTS["scenario"])),
+    s = as_section(s, "reference_node parameters")
+    p = ReferenceParams(scenario=s.file_path("scenario", DEFAULTS["scenario"]),
                         path_decimation=s.int("path_decimation", DEFAULTS["path_decimation"], min=1),
                         frame_id=s.str("frame_id", DEFAULTS["frame_id"]))
     s.raw("use_sim_time", False)

@@ -123,6 +123,10 @@ class Section:
         raw = self._get(key, _REQUIRED if default is None else default, True)
         return as_vector(raw, self.file, self.field(key), length, min=min, strict=strict)
 
+    def file_path(self, key: str, default: Any = None) -> str:
+        """A file path, resolved with :func:`resolve_path` ($UMM_ROOT, else the current directory)."""
+        return resolve_path(self.str(key, default))
+
     def list(self, key: str, default: Any = None) -> list:
         raw = self._get(key, _REQUIRED if default is None else default, True)
         if not isinstance(raw, list):
@@ -138,6 +142,11 @@ class Section:
         if unknown:
             raise self.error(str(unknown[0]), "unknown key"
                              + (f" (known here: {', '.join(sorted(self._seen))})" if self._seen else ""))
+
+
+def as_section(values: "Section | dict", label: str) -> Section:
+    """``validate_parameters`` accepts a Section (from a file) or a plain dict (tests, code)."""
+    return values if isinstance(values, Section) else Section(values, label)
 
 
 class _Required:

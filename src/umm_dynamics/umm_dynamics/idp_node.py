@@ -19,7 +19,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 
 from . import ros_io
-from .config import Section, resolve_path
+from .config import Section, as_section
 from .model import load_arm
 from .node_runtime import latched_qos, read_parameters, run_node, state_qos
 
@@ -42,10 +42,9 @@ class IdpParams:
 
 def validate_parameters(s: Section) -> IdpParams:
     """Check idp_node's parameters (a Section of the ros__parameters); ConfigError if bad."""
-    if isinstance(s, dict):
-        s = Section(s, "idp_node parameters")
-    p = IdpParams(arm_urdf=resolve_path(s.str("arm_urdf", DEFAULTS["arm_urdf"])),
-                  arm_hydro=resolve_path(s.str("arm_hydro", DEFAULTS["arm_hydro"])),
+    s = as_section(s, "idp_node parameters")
+    p = IdpParams(arm_urdf=s.file_path("arm_urdf", DEFAULTS["arm_urdf"]),
+                  arm_hydro=s.file_path("arm_hydro", DEFAULTS["arm_hydro"]),
                   evaluation=s.str("evaluation", "measured", choices=EVALUATIONS),
                   diagnostics_period=s.float("diagnostics_period", 1.0, min=0.0, strict=True))
     s.raw("use_sim_time", False)

@@ -125,11 +125,20 @@ def init_rclpy(args=None, **kwargs) -> bool:
         rclpy.init(args=args, **kwargs)
     except ConfigError as exc:
         print(f"[ERROR] {exc}", file=sys.stderr, flush=True)
+        _command_line = None
         return False
     except RuntimeError as exc:      # rclpy's RCLError
         print(f"[ERROR] command line: {exc}", file=sys.stderr, flush=True)
+        _command_line = None
         return False
     return True
+
+
+def shutdown_rclpy() -> None:
+    """The counterpart of init_rclpy: shut down and forget the command line."""
+    global _command_line
+    _command_line = None
+    rclpy.try_shutdown()
 
 
 def run_node(factory: Callable[..., Node], args=None) -> int:
@@ -158,4 +167,4 @@ def run_node(factory: Callable[..., Node], args=None) -> int:
                 node.destroy_node()
             except Exception:  # shutting down: nothing left to report to
                 pass
-        rclpy.try_shutdown()
+        shutdown_rclpy()

@@ -24,7 +24,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from umm_dynamics import load_drives, ros_io
-from umm_dynamics.config import ConfigError, Section, resolve_path
+from umm_dynamics.config import ConfigError, Section, as_section
 from umm_dynamics.model import load_arm
 from umm_dynamics.node_runtime import read_parameters, run_node, state_qos
 
@@ -64,9 +64,8 @@ class ObserverNodeParams:
 
 def validate_parameters(s) -> ObserverNodeParams:
     """Check observer_node's parameters (Section or dict); ConfigError naming the field."""
-    if isinstance(s, dict):
-        s = Section(s, "observer_node parameters")
-    files = {k: resolve_path(s.str(k, DEFAULTS[k])) for k in ("arm_urdf", "arm_hydro", "drives")}
+    s = as_section(s, "observer_node parameters")
+    files = {k: s.file_path(k, DEFAULTS[k]) for k in ("arm_urdf", "arm_hydro", "drives")}
     obs = ObserverParams(K=s.float("K", DEFAULTS["K"], min=0.0),
                          g_star=s.float("g_star", DEFAULTS["g_star"], min=0.0, strict=True),
                          filter_tau=s.float("filter_tau", DEFAULTS["filter_tau"], min=0.0),

@@ -26,7 +26,7 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from umm_dynamics import ros_io
-from umm_dynamics.config import ConfigError, Section, resolve_path
+from umm_dynamics.config import ConfigError, Section, as_section, resolve_path
 from umm_dynamics.node_runtime import clock_qos, latched_qos, read_parameters, run_node, state_qos
 from umm_dynamics.scenario import load_scenario
 
@@ -68,14 +68,13 @@ class SimParams:
 def validate_parameters(s) -> SimParams:
     """Check sim_node's parameters (a Section of the ros__parameters, or a dict); ConfigError
     naming file and field if bad. Empty arm_urdf / arm_hydro / drives: the scenario's files."""
-    if isinstance(s, dict):
-        s = Section(s, "sim_node parameters")
+    s = as_section(s, "sim_node parameters")
 
     def path(key):
         v = s.str(key, DEFAULTS[key])
         return resolve_path(v) if v else ""
 
-    p = SimParams(scenario=resolve_path(s.str("scenario", DEFAULTS["scenario"])),
+    p = SimParams(scenario=s.file_path("scenario", DEFAULTS["scenario"]),
                   mode=s.str("mode", "lockstep", choices=MODES),
                   internal_step=s.float("internal_step", INTERNAL_STEP, min=0.0, strict=True),
                   coulomb_width=s.float("coulomb_width", COULOMB_WIDTH, min=0.0),
