@@ -56,7 +56,7 @@ def pong(executor: str, domain: int) -> int:
     import rclpy
     from rclpy.context import Context
     from sensor_msgs.msg import JointState
-    from umm_dynamics.node_runtime import make_executor
+    from umm_common.runtime import make_executor
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
     node = rclpy.create_node("bench_pong", context=ctx)
@@ -77,7 +77,7 @@ def hop_latency(executor: str, separate: bool, pings: int) -> float:
     import rclpy
     from rclpy.context import Context
     from sensor_msgs.msg import JointState
-    from umm_dynamics.node_runtime import make_executor
+    from umm_common.runtime import make_executor
     domain = DOMAIN - 1
     proc = None
     ctx = Context()

@@ -29,7 +29,7 @@ for pkg in ("umm_dynamics", "umm_controller", "umm_sim"):
 os.environ.setdefault("UMM_ROOT", ROOT)
 
 from umm_dynamics import load_arm  # noqa: E402
-from umm_dynamics.scenario import load_scenario  # noqa: E402
+from umm_scenario.scenario import load_scenario  # noqa: E402
 from umm_sim.plant import COULOMB_WIDTH, INTERNAL_STEP  # noqa: E402
 from umm_sim.simulation import Simulation  # noqa: E402
 
@@ -65,7 +65,7 @@ def node_rtf(scenario_path, ref, h, repeats):
     from std_msgs.msg import Float64MultiArray
     from trajectory_msgs.msg import JointTrajectory
     from umm_dynamics import ros_io
-    from umm_dynamics.node_runtime import latched_qos as reference_qos
+    from umm_common.runtime import latched_qos as reference_qos
     from umm_sim.sim_node import SimNode
 
     rtfs = []
@@ -78,10 +78,10 @@ def node_rtf(scenario_path, ref, h, repeats):
                                                            Parameter("start_delay", value=0.1)])
             peer = rclpy.create_node("instant_responder", context=ctx)
             pub = peer.create_publisher(Float64MultiArray, "/drive_commands", 10)
-            zero = ros_io.float_array(np.zeros(sim.n))
+            zero = messages.float_array(np.zeros(sim.n))
             peer.create_subscription(JointState, "/joint_states", lambda _m: pub.publish(zero), 10)
             latched = peer.create_publisher(JointTrajectory, "/reference_trajectory", reference_qos())
-            latched.publish(ros_io.reference_to_msg(ref))     # the start point, as reference_node gives it
+            latched.publish(messages.reference_to_msg(ref))     # the start point, as reference_node gives it
             ex = SingleThreadedExecutor(context=ctx)
             ex.add_node(sim)
             ex.add_node(peer)

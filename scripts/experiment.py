@@ -23,7 +23,7 @@ os.environ.setdefault("UMM_ROOT", ROOT)
 
 from umm_bringup import launcher, report  # noqa: E402
 from umm_bringup.inprocess import run_in_process, short_scenario  # noqa: E402
-from umm_dynamics.config import ConfigError  # noqa: E402
+from umm_common.config import ConfigError  # noqa: E402
 
 SCENARIOS = {"sine": "config/scenarios/paper_sine.yaml", "circle": "config/scenarios/paper_circle.yaml"}
 MODES = ("pid", "acd", "acd_observer", "acd_observer_ff")

@@ -23,7 +23,7 @@ DT = 0.001
 # max tool error over 0.25 s <= t <= 0.5 s of the circle; the paper's circle maxima are 24 / 12 / 3 mm
 # after transients (pid / acd / acd_observer); 0.5 s is still inside the observers' transient
 BOUNDS_MM = {"pid": 24.0, "acd": 12.0, "acd_observer": 6.0, "acd_observer_ff": 2.0}
-STAMPED = ("/joint_states", "/drive_states", "/idp/torques", "/observer/disturbance", "/observer/residual")
+STAMPED = ("/joint_states", "/idp/torques", "/observer/disturbance", "/observer/residual")
 
 
 def circle(t):

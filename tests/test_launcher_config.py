@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from umm_bringup import launcher
-from umm_dynamics.config import ConfigError
+from umm_common.config import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 CIRCLE = ROOT / "config/scenarios/paper_circle.yaml"
@@ -110,7 +110,7 @@ def test_command_line_is_launch_ros_style(tmp_path):
                          str(ROOT / "config/nodes/controller_node.yaml")]
     assert "mode:=acd_observer_ff" in argv
     sim = launcher.command_line(by["sim_node"], use_ros2=True)
-    assert f"scenario:={CIRCLE}" in sim and "expected_subscribers:=3" in sim
+    assert f"scenario:={CIRCLE}" in sim and "expected_subscribers:=4" in sim
     assert [s.name for s in specs][-1] == "sim_node" and specs[0].name == "recorder_node"
 
 

@@ -3,9 +3,8 @@
 observer_node:
   ros__parameters:
     use_sim_time: true
-    arm_urdf: config/paper_arm.urdf
-    arm_hydro: config/paper_arm_hydro.yaml
     drives: config/paper_drives.yaml
+    joint_names: []            # [] = the drives file's joints
     K: 10.0                    # 1/s (paper)
     g_star: 7000.0             # rad/s^2 (paper)
     filter_tau: 0.001          # s, LPF on K e + v (paper gives none)
@@ -17,5 +16,8 @@ observer_node:
     detect_hold_off: 20        # samples above threshold before WARN (and below 0.8x before clearing)
     detect_error_factor: 3.0   # ERROR above 3x threshold
     detect_ignore_before: 0.3  # s, start-up transient not judged
+    timing: lockstep           # lockstep: pair each state with its P | realtime: never wait
+    use_drive_states: false    # true: alpha' and km I from drive_states instead of joint_states
+    publish_residual: true     # observer/residual (analysis)
     pairing_timeout: 0.5       # s wall time to wait for the /idp/torques of a state
     diagnostics_period: 1.0    # s wall time

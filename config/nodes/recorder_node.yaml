@@ -8,7 +8,6 @@ recorder_node:
     topics:
       - /clock:rosgraph_msgs/msg/Clock
       - /joint_states:sensor_msgs/msg/JointState
-      - /drive_states:sensor_msgs/msg/JointState
       - /drive_commands:std_msgs/msg/Float64MultiArray
       - /sim/ground_truth:std_msgs/msg/Float64MultiArray
       - /reference_trajectory:trajectory_msgs/msg/JointTrajectory

@@ -3,7 +3,7 @@ sim_node:
   ros__parameters:
     use_sim_time: false          # sim_node is the source of /clock
     scenario: config/scenarios/paper_sine.yaml
-    mode: lockstep               # lockstep | free_running
+    mode: lockstep               # lockstep (deterministic) | realtime (wall clock)
     internal_step: 1.0e-4        # s, RK4 step of the plant (control_period must be a multiple)
     coulomb_width: 0.1           # rad/s at the rotor: Mc = Mfr tanh(alpha'/width); 0 = sign()
     command_timeout: 1.0         # wall s without a valid /drive_commands -> 0 V and ERROR
@@ -13,3 +13,6 @@ sim_node:
     arm_urdf: ""                 # "" = the scenario's arm and drives files
     arm_hydro: ""
     drives: ""
+    joint_names: []              # order of drive_commands; [] = the URDF's
+    publish_drive_states: false  # also publish drive_states (rotor side)
+    publish_clock: true          # lockstep: /clock for the nodes on sim time

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import yaml
 
-from umm_dynamics.config import load_yaml, ros_parameters
-from umm_dynamics.node_runtime import make_executor
+from umm_common.config import load_yaml, ros_parameters
+from umm_common.runtime import make_executor
 
 from . import launcher
 

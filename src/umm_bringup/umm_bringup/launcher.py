@@ -31,12 +31,13 @@ from dataclasses import dataclass, field
 
 import yaml
 
-from umm_dynamics.config import ConfigError, Section, resolve_path, ros_parameters
-from umm_dynamics.scenario import load_scenario
+from umm_common.config import ConfigError, Section, resolve_path, ros_parameters
+from umm_scenario.scenario import load_scenario
+
+from umm_common.modes import MODES
 
 from . import ros2run
 
-MODES = ("pid", "acd", "acd_observer", "acd_observer_ff")
 DOMAIN_RANGE = (70, 101)   # <= 101: higher ids overlap Linux's ephemeral ports; tests use 20-69
 STOP_TIMEOUT = 5.0
 EXIT_FAILED = 1
@@ -65,8 +66,7 @@ NODES = (
 # The topic contract (docs/topics.md) as graph edges the loop needs: topic -> (publisher, subscribers)
 GRAPH = {
     "/clock": ("sim_node", ("recorder_node",)),
-    "/joint_states": ("sim_node", ("idp_node", "controller_node", "recorder_node")),
-    "/drive_states": ("sim_node", ("observer_node", "controller_node", "recorder_node")),
+    "/joint_states": ("sim_node", ("idp_node", "observer_node", "controller_node", "recorder_node")),
     "/sim/ground_truth": ("sim_node", ("recorder_node",)),
     "/drive_commands": ("controller_node", ("sim_node", "recorder_node")),
     "/reference_trajectory": ("reference_node", ("controller_node", "idp_node", "recorder_node")),
@@ -150,8 +150,8 @@ def plan(scenario_path: str, mode: str, run_dir: str, config_dir: str = "config/
     by_name = {s.name: s for s in specs}
     by_name["reference_node"].overrides.update(scenario=scenario_path)
     by_name["idp_node"].overrides.update(arm)
-    by_name["observer_node"].overrides.update(arm, **drives)
-    by_name["controller_node"].overrides.update(arm, **drives, mode=mode)
+    by_name["observer_node"].overrides.update(drives)
+    by_name["controller_node"].overrides.update(drives, mode=mode)
     expected = sum(1 for n in GRAPH["/joint_states"][1] if n in by_name)
     by_name["sim_node"].overrides.update(scenario=scenario_path, expected_subscribers=expected)
     inputs = [scenario_path, scenario.arm_urdf, scenario.arm_hydro, scenario.drives] + [s.params_file for s in specs]
@@ -594,7 +594,7 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
 
 
 #: reliable topics with exactly one message per state in a lockstep run (/clock is best effort)
-PER_STEP_TOPICS = ("/joint_states", "/drive_states", "/sim/ground_truth", "/idp/torques",
+PER_STEP_TOPICS = ("/joint_states", "/sim/ground_truth", "/idp/torques",
                    "/observer/disturbance", "/observer/residual", "/drive_commands")
 
 

@@ -33,8 +33,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from umm_dynamics.config import ConfigError, Section, resolve_path
-from umm_dynamics.node_runtime import EXIT_CONFIG, init_rclpy, make_executor, shutdown_rclpy
+from umm_common.config import ConfigError, Section, resolve_path
+from umm_common.runtime import EXIT_CONFIG, init_rclpy, make_executor, shutdown_rclpy
 
 from .bag import INFINITE, BagWriter, cdr_stamp, qos_profile, starts_with_stamp
 

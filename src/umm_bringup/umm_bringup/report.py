@@ -140,7 +140,7 @@ def _joint_series(msgs, fld, names):
 
 def _inputs(directory: str, section: str):
     """The scenario copied into the bag (inputs/), for the arm and drive files, or None."""
-    from umm_dynamics.config import load_yaml
+    from umm_common.config import load_yaml
     d = os.path.join(directory, "inputs")
     if not os.path.isdir(d):
         return None

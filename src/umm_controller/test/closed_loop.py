@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 
 from umm_dynamics import load_arm, load_drives
-from umm_dynamics.scenario import load_scenario
+from umm_scenario.scenario import load_scenario
 from umm_controller.control import ControllerParams, TACDController
-from umm_controller.ik import jerk, joint_reference
+from umm_controller.ik import joint_reference
 from umm_controller.paths import tool_path
 from umm_observer.observer import ObserverParams, SlidingModeObserver
 from umm_sim.simulation import Simulation
@@ -25,7 +25,7 @@ def run(scenario_file: str, mode: str = "acd_observer", duration: float | None =
     dt = sc.control_period
     ref = joint_reference(arm, tool_path(sc.path, sc.file), sc.duration, dt, seed=sc.initial_q)
     p_ref = tool_path(sc.path, sc.file).positions(ref.t)
-    qddd = jerk(ref)
+    qddd = ref.qddd
     ctrl = TACDController(nom, ControllerParams(mode=mode, **(controller or {})))
     obs = SlidingModeObserver(nom, observer)
     sim = Simulation(sc, arm=arm)

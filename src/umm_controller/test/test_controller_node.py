@@ -12,12 +12,13 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
-from umm_dynamics import load_drives, ros_io  # noqa: E402
+from umm_dynamics import load_drives
+from umm_common import diagnostics, messages  # noqa: E402
 from umm_dynamics.trajectory import JointReference  # noqa: E402
 from umm_controller.control import ControllerParams, TACDController  # noqa: E402
 from umm_controller.controller_node import ControllerNode, validate_parameters  # noqa: E402
-from umm_dynamics.node_runtime import latched_qos  # noqa: E402
-from umm_dynamics.config import ConfigError  # noqa: E402
+from umm_common.topics import latched_qos  # noqa: E402
+from umm_common.config import ConfigError  # noqa: E402
 
 NAMES = ["joint1", "joint2", "joint3"]
 DOMAIN = 31
@@ -65,25 +66,25 @@ REF = JointReference(NAMES, [0.0, 1.0], [Q + 0.01, Q + 0.02], [QD, QD], [np.zero
 
 
 def publish_state(pubs, stamp, with_P=True, with_D=True):
-    pubs["/joint_states"].publish(ros_io.arrays_to_joint_state(stamp, NAMES, Q, QD, np.zeros(3)))
-    pubs["/drive_states"].publish(ros_io.arrays_to_joint_state(stamp, NAMES, 100 * Q, 100 * QD, np.zeros(3)))
+    pubs["/joint_states"].publish(messages.arrays_to_joint_state(stamp, NAMES, Q, QD, np.zeros(3)))
+    pubs["/drive_states"].publish(messages.arrays_to_joint_state(stamp, NAMES, 100 * Q, 100 * QD, np.zeros(3)))
     if with_P:
-        pubs["/idp/torques"].publish(ros_io.arrays_to_joint_state(stamp, NAMES, effort=P))
+        pubs["/idp/torques"].publish(messages.arrays_to_joint_state(stamp, NAMES, effort=P))
     if with_D:
-        pubs["/observer/disturbance"].publish(ros_io.arrays_to_joint_state(stamp, NAMES, effort=np.full(3, 3.0)))
+        pubs["/observer/disturbance"].publish(messages.arrays_to_joint_state(stamp, NAMES, effort=np.full(3, 3.0)))
 
 
 def expected(mode, D=None):
     drives = load_drives("config/paper_drives.yaml", NAMES)
     core = TACDController(drives, ControllerParams(mode="acd_observer"))
-    qs, qds, qdds = REF.sample(0.5)
+    qs, qds, qdds = REF.sample(0.0)      # a reference stamped 0 starts at the first state
     return core.step(0.001, Q, QD, 100 * QD, qs, qds, qdds, np.zeros(3), P, D, mode=mode)
 
 
 def test_all_inputs_one_command_without_waiting(ctx):
     node, helper, ex, got, pubs = make(ctx, mode="acd_observer", input_timeout=30.0)
-    pubs["ref"].publish(ros_io.reference_to_msg(REF))
-    assert spin_until(ex, lambda: node.reference is not None)
+    pubs["ref"].publish(messages.reference_to_msg(REF))
+    assert spin_until(ex, lambda: node.reference.ready)
     publish_state(pubs, 500_000_000)
     assert spin_until(ex, lambda: len(got) == 1)      # would take 30 s if it waited for the timeout
     spin_until(ex, lambda: False, 0.3)
@@ -93,8 +94,8 @@ def test_all_inputs_one_command_without_waiting(ctx):
 
 def test_missing_observer_degrades_to_acd_with_warn(ctx):
     node, helper, ex, got, pubs = make(ctx, mode="acd_observer", input_timeout=0.5)
-    pubs["ref"].publish(ros_io.reference_to_msg(REF))
-    assert spin_until(ex, lambda: node.reference is not None)
+    pubs["ref"].publish(messages.reference_to_msg(REF))
+    assert spin_until(ex, lambda: node.reference.ready)
     publish_state(pubs, 500_000_000, with_D=False)
     assert spin_until(ex, lambda: len(got) == 1)
     spin_until(ex, lambda: False, 0.3)
@@ -102,7 +103,7 @@ def test_missing_observer_degrades_to_acd_with_warn(ctx):
     assert np.all(np.isfinite(got[0]))
     np.testing.assert_allclose(got[0], expected("acd"), rtol=1e-12)
     st = node.statuses()[0]
-    assert st.level == ros_io.WARN and "degraded" in st.message
+    assert st.level == diagnostics.WARN and "degraded" in st.message
 
 
 def test_no_reference_and_no_P_holds_position_in_pid(ctx):
@@ -112,12 +113,12 @@ def test_no_reference_and_no_P_holds_position_in_pid(ctx):
     assert node.last_mode == "pid"
     # holding q0 with q*' = 0: u = kD (0 - qd) (e = 0, integral 0)
     np.testing.assert_allclose(got[0], 0.4 * (0 - QD), rtol=1e-12)
-    assert "no /reference_trajectory" in node.statuses()[0].message
+    assert "no reference_trajectory" in node.statuses()[0].message
 
 
 def test_bad_message_is_dropped_and_counted(ctx):
     node, helper, ex, got, pubs = make(ctx, mode="pid", input_timeout=0.1)
-    bad = ros_io.arrays_to_joint_state(1_000_000, ["a", "b", "c"], Q, QD, np.zeros(3))
+    bad = messages.arrays_to_joint_state(1_000_000, ["a", "b", "c"], Q, QD, np.zeros(3))
     pubs["/joint_states"].publish(bad)
     assert spin_until(ex, lambda: node.dropped == 1)
     assert got == []
@@ -136,8 +137,8 @@ def test_dead_observer_costs_one_timeout_then_no_waiting(ctx):
     """wait_for_all_inputs: the first state without D^ waits input_timeout, the next ones are
     answered at once (in the degraded mode) until a D^ message comes back."""
     node, helper, ex, got, pubs = make(ctx, mode="acd_observer", input_timeout=2.0)
-    pubs["ref"].publish(ros_io.reference_to_msg(REF))
-    assert spin_until(ex, lambda: node.reference is not None)
+    pubs["ref"].publish(messages.reference_to_msg(REF))
+    assert spin_until(ex, lambda: node.reference.ready)
     publish_state(pubs, 500_000_000, with_D=False)
     assert spin_until(ex, lambda: len(got) == 1)          # after the 2 s timeout
     assert node._missing == {"D"}
@@ -157,8 +158,8 @@ def test_dead_observer_costs_one_timeout_then_no_waiting(ctx):
 def test_pid_mode_waits_for_every_input_by_default(ctx):
     """Lockstep: every mode runs the same pipeline, so idp/observer answer every state."""
     node, helper, ex, got, pubs = make(ctx, mode="pid", input_timeout=30.0)
-    pubs["ref"].publish(ros_io.reference_to_msg(REF))
-    assert spin_until(ex, lambda: node.reference is not None)
+    pubs["ref"].publish(messages.reference_to_msg(REF))
+    assert spin_until(ex, lambda: node.reference.ready)
     publish_state(pubs, 500_000_000, with_P=False, with_D=False)
     spin_until(ex, lambda: False, 0.3)
     assert got == []                        # waiting for P and D^ although pid uses neither

@@ -4,8 +4,9 @@ import os
 import numpy as np
 import pytest
 
-from umm_dynamics import ConfigError, load_arm
-from umm_controller.ik import IKError, jerk, joint_reference, solve_ik
+from umm_common.config import ConfigError
+from umm_dynamics import load_arm
+from umm_controller.ik import IKError, joint_reference, solve_ik
 from umm_controller.paths import CirclePath, SinePath, WaypointPath, tool_path
 
 ARMS = {"paper": ("config/paper_arm.urdf", "config/paper_arm_hydro.yaml"),
@@ -96,7 +97,7 @@ def test_joint_reference_consistent_with_the_tool_path():
         v_true = [0.45 * np.cos(1.5 * t), -0.45 * np.sin(1.5 * t), 0.0]
         if 0 < k < len(ref.t) - 1:
             np.testing.assert_allclose(v, v_true, atol=1e-5)
-    assert jerk(ref).shape == ref.qdd.shape
+    assert ref.qddd.shape == ref.qdd.shape
 
 
 def test_joint_reference_on_arm6_waypoints():

@@ -10,10 +10,11 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
-from umm_dynamics import ros_io  # noqa: E402
-from umm_dynamics.config import ConfigError  # noqa: E402
+from umm_common import messages  # noqa: E402
+from umm_dynamics.trajectory import JointReference
+from umm_common.config import ConfigError  # noqa: E402
 from umm_controller.reference_node import ReferenceNode, validate_parameters  # noqa: E402
-from umm_dynamics.node_runtime import latched_qos  # noqa: E402
+from umm_common.topics import latched_qos  # noqa: E402
 
 
 def test_reference_published_once_for_late_subscribers():
@@ -33,7 +34,7 @@ def test_reference_published_once_for_late_subscribers():
         while time.monotonic() < end and not (got and paths):
             ex.spin_once(timeout_sec=0.05)
         assert len(got) == 1 and len(paths) == 1
-        ref = ros_io.msg_to_reference(got[0], node.arm.joint_names)
+        ref = JointReference(node.arm.joint_names, *messages.trajectory_to_arrays(got[0], node.arm.joint_names))
         assert len(ref.t) == 4201 and ref.t[1] == pytest.approx(0.001)
         p = node.arm.tool_position(ref.q[1000])
         np.testing.assert_allclose(p, [0.3 * np.sin(1.5) + 0.4, 0.3 * np.cos(1.5) + 0.4, 0.01], atol=1e-9)

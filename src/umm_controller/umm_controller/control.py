@@ -14,26 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from umm_common.modes import MODES
+
 from .compensator import AdaptiveCompensator
 from .pid import PID
-
-MODES = ("pid", "acd", "acd_observer", "acd_observer_ff")
-#: inputs each mode needs besides the states and the reference
-NEEDS = {"pid": (), "acd": ("P",), "acd_observer": ("P", "D"), "acd_observer_ff": ("P", "D")}
-
-
-def degraded_mode(mode: str, have_P: bool, have_D: bool) -> str:
-    """The best mode the available inputs allow (acd_observer_ff keeps its feed-forward)."""
-    if mode == "acd_observer_ff":
-        if have_P and have_D:
-            return mode
-        return "acd_ff" if have_P else "pid_ff"
-    if mode == "acd_observer" and not have_D:
-        mode = "acd"
-    if mode == "acd" and not have_P:
-        mode = "pid"
-    return mode
-
 
 @dataclass(frozen=True)
 class ControllerParams:
@@ -63,6 +47,14 @@ class TACDController:
         self.compensator = AdaptiveCompensator(drives, full=full, derivative_tau=params.derivative_tau,
                                                estimate_derivative=params.estimate_derivative)
         self.last_mode = params.mode
+
+    def set_gains(self, params: ControllerParams) -> None:
+        """New PID gains and integral clamp (``ros2 param set``); the integral is kept."""
+        self.params = params
+        n = self.drives.n
+        self.pid.kp, self.pid.ki, self.pid.kd = (np.full(n, float(g)) for g in (params.kp, params.ki, params.kd))
+        self.pid.i_max = np.minimum(params.i_clamp, self.drives.u_max) * np.ones(n)
+        self.pid.i_min = -self.pid.i_max
 
     def step(self, dt, q, qd, alpha_dot, q_ref, qd_ref, qdd_ref=None, qddd_ref=None, P=None, D_hat=None,
              mode=None) -> np.ndarray:

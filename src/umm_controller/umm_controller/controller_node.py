@@ -1,22 +1,28 @@
 """controller_node: TACD + adaptive compensator (paper Fig. 2) as a ROS node.
 
-One /drive_commands per /joint_states, computed from the inputs carrying that state's stamp
-(/joint_states, /drive_states, /idp/torques, /observer/disturbance) and the reference
-sampled at the stamp. A state waits until every input is in (``wait_for_all_inputs``, the
-default: every mode runs the same pipeline, so in a lockstep run idp_node and observer_node
-answer every state even in ``pid`` mode and nothing is lost or timing-dependent; false: only
-the inputs the mode uses). After ``input_timeout`` s of wall time (or when a newer state
-arrives) it is computed with what is there, in the mode those inputs allow
-(control.degraded_mode), with WARN on /diagnostics; an input that timed out is then not
-waited for again until one of its messages arrives (a dead node costs one timeout, not one
-per step).
+One ``drive_commands`` message (u per joint, V, ``joint_names`` order) per ``joint_states``
+message, from the reference sampled at the state's stamp and the inputs P (``idp/torques``)
+and D^ (``observer/disturbance``); alpha' = ip q' from the state, or the rotor speed of
+``drive_states`` when ``use_drive_states``.
+
+``timing: lockstep`` (deterministic): a state waits until the inputs carrying its stamp are in
+(``wait_for_all_inputs``, the default: every mode runs the same pipeline; false: only the inputs
+the mode uses). After ``input_timeout`` s of wall time (or when a newer state arrives) it is
+computed with what is there, in the mode those inputs allow (modes.degraded_mode), with WARN;
+an input that timed out is then not waited for again until one of its messages arrives.
+
+``timing: realtime`` (a plant that does not wait): every state is answered at once, from the
+freshest P and D^ there are (normally one period old; their stamps say so). An input older
+than ``max_input_age`` counts as missing (degraded mode). dt is the measured time between
+states. The age of the inputs used and the node's own state-to-command time are on
+/diagnostics.
+
 No reference yet: hold the first measured position (q* = q0, q*' = 0). A non-finite command is
-never published (zeros instead, counted). docs/controller.md.
+never published (zeros instead, counted). Stamps follow umm_common.stamps. docs/controller.md.
 """
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -26,178 +32,166 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from umm_dynamics import load_drives, ros_io
-from umm_dynamics.config import Section, as_section
-from umm_dynamics.model import load_arm
-from umm_dynamics.node_runtime import latched_qos, read_parameters, run_node, state_qos
-from umm_dynamics.trajectory import JointReference
+from umm_common import diagnostics, messages, topics
+from umm_common.modes import MODES, NEEDS, degraded_mode
+from umm_common.parameters import Param, ParameterTable
+from umm_common.runtime import declare_parameters, run_node
+from umm_common.stamps import StampPolicy
+from umm_common.timing import LatencyStats
+from umm_dynamics import load_drives
+from umm_dynamics.trajectory import AnchoredReference, JointReference
 
-from .control import MODES, NEEDS, ControllerParams, TACDController, degraded_mode
-from .ik import jerk
+from .control import ControllerParams, TACDController
 
-DEFAULTS = {
-    "arm_urdf": "config/paper_arm.urdf",
-    "arm_hydro": "config/paper_arm_hydro.yaml",
-    "drives": "config/paper_drives.yaml",
-    "mode": "acd_observer",
-    "kp": 10.0,
-    "ki": 0.01,
-    "kd": 0.4,
-    "i_clamp": 1.0,
-    "full_compensator": False,
-    "estimate_derivative": False,
-    "derivative_tau": 0.002,
-    "control_period": 0.001,
-    "input_timeout": 1.0,
-    "wait_for_all_inputs": True,
-    "diagnostics_period": 1.0,
-}
-
-
-@dataclass(frozen=True)
-class ControllerNodeParams:
-    arm_urdf: str
-    arm_hydro: str
-    drives: str
-    controller: ControllerParams
-    control_period: float
-    input_timeout: float
-    wait_for_all_inputs: bool
-    diagnostics_period: float
+TIMINGS = ("lockstep", "realtime")
+PARAMETERS = ParameterTable(
+    "controller_node",
+    Param("drives", "the nominal drives file (docs/arm_format.md)", "config/paper_drives.yaml", kind="path"),
+    Param("joint_names", "order of the drive_commands entries; [] = the drives file's", [], kind="strings"),
+    Param("mode", "pid | acd | acd_observer | acd_observer_ff (docs/controller.md)",
+          target=(ControllerParams, "mode"), choices=MODES),
+    Param("kp", "V/rad, proportional gain (paper 10)", target=(ControllerParams, "kp"), min=0.0, read_only=False),
+    Param("ki", "V/(rad s), integral gain (paper 0.01)", target=(ControllerParams, "ki"), min=0.0, read_only=False),
+    Param("kd", "V s/rad, derivative gain (paper 0.4)", target=(ControllerParams, "kd"), min=0.0, read_only=False),
+    Param("i_clamp", "V, limit of the integral term", target=(ControllerParams, "i_clamp"), min=0.0,
+          read_only=False),
+    Param("full_compensator", "eq. 22 (with the L terms) instead of eq. 23",
+          target=(ControllerParams, "full_compensator")),
+    Param("estimate_derivative", "eq. 22 only: also L D^' (destabilises with the observer)",
+          target=(ControllerParams, "estimate_derivative")),
+    Param("derivative_tau", "s, filtered derivatives of eq. 22", target=(ControllerParams, "derivative_tau"),
+          min=0.0),
+    Param("control_period", "s, dt of the very first step", 0.001, min=0.0, above=True),
+    Param("timing", "lockstep: wait for the inputs of each state; realtime: never wait", "lockstep",
+          choices=TIMINGS),
+    Param("use_drive_states", "alpha' from drive_states instead of ip q' of joint_states", False),
+    Param("input_timeout", "s of wall time before a state is computed with the inputs it has (lockstep)", 1.0,
+          min=0.0, above=True),
+    Param("wait_for_all_inputs", "lockstep: wait for P and D^ in every mode (same pipeline, nothing lost)", True),
+    Param("max_input_age", "s, realtime: an older P or D^ counts as missing", 0.05, min=0.0, above=True),
+    Param("diagnostics_period", "s of wall time between /diagnostics reports", 1.0, min=0.0, above=True),
+)
 
 
-def validate_parameters(s) -> ControllerNodeParams:
-    """Check controller_node's parameters (Section or dict); ConfigError naming the field."""
-    s = as_section(s, "controller_node parameters")
-    files = {k: s.file_path(k, DEFAULTS[k]) for k in ("arm_urdf", "arm_hydro", "drives")}
-    c = ControllerParams(mode=s.str("mode", DEFAULTS["mode"], choices=MODES),
-                         kp=s.float("kp", DEFAULTS["kp"], min=0.0), ki=s.float("ki", DEFAULTS["ki"], min=0.0),
-                         kd=s.float("kd", DEFAULTS["kd"], min=0.0),
-                         i_clamp=s.float("i_clamp", DEFAULTS["i_clamp"], min=0.0),
-                         full_compensator=s.bool("full_compensator", DEFAULTS["full_compensator"]),
-                         estimate_derivative=s.bool("estimate_derivative", DEFAULTS["estimate_derivative"]),
-                         derivative_tau=s.float("derivative_tau", DEFAULTS["derivative_tau"], min=0.0))
-    p = ControllerNodeParams(**files, controller=c,
-                             control_period=s.float("control_period", DEFAULTS["control_period"], min=0.0, strict=True),
-                             input_timeout=s.float("input_timeout", DEFAULTS["input_timeout"], min=0.0, strict=True),
-                             wait_for_all_inputs=s.bool("wait_for_all_inputs", DEFAULTS["wait_for_all_inputs"]),
-                             diagnostics_period=s.float("diagnostics_period", DEFAULTS["diagnostics_period"],
-                                                        min=0.0, strict=True))
-    s.raw("use_sim_time", False)
-    s.done()
-    return p
-
+def validate_parameters(s) -> dict:
+    """controller_node's parameters (Section or dict), validated; ConfigError naming the field."""
+    return PARAMETERS.validate(s)
 
 
 class ControllerNode(Node):
-    """The TACD of every joint plus its adaptive compensator, lockstep on the state's stamp."""
+    """The TACD of every joint plus its adaptive compensator."""
 
     def __init__(self, **kwargs):
         super().__init__("controller_node", **kwargs)
-        self.params = validate_parameters(read_parameters(self, DEFAULTS))
-        arm = load_arm(self.params.arm_urdf, self.params.arm_hydro)
-        self.joint_names = list(arm.joint_names)
-        self.drives = load_drives(self.params.drives, self.joint_names)
-        self.core = TACDController(self.drives, self.params.controller)
+        self.params = p = declare_parameters(self, PARAMETERS, validate_parameters, self._on_change)
+        self.drives = load_drives(p["drives"], p["joint_names"] or None)
+        self.joint_names = list(self.drives.joint_names)
+        self.core = TACDController(self.drives, PARAMETERS.build(ControllerParams, p))
         self.drives.coulomb(np.zeros(self.drives.n))   # load the compiled eq. 1 helpers before the first state
-        self.mode = self.params.controller.mode
+        self.mode = p["mode"]
+        self.realtime = p["timing"] == "realtime"
         self.exit_code = None
-        self.reference = None
-        self._jerk = None
+        self.reference = AnchoredReference()
         self._hold = None
         self.dropped = 0
         self.published = 0
         self.degraded = 0           # commands computed in a degraded mode
         self.nonfinite = 0
         self.last_mode = self.mode
-        self._inputs = {}           # stamp -> {"js": (q, qd), "ds": alpha', "P": .., "D": .., "t0": wall}
+        self.stamps = StampPolicy()
+        self.ages = {"P": LatencyStats(), "D": LatencyStats()}
+        self.compute_time = LatencyStats()
+        self._latest = {}           # realtime: key -> (stamp, value)
+        self._inputs = {}           # lockstep: stamp -> {"js": (q, qd), "ds": alpha', "P": .., "D": .., "t0": wall}
         self._last_stamp = None
         self._missing = set()       # inputs that timed out: not waited for until they come back
-        self.pub = self.create_publisher(Float64MultiArray, "/drive_commands", state_qos())
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(JointTrajectory, "/reference_trajectory", self._on_reference, latched_qos())
-        self.create_subscription(JointState, "/joint_states", self._on_joint_states, state_qos())
-        self.create_subscription(JointState, "/drive_states", self._on_drive_states, state_qos())
-        self.create_subscription(JointState, "/idp/torques", self._on_torques, state_qos())
-        self.create_subscription(JointState, "/observer/disturbance", self._on_disturbance, state_qos())
+        qos = topics.state_qos()
+        self.pub = self.create_publisher(Float64MultiArray, topics.DRIVE_COMMANDS, qos)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.create_subscription(JointTrajectory, topics.REFERENCE_TRAJECTORY, self._on_reference,
+                                 topics.latched_qos())
+        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states, qos)
+        if p["use_drive_states"]:
+            self.create_subscription(JointState, topics.DRIVE_STATES, self._on_drive_states, qos)
+        self.create_subscription(JointState, topics.IDP_TORQUES, self._on_torques, qos)
+        self.create_subscription(JointState, topics.DISTURBANCE, self._on_disturbance, qos)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(min(0.02, self.params.input_timeout / 2), self._check_timeouts, clock=wall)
-        self.create_timer(self.params.diagnostics_period, self._report, clock=wall)
+        if not self.realtime:
+            self.create_timer(min(0.02, p["input_timeout"] / 2), self._check_timeouts, clock=wall)
+        self.create_timer(p["diagnostics_period"], self._report, clock=wall)
+        self._msg = messages.float_array(np.zeros(self.drives.n), "u")
+
+    def _on_change(self, changed: dict) -> None:
+        """``ros2 param set`` of a gain: new gains from the next state on, integral kept."""
+        self.core.set_gains(PARAMETERS.build(ControllerParams, self.params))
+        self.get_logger().info(f"parameters changed: {changed}")
 
     # ------------------------------------------------------------------ inputs
-    def _bucket(self, stamp: int) -> dict:
-        b = self._inputs.get(stamp)
-        if b is None:
-            b = self._inputs[stamp] = {"t0": time.monotonic()}
-        return b
-
     def _parse(self, topic, msg, fields):
         try:
-            return ros_io.joint_state_to_arrays(msg, self.joint_names, fields)
-        except ros_io.BadMessage as exc:
-            self.dropped += 1
-            self.get_logger().warn(f"{topic} dropped ({self.dropped} so far): {exc}", throttle_duration_sec=1.0)
+            return messages.joint_state_to_arrays(msg, self.joint_names, fields)
+        except messages.BadMessage as exc:
+            self._drop(topic, exc)
             return None, None
 
-    def _stale(self, stamp) -> bool:
-        # stamp 0 is never stale: it starts a new run, and its P or D^ may come before its state
-        return (self._last_stamp is not None and stamp != 0 and stamp <= self._last_stamp
-                and stamp not in self._inputs)
+    def _drop(self, topic, exc) -> None:
+        self.dropped += 1
+        self.get_logger().warn(f"{topic} dropped ({self.dropped} so far): {exc}", throttle_duration_sec=1.0)
 
     def _on_reference(self, msg: JointTrajectory) -> None:
         try:
-            ref = ros_io.msg_to_reference(msg, self.joint_names)
-        except ros_io.BadMessage as exc:
-            self.dropped += 1
-            self.get_logger().warn(f"/reference_trajectory rejected: {exc}")
-            return
-        self.reference = ref
-        j = jerk(ref)
-        self._jerk = JointReference(ref.joint_names, ref.t, j, np.zeros_like(j), np.zeros_like(j))
+            arrays = messages.trajectory_to_arrays(msg, self.joint_names)
+        except messages.BadMessage as exc:
+            return self._drop(topics.REFERENCE_TRAJECTORY, exc)
+        ref = JointReference(self.joint_names, *arrays)
+        self.reference.set(ref, relative=messages.stamp_to_ns(msg.header.stamp) == 0)
 
     def _on_joint_states(self, msg: JointState) -> None:
-        stamp, a = self._parse("/joint_states", msg, ("position", "velocity"))
+        t_in = time.monotonic()
+        stamp, a = self._parse(topics.JOINT_STATES, msg, ("position", "velocity"))
         if stamp is None:
             return
-        if self._last_stamp is not None and stamp <= self._last_stamp:
-            if stamp != 0:   # a stale or repeated state: not a new run
-                self.dropped += 1
-                self.get_logger().warn(f"/joint_states stamp {stamp * 1e-9:.3f} s is not newer than "
-                                       f"{self._last_stamp * 1e-9:.3f} s: dropped", throttle_duration_sec=1.0)
-                return
-            early = self._inputs.get(0)   # inputs of the new run's state 0 that came first
-            self._reset_run()   # stamp 0 again: a new run (simulator restarted)
+        try:
+            verdict = self.stamps.check(stamp)
+        except messages.BadMessage as exc:
+            return self._drop(topics.JOINT_STATES, exc)
+        if verdict == StampPolicy.NEW_RUN:
+            early = self._inputs.get(stamp)   # inputs of the new run's first state that came first
+            self._reset_run()
             if early is not None:
-                self._inputs[0] = early
+                self._inputs[stamp] = early
+        q, qd = a["position"], a["velocity"]
+        if self.realtime:
+            return self._compute_realtime(stamp, q, qd, t_in)
         # a newer state: older states still waiting will not get their inputs in time
         for s in sorted(self._inputs):
             if s < stamp and "js" in self._inputs[s]:
                 self._compute(s)
-        self._bucket(stamp)["js"] = (a["position"], a["velocity"])
+        self._bucket(stamp)["js"] = (q, qd)
         self._try(stamp)
 
     def _on_drive_states(self, msg: JointState) -> None:
-        stamp, a = self._parse("/drive_states", msg, ("velocity",))
-        if stamp is not None:
-            self._arrived("ds")      # the source is alive, even if this message is too late
-        if stamp is not None and not self._stale(stamp):
-            self._bucket(stamp)["ds"] = a["velocity"]
-            self._try(stamp)
+        self._input("ds", topics.DRIVE_STATES, msg, "velocity", 1.0)
 
     def _on_torques(self, msg: JointState) -> None:
-        stamp, a = self._parse("/idp/torques", msg, ("effort",))
-        if stamp is not None:
-            self._arrived("P")
-        if stamp is not None and not self._stale(stamp):
-            self._bucket(stamp)["P"] = a["effort"]
-            self._try(stamp)
+        self._input("P", topics.IDP_TORQUES, msg, "effort", 1.0)
 
     def _on_disturbance(self, msg: JointState) -> None:
-        stamp, a = self._parse("/observer/disturbance", msg, ("effort",))
-        if stamp is not None:
-            self._arrived("D")
-        if stamp is not None and not self._stale(stamp):
-            self._bucket(stamp)["D"] = a["effort"] / self.drives.ip    # rotor side
+        self._input("D", topics.DISTURBANCE, msg, "effort", 1.0 / self.drives.ip)    # rotor side
+
+    def _input(self, key, topic, msg, field, scale) -> None:
+        stamp, a = self._parse(topic, msg, (field,))
+        if stamp is None:
+            return
+        self._arrived(key)           # the source is alive, even if this message is too late
+        value = a[field] * scale if not np.isscalar(scale) or scale != 1.0 else a[field]
+        if self.realtime:
+            old = self._latest.get(key)
+            if old is None or stamp > old[0] or stamp == 0:
+                self._latest[key] = (stamp, value)
+            return
+        if not self._stale(stamp):
+            self._bucket(stamp)[key] = value
             self._try(stamp)
 
     def _arrived(self, key: str) -> None:
@@ -205,9 +199,22 @@ class ControllerNode(Node):
             self._missing.discard(key)
             self.get_logger().info(f"input {key} is back")
 
+    # ------------------------------------------------------------------ lockstep pairing
+    def _bucket(self, stamp: int) -> dict:
+        b = self._inputs.get(stamp)
+        if b is None:
+            b = self._inputs[stamp] = {"t0": time.monotonic()}
+        return b
+
+    def _stale(self, stamp) -> bool:
+        # the first stamp of a new run is never stale: its P or D^ may come before its state
+        return (self._last_stamp is not None and stamp != 0 and stamp <= self._last_stamp
+                and stamp not in self._inputs)
+
     def _needs(self) -> tuple:
-        extra = ("P", "D") if self.params.wait_for_all_inputs else NEEDS[self.mode]
-        return tuple(k for k in ("js", "ds") + extra if k not in self._missing)
+        extra = ("P", "D") if self.params["wait_for_all_inputs"] else NEEDS[self.mode]
+        first = ("js", "ds") if self.params["use_drive_states"] else ("js",)
+        return tuple(k for k in first + extra if k not in self._missing)
 
     def _try(self, stamp: int) -> None:
         b = self._inputs.get(stamp)
@@ -221,66 +228,98 @@ class ControllerNode(Node):
         now = time.monotonic()
         for s in sorted(self._inputs):
             b = self._inputs[s]
-            if "js" in b and now - b["t0"] >= self.params.input_timeout:
+            if "js" in b and now - b["t0"] >= self.params["input_timeout"]:
                 self._missing.update(k for k in self._needs() if k not in b)
                 self._compute(s)
 
     def _reset_run(self) -> None:
         self._inputs.clear()
+        self._latest.clear()
         self._last_stamp = None
         self._hold = None
-        self.core = TACDController(self.drives, self.params.controller)
+        self.reference.new_run()
+        self.core = TACDController(self.drives, PARAMETERS.build(ControllerParams, self.params))
 
     # ------------------------------------------------------------------ core
+    def _compute_realtime(self, stamp: int, q, qd, t_in: float) -> None:
+        inputs = {}
+        limit = int(self.params["max_input_age"] * 1e9)
+        for key in ("P", "D", "ds"):
+            got = self._latest.get(key)
+            if got is None:
+                continue
+            age = stamp - got[0]
+            if key in self.ages:
+                self.ages[key].add(age * 1e-9)
+            if age <= limit:
+                inputs[key] = got[1]
+        self._command(stamp, q, qd, inputs)
+        self.compute_time.add(time.monotonic() - t_in)
+
     def _compute(self, stamp: int) -> None:
         b = self._inputs.pop(stamp)
         q, qd = b["js"]
+        self._command(stamp, q, qd, b)
+
+    def _command(self, stamp: int, q, qd, b: dict) -> None:
         alpha_dot = b["ds"] if "ds" in b else self.drives.ip * qd
         mode = degraded_mode(self.mode, "P" in b, "D" in b)
-        if mode != self.mode or "ds" not in b or any(k in self._missing for k in NEEDS[self.mode]):
+        lacking = [k for k in (("ds",) if self.params["use_drive_states"] else ()) + NEEDS[self.mode] if k not in b]
+        if mode != self.mode or lacking:
             self.degraded += 1
-            self.get_logger().warn(f"stamp {stamp * 1e-9:.3f} s: inputs missing "
-                                   f"({', '.join(k for k in self._needs() if k not in b)}): mode {mode}",
+            self.get_logger().warn(f"stamp {stamp * 1e-9:.3f} s: inputs missing ({', '.join(lacking)}): mode {mode}",
                                    throttle_duration_sec=1.0)
-        t = stamp * 1e-9
-        if self.reference is None:
+        self.reference.anchor(stamp)
+        if not self.reference.ready:
             if self._hold is None:
                 self._hold = q.copy()
-            qs, qds, qdds, qddds = self._hold, np.zeros_like(q), np.zeros_like(q), np.zeros_like(q)
+            z = np.zeros_like(q)
+            qs, qds, qdds, qddds = self._hold, z, z, z
         else:
-            qs, qds, qdds = self.reference.sample(t)
-            qddds = self._jerk.sample(t)[0]
-        dt = self.params.control_period if self._last_stamp is None else (stamp - self._last_stamp) * 1e-9
+            t = self.reference.time(stamp)
+            qs, qds, qdds = self.reference.reference.sample(t)
+            qddds = self.reference.reference.sample_jerk(t)
+        dt = self.params["control_period"] if self._last_stamp is None else (stamp - self._last_stamp) * 1e-9
         u = self.core.step(dt, q, qd, alpha_dot, qs, qds, qdds, qddds, b.get("P"), b.get("D"), mode=mode)
         if not np.all(np.isfinite(u)):
             self.nonfinite += 1
             u = np.zeros_like(u)
         self.last_mode = mode
         self._last_stamp = stamp
-        self.pub.publish(ros_io.float_array(u, "u"))
+        self._msg.data = u.tolist()
+        self.pub.publish(self._msg)
         self.published += 1
 
     # ------------------------------------------------------------------ diagnostics
     def statuses(self) -> list:
         problems = []
-        if self.reference is None:
-            problems.append("no /reference_trajectory: holding position")
+        if not self.reference.ready:
+            problems.append(f"no {topics.REFERENCE_TRAJECTORY}: holding position")
         if self.degraded:
             problems.append(f"{self.degraded} commands in a degraded mode (last {self.last_mode})")
         if self.dropped:
             problems.append(f"{self.dropped} bad messages dropped")
         if self.nonfinite:
             problems.append(f"{self.nonfinite} non-finite commands replaced by 0 V")
-        level = ros_io.WARN if problems else ros_io.OK
-        return [ros_io.diagnostic_status(self.get_name(), "control", level, "; ".join(problems) or "ok",
-                                         "umm_controller",
-                                         {"mode": self.mode, "last_mode": self.last_mode, "published": self.published,
-                                          "degraded": self.degraded, "dropped": self.dropped,
-                                          "nonfinite": self.nonfinite})]
+        level = diagnostics.WARN if problems else diagnostics.OK
+        values = {"mode": self.mode, "last_mode": self.last_mode, "published": self.published,
+                  "degraded": self.degraded, "dropped": self.dropped, "nonfinite": self.nonfinite,
+                  **self.stamps.counters()}
+        if self.realtime:
+            for key, stats in self.ages.items():
+                pc = stats.percentiles()
+                values.update({f"{key}_age_p50_ms": round(1e3 * pc["p50"], 4),
+                               f"{key}_age_p99_ms": round(1e3 * pc["p99"], 4),
+                               f"{key}_age_max_ms": round(1e3 * stats.max, 4)})
+            pc = self.compute_time.percentiles()
+            values.update({"compute_p50_ms": round(1e3 * pc["p50"], 4), "compute_p99_ms": round(1e3 * pc["p99"], 4),
+                           "compute_max_ms": round(1e3 * self.compute_time.max, 4)})
+        return [diagnostics.diagnostic_status(diagnostics.status_prefix(self), "control", level,
+                                              "; ".join(problems) or "ok", "umm_controller", values)]
 
     def _report(self) -> None:
         stamp = self._last_stamp if self._last_stamp is not None else 0
-        self.diag_pub.publish(ros_io.diagnostic_array(stamp, self.statuses()))
+        self.diag_pub.publish(diagnostics.diagnostic_array(stamp, self.statuses()))
 
 
 def main(args=None) -> int:

@@ -105,10 +105,3 @@ def joint_reference(arm, path, duration: float, dt: float = 1e-3, seed=None, **i
     qd = np.gradient(q, dt, axis=0, edge_order=2)
     qdd = np.gradient(qd, dt, axis=0, edge_order=2)
     return JointReference(arm.joint_names, t, q, qd, qdd)
-
-
-def jerk(ref: JointReference) -> np.ndarray:
-    """q*''' by central differences of the reference's q*'' samples (for feed-forward)."""
-    if len(ref.t) < 3:
-        return np.zeros_like(ref.qdd)
-    return np.gradient(ref.qdd, ref.t, axis=0, edge_order=2)

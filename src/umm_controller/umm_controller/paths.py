@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from umm_dynamics.config import ConfigError, Section, as_vector
+from umm_common.config import ConfigError, Section, as_vector
 
 
 class ToolPath:

@@ -1,47 +1,40 @@
 """reference_node: the scenario's tool path turned into the joint reference, published once.
 
-/reference_trajectory (JointTrajectory, transient local, depth 1): q*, q*', q*'' every control
-period from t = 0 to the scenario's duration (header.stamp = 0: t = time_from_start, sim time).
+``reference_trajectory`` (JointTrajectory, transient local, depth 1): q*, q*', q*'' every control
+period from t = 0 to the scenario's duration; header.stamp = 0, i.e. relative: t = 0 is the first
+state of the run (sim time 0 in lockstep, the first state's wall-clock stamp in real time).
 /reference_path (nav_msgs/Path, transient local): the tool path p*(t) every
 ``path_decimation`` points, for plots. Invalid scenario or unreachable path: ConfigError at start.
 """
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory
 
-from umm_dynamics import ros_io
-from umm_dynamics.config import ConfigError, as_section
+from umm_common import messages, topics
+from umm_common.config import ConfigError
+from umm_common.parameters import Param, ParameterTable
+from umm_common.runtime import declare_parameters, run_node
 from umm_dynamics.model import load_arm
-from umm_dynamics.node_runtime import latched_qos, read_parameters, run_node
-from umm_dynamics.scenario import load_scenario
+from umm_scenario.scenario import load_scenario
 
 from .ik import IKError, joint_reference
 from .paths import tool_path
 
-DEFAULTS = {"scenario": "config/scenarios/paper_sine.yaml", "path_decimation": 10, "frame_id": "base_link"}
+PARAMETERS = ParameterTable(
+    "reference_node",
+    Param("scenario", "the scenario whose tool path is followed", "config/scenarios/paper_sine.yaml", kind="path"),
+    Param("path_decimation", "reference_path keeps every n-th point", 10, min=1),
+    Param("frame_id", "frame of reference_path", "base_link"),
+)
 
 
-@dataclass(frozen=True)
-class ReferenceParams:
-    scenario: str
-    path_decimation: int
-    frame_id: str
-
-
-def validate_parameters(s) -> ReferenceParams:
-    """Check reference_node's parameters and the scenario's path section; ConfigError if bad."""
-    s = as_section(s, "reference_node parameters")
-    p = ReferenceParams(scenario=s.file_path("scenario", DEFAULTS["scenario"]),
-                        path_decimation=s.int("path_decimation", DEFAULTS["path_decimation"], min=1),
-                        frame_id=s.str("frame_id", DEFAULTS["frame_id"]))
-    s.raw("use_sim_time", False)
-    s.done()
-    sc = load_scenario(p.scenario)
+def validate_parameters(s) -> dict:
+    """reference_node's parameters and the scenario's path section; ConfigError if bad."""
+    p = PARAMETERS.validate(s)
+    sc = load_scenario(p["scenario"])
     tool_path(sc.path, sc.file)
     return p
 
@@ -62,23 +55,23 @@ def build_reference(scenario_file: str):
 class ReferenceNode(Node):
     def __init__(self, **kwargs):
         super().__init__("reference_node", **kwargs)
-        self.params = validate_parameters(read_parameters(self, DEFAULTS))
-        self.scenario, self.arm, self.path, self.reference = build_reference(self.params.scenario)
+        self.params = declare_parameters(self, PARAMETERS, validate_parameters)
+        self.scenario, self.arm, self.path, self.reference = build_reference(self.params["scenario"])
         self.exit_code = None
-        self.traj_pub = self.create_publisher(JointTrajectory, "/reference_trajectory", latched_qos())
-        self.path_pub = self.create_publisher(Path, "/reference_path", latched_qos())
-        self.traj_pub.publish(ros_io.reference_to_msg(self.reference, 0))
+        self.traj_pub = self.create_publisher(JointTrajectory, topics.REFERENCE_TRAJECTORY, topics.latched_qos())
+        self.path_pub = self.create_publisher(Path, topics.REFERENCE_PATH, topics.latched_qos())
+        self.traj_pub.publish(messages.reference_to_msg(self.reference, 0))
         self.path_pub.publish(self.path_msg())
         self.get_logger().info(f"{self.scenario.name}: {len(self.reference.t)} reference points published")
 
     def path_msg(self) -> Path:
         msg = Path()
-        msg.header.frame_id = self.params.frame_id
-        t = self.reference.t[::self.params.path_decimation]
+        msg.header.frame_id = self.params["frame_id"]
+        t = self.reference.t[::self.params["path_decimation"]]
         for tk, p in zip(t, self.path.positions(t)):
             ps = PoseStamped()
-            ps.header.frame_id = self.params.frame_id
-            ps.header.stamp = ros_io.ns_to_stamp(ros_io.seconds_to_ns(float(tk)))
+            ps.header.frame_id = self.params["frame_id"]
+            ps.header.stamp = messages.ns_to_stamp(messages.seconds_to_ns(float(tk)))
             ps.pose.position.x, ps.pose.position.y, ps.pose.position.z = (float(v) for v in p)
             ps.pose.orientation.w = 1.0
             msg.poses.append(ps)

@@ -5,7 +5,8 @@ import re
 import numpy as np
 import pytest
 
-from umm_dynamics import ConfigError, load_arm, load_drives
+from umm_common.config import ConfigError
+from umm_dynamics import load_arm, load_drives
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "..", ".."))
 URDF = os.path.join(ROOT, "config", "paper_arm.urdf")

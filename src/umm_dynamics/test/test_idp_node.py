@@ -10,10 +10,11 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from umm_dynamics import load_arm, ros_io
-from umm_dynamics.config import ConfigError
+from umm_dynamics import load_arm
+from umm_common import messages
+from umm_common.config import ConfigError
 from umm_dynamics.idp_node import IdpNode, validate_parameters
-from umm_dynamics.node_runtime import latched_qos
+from umm_common.topics import latched_qos
 from umm_dynamics.trajectory import JointReference
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "..", ".."))
@@ -51,20 +52,20 @@ def test_idp_node_answers_each_state_and_drops_bad_ones(ctx):
     t = np.linspace(0.0, 1.0, 1001)
     ref = JointReference(arm.joint_names, t, np.outer(t, [0.1, 0.2, 0.3]), np.tile([0.1, 0.2, 0.3], (1001, 1)),
                          np.outer(np.sin(t), [1.0, -2.0, 0.5]))
-    ref_pub.publish(ros_io.reference_to_msg(ref))
-    assert spin_until(ex, lambda: node.reference is not None and state_pub.get_subscription_count() > 0)
+    ref_pub.publish(messages.reference_to_msg(ref))
+    assert spin_until(ex, lambda: node.reference.ready and state_pub.get_subscription_count() > 0)
     q, qd = np.array([0.1, -0.3, 0.6]), np.array([0.5, 0.2, -0.4])
     stamps = [250_000_000, 500_000_000, 750_000_000]
     for s in stamps:
-        state_pub.publish(ros_io.arrays_to_joint_state(s, arm.joint_names, q, qd, np.zeros(3)))
-    bad = ros_io.arrays_to_joint_state(1, arm.joint_names, q[:2], qd, np.zeros(3))
+        state_pub.publish(messages.arrays_to_joint_state(s, arm.joint_names, q, qd, np.zeros(3)))
+    bad = messages.arrays_to_joint_state(1, arm.joint_names, q[:2], qd, np.zeros(3))
     state_pub.publish(bad)
-    swapped = ros_io.arrays_to_joint_state(900_000_000, arm.joint_names[::-1], q[::-1], qd[::-1], np.zeros(3))
+    swapped = messages.arrays_to_joint_state(900_000_000, arm.joint_names[::-1], q[::-1], qd[::-1], np.zeros(3))
     state_pub.publish(swapped)
     assert spin_until(ex, lambda: len(got) == 4 and node.dropped == 1)
     for msg, s in zip(got, stamps + [900_000_000]):
-        assert ros_io.stamp_to_ns(msg.header.stamp) == s
-        _, _, qdd = ref.sample(s * 1e-9)
+        assert messages.stamp_to_ns(msg.header.stamp) == s
+        _, _, qdd = ref.sample((s - stamps[0]) * 1e-9)   # stamped 0: t = 0 at the first state
         np.testing.assert_allclose(msg.effort, arm.inverse_dynamics(q, qd, qdd), atol=1e-12)
     assert list(got[0].name) == arm.joint_names
     node.destroy_node()

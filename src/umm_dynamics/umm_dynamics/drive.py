@@ -20,7 +20,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 from numba import njit
 
-from .config import ConfigError, Section, load_yaml, sequence_of_names
+from umm_common.config import ConfigError, Section, load_yaml, sequence_of_names
 
 #: Parameter names, their meaning and unit (the drive YAML uses these keys).
 PARAMETERS = {
@@ -143,6 +143,12 @@ class Drives:
         return _current_rate_broadcast(self.kg * np.asarray(u, dtype=float), self.kw,
                                    np.asarray(alpha_dot, dtype=float), self.R,
                                    np.asarray(current, dtype=float), self.L)
+
+    def rotor_state(self, qd, effort):
+        """(alpha', km I) from what ``joint_states`` carries (q' rad/s, effort = ip km I, the
+        output-shaft torque of the measured current): alpha' = ip q', km I = effort / ip.
+        The one place the joint-side measurement is turned into the drive's rotor side."""
+        return self.ip * np.asarray(qd, dtype=float), np.asarray(effort, dtype=float) / self.ip
 
     def steady_speed(self, u) -> np.ndarray:
         """Steady rotor speed at constant command u, no load, moving forward:

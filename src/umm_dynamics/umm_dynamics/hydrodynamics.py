@@ -36,6 +36,14 @@ LAW_NONE, LAW_LINEAR, LAW_QUADRATIC = 0, 1, 2
 # Below this ratio |omega x e|^2 l^2 / |v_n(0)|^2 the closed form loses digits to cancellation
 # and a second-order expansion in the rotation is used instead (its error is ~ratio^1.5).
 _TAYLOR_RATIO = 1e-6
+# |a|^2 + |b|^2 l^2 inside [2^-200, 2^200]: every square, product and quotient of the closed
+# form stays a normal float (C*C >= ~1e-133 / l^4, A*sqrt(A) >= ~1e-91 in the Taylor branch);
+# outside it the inputs are rescaled exactly by a power of two first (_quadratic_moments).
+_SAFE_LO = 2.0 ** -200
+_SAFE_HI = 2.0 ** 200
+# the plain sqrt(x^2 + y^2 + z^2) is exact to rounding for sums of squares in the normal range
+_NORM_LO = 2.0 ** -1022
+_NORM_HI = 1.7976931348623157e308
 
 
 @njit(cache=True, fastmath=False)
@@ -123,6 +131,44 @@ def all_finite3(a, b, c):
 def _quadratic_moments(a0, a1, a2, b0, b1, b2, l):
     A = a0 * a0 + a1 * a1 + a2 * a2
     C = b0 * b0 + b1 * b1 + b2 * b2
+    s = A + C * l * l
+    if not (_SAFE_LO <= s <= _SAFE_HI):
+        # tiny (denormal, or squares that underflow: C*C below was 0 for |q'| ~ 1e-82..1e-150),
+        # huge (squares that overflow), or zero: G_m is positively homogeneous of degree 1 in
+        # (a, b), G_m(a, b) = 2^e G_m(a 2^-e, b 2^-e), and scaling by a power of two is exact
+        return _quadratic_moments_rescaled(a0, a1, a2, b0, b1, b2, l)
+    return _quadratic_moments_kernel(a0, a1, a2, b0, b1, b2, l, A, C)
+
+
+@njit(cache=True)
+def _quadratic_moments_rescaled(a0, a1, a2, b0, b1, b2, l):
+    """The exact rescaling of :func:`_quadratic_moments` for |a|^2 + |b|^2 l^2 outside
+    [_SAFE_LO, _SAFE_HI]: with m = max(|a_i|, |b_i| l) = f 2^e (f in [0.5, 1)), the moments of
+    (a, b) 2^-e (max component in [0.5, 1): no intermediate square under- or overflows) times
+    2^e. Zero for a = b = 0 (the limit: |G_m| <= max|a + b s| l^(m+1)/(m+1)); inf where the
+    true value overflows; gradual underflow only where the true value is denormal."""
+    for x in (a0, a1, a2, b0, b1, b2):
+        if not math.isfinite(x):   # only from a state that has already diverged
+            return math.nan, math.nan, math.nan
+    m = max(abs(a0), abs(a1), abs(a2), abs(b0) * l, abs(b1) * l, abs(b2) * l)
+    if m == 0.0:
+        return 0.0, 0.0, 0.0
+    if not m < math.inf:   # b l overflows for finite b: scale b first
+        m = max(abs(a0), abs(a1), abs(a2), abs(b0), abs(b1), abs(b2))
+    e = math.frexp(m)[1]
+    a0, a1, a2 = math.ldexp(a0, -e), math.ldexp(a1, -e), math.ldexp(a2, -e)
+    b0, b1, b2 = math.ldexp(b0, -e), math.ldexp(b1, -e), math.ldexp(b2, -e)
+    A = a0 * a0 + a1 * a1 + a2 * a2
+    C = b0 * b0 + b1 * b1 + b2 * b2
+    if A == 0.0 and C == 0.0:
+        return 0.0, 0.0, 0.0
+    g0, g1, g2 = _quadratic_moments_kernel(a0, a1, a2, b0, b1, b2, l, A, C)
+    return math.ldexp(g0, e), math.ldexp(g1, e), math.ldexp(g2, e)
+
+
+@njit(cache=True)
+def _quadratic_moments_kernel(a0, a1, a2, b0, b1, b2, l, A, C):
+    """The closed form proper, for A = |a|^2, C = |b|^2 (callers keep A + C l^2 in range)."""
     B = 2.0 * (a0 * b0 + a1 * b1 + a2 * b2)
     if C * l * l <= _TAYLOR_RATIO * A:
         if A == 0.0:
@@ -155,6 +201,24 @@ def _quadratic_moments(a0, a1, a2, b0, b1, b2, l):
     j2 = (t1 * (2.0 * t1 * t1 + eta2) * r1 - t0 * (2.0 * t0 * t0 + eta2) * r0) / 8.0 - eta2 * eta2 * ash / 8.0
     rC = math.sqrt(C)
     return rC * j0, rC * (j1 - s0 * j0), rC * (j2 - 2.0 * s0 * j1 + s0 * s0 * j0)
+
+
+@njit(cache=True)
+def _norm3(x, y, z):
+    """sqrt(x^2 + y^2 + z^2), bit for bit, when the sum of squares is a normal float; else
+    rescaled by a power of two (exact) so that squares neither overflow (|x| > ~1e154 gave
+    inf) nor flush to zero (|x| < ~1e-162 gave 0)."""
+    s = x * x + y * y + z * z
+    if _NORM_LO <= s <= _NORM_HI:
+        return math.sqrt(s)
+    if math.isnan(s):     # only from a nan input (a state that has already diverged)
+        return s
+    m = max(abs(x), abs(y), abs(z))
+    if m == 0.0 or m == math.inf:
+        return m
+    e = math.frexp(m)[1]
+    x, y, z = math.ldexp(x, -e), math.ldexp(y, -e), math.ldexp(z, -e)
+    return math.ldexp(math.sqrt(x * x + y * y + z * z), e)
 
 
 @njit(cache=True)
@@ -201,7 +265,7 @@ def cylinder_wrench(row, v, w, cur, out, w_drag, w_roll):
                 n0, n1, n2 = a0 + b0 * s, a1 + b1 * s, a2 + b2 * s
                 k = ds
                 if law == LAW_QUADRATIC:
-                    k *= math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+                    k *= _norm3(n0, n1, n2)
                 F0 += k * n0
                 F1 += k * n1
                 F2 += k * n2
@@ -422,6 +486,12 @@ def solve_spd(M, b):
         for k in range(j):
             d -= Lc[j, k] * Lc[j, k]
         if not d > 0.0:
+            if math.isnan(d):
+                # a non-finite M (only from a state that has already overflowed): propagate
+                # nan (the caller checks finiteness), raise only for a finite M that is not SPD
+                x = np.empty(n)
+                x[:] = math.nan
+                return x
             raise ValueError("mass matrix is not positive definite")
         Lc[j, j] = math.sqrt(d)
         for i in range(j + 1, n):

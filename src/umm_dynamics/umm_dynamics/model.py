@@ -16,7 +16,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import hydrodynamics as hd
-from .config import ConfigError, Section, as_vector, check_array, load_yaml
+from umm_common.config import ConfigError, Section, as_vector, check_array, load_yaml
 
 EFFECTS = ("added_mass", "buoyancy", "gravity", "drag", "roll_drag")
 _ADDED_FORMS = ("paper", "diagonal6", "none")
@@ -285,6 +285,7 @@ def load_arm(urdf_path: str, hydro_path: str) -> Arm:
                               "use revolute or prismatic joints (a continuous joint: give it limits)")
     if model.njoints < 2:
         raise ConfigError(urdf_path, "", "the URDF has no moving joint")
+    _check_moving_bodies(model, urdf_path)
 
     data = load_yaml(hydro_path)
     top = Section(data, hydro_path)
@@ -328,8 +329,63 @@ def load_arm(urdf_path: str, hydro_path: str) -> Arm:
         raise ConfigError(hydro_path, "tool.frame", f"no frame '{tool_frame}' in {urdf_path}")
     tool.done()
     top.done()
-    return Arm(model, links, density=density, current=current, effects=effects,
-               tool_frame=tool_frame, source=f"{urdf_path} + {hydro_path}")
+    arm = Arm(model, links, density=density, current=current, effects=effects,
+              tool_frame=tool_frame, source=f"{urdf_path} + {hydro_path}")
+    _check_mass_matrix(arm, urdf_path, hydro_path)
+    return arm
+
+
+def _child_links(path: str) -> dict:
+    """{joint name: child link name} of the URDF (already parsed once by _check_urdf)."""
+    out = {}
+    for joint in ET.parse(path).getroot().findall("joint"):
+        child = joint.find("child")
+        if child is not None:
+            out[joint.get("name", "?")] = child.get("link", "?")
+    return out
+
+
+def _check_moving_bodies(model: pin.Model, urdf_path: str) -> None:
+    """Every body a moving joint carries (its child link plus the links fixed to that link,
+    which Pinocchio merges into it) needs mass > 0 and a positive definite rotational inertia
+    about its centre of mass: otherwise the mass matrix is singular (or nearly), and forward
+    dynamics, the simulator's plant and the observers divide by it. ConfigError names the
+    URDF, the child link and the field."""
+    child = _child_links(urdf_path)
+    for i in range(1, model.njoints):
+        joint = model.names[i]
+        link = child.get(joint, joint)
+        body = model.inertias[i]
+        mass = float(body.mass)
+        if not (mass > 0.0 and math.isfinite(mass)):
+            raise ConfigError(urdf_path, f"link {link}: inertial.mass",
+                              f"must be > 0, got {mass}: link '{link}' is moved by joint '{joint}', and a "
+                              "moving link without mass makes the mass matrix singular")
+        Ic = np.asarray(body.inertia, dtype=float)
+        ev = np.linalg.eigvalsh(0.5 * (Ic + Ic.T)) if np.all(np.isfinite(Ic)) else np.array([math.nan])
+        if not ev.min() > 0.0:
+            raise ConfigError(urdf_path, f"link {link}: inertial.inertia",
+                              f"must be positive definite for link '{link}', moved by joint '{joint}' "
+                              f"(about the centre of mass, with the links fixed to it), eigenvalues {ev}")
+
+
+def _check_mass_matrix(arm: "Arm", urdf_path: str, hydro_path: str) -> None:
+    """The arm's mass matrix (rigid plus added mass, as enabled) at q = 0 must be symmetric
+    positive definite: the last line of defence behind the per-link checks."""
+    M = arm.mass_matrix(np.zeros(arm.n))
+    where = f"mass matrix at q = 0 (rigid bodies plus the added mass of {hydro_path})"
+    if not np.all(np.isfinite(M)):
+        raise ConfigError(urdf_path, where, f"is not finite: {M.tolist()}")
+    scale = float(np.max(np.abs(M)))
+    asym = float(np.max(np.abs(M - M.T)))
+    if not asym <= 1e-9 * scale:
+        raise ConfigError(urdf_path, where, f"is not symmetric (max |M - M^T| = {asym:.3g}, max |M| = {scale:.3g})")
+    ev = np.linalg.eigvalsh(0.5 * (M + M.T))
+    if not ev.min() > 0.0:
+        j = int(np.argmin(np.diag(M)))
+        raise ConfigError(urdf_path, where,
+                          f"is not positive definite, eigenvalues {ev} (smallest diagonal entry: joint "
+                          f"'{arm.joint_names[j]}', {M[j, j]:.3g})")
 
 
 def _parse_link(s: Section, name: str, density: float, default_segments: int, mass: float) -> LinkHydro:

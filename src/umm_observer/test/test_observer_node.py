@@ -9,8 +9,8 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from umm_dynamics import ros_io  # noqa: E402
-from umm_dynamics.config import ConfigError  # noqa: E402
+from umm_common import diagnostics, messages  # noqa: E402
+from umm_common.config import ConfigError  # noqa: E402
 from umm_observer.observer_node import ObserverNode, validate_parameters  # noqa: E402
 
 NAMES = ["joint1", "joint2", "joint3"]
@@ -20,7 +20,8 @@ NAMES = ["joint1", "joint2", "joint3"]
 def rig():
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=32)
-    node = ObserverNode(context=ctx, parameter_overrides=[Parameter("pairing_timeout", value=0.2)])
+    node = ObserverNode(context=ctx, parameter_overrides=[Parameter("pairing_timeout", value=0.2),
+                                                      Parameter("use_drive_states", value=True)])
     helper = rclpy.create_node("observer_test_helper", context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
@@ -45,19 +46,19 @@ def test_lockstep_pairing_and_fallback(rig):
     a = np.array([100.0, -50.0, 10.0])
     for k in range(3):
         stamp = k * 1_000_000
-        ds.publish(ros_io.arrays_to_joint_state(stamp, NAMES, np.zeros(3), a, np.full(3, 0.01)))
+        ds.publish(messages.arrays_to_joint_state(stamp, NAMES, np.zeros(3), a, np.full(3, 0.01)))
         spin_until(ex, lambda: False, 0.05)
         assert len(got) == k                      # waits for the P of this stamp
-        pt.publish(ros_io.arrays_to_joint_state(stamp, NAMES, effort=np.ones(3)))
+        pt.publish(messages.arrays_to_joint_state(stamp, NAMES, effort=np.ones(3)))
         assert spin_until(ex, lambda: len(got) == k + 1)
-        assert ros_io.stamp_to_ns(got[-1].header.stamp) == stamp
+        assert messages.stamp_to_ns(got[-1].header.stamp) == stamp
         assert np.all(np.isfinite(got[-1].effort))
     assert node.p_fallbacks == 0
     # a state whose P never comes: published after the wall timeout with the latest P, WARN
-    ds.publish(ros_io.arrays_to_joint_state(3_000_000, NAMES, np.zeros(3), a, np.full(3, 0.01)))
+    ds.publish(messages.arrays_to_joint_state(3_000_000, NAMES, np.zeros(3), a, np.full(3, 0.01)))
     assert spin_until(ex, lambda: len(got) == 4)
     assert node.p_fallbacks == 1
-    assert node.statuses()[-1].level == ros_io.WARN
+    assert node.statuses()[-1].level == diagnostics.WARN
 
 
 def test_validate_parameters():

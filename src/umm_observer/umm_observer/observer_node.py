@@ -1,21 +1,25 @@
 """observer_node: the paper's diagnostic observers (eq. 17) as one ROS node holding n observers.
 
-In: /drive_states (alpha', km I per joint), /idp/torques (P). Out, one per drive state, with
-its stamp, once the /idp/torques of the same stamp is in:
-  /observer/disturbance  JointState, effort = ip D^ (output-shaft N m)
-  /observer/residual     JointState, position = e = alpha' - x (rad/s), velocity = mean K e + v
-                         over the step (rad/s^2, unfiltered), effort = theta (relative friction
-                         rise of the detector, 0.2 = +20 %)
-  /diagnostics           per joint OK / WARN / ERROR with the name and magnitude (on every level
-                         change and every diagnostics_period s of wall time)
-If the P of a pending state does not come within ``pairing_timeout`` s of wall time (or a P of
-a newer stamp arrives first), the state is processed with the latest P (zeros if none yet) and
-the node reports WARN (counter ``p_fallbacks``). docs/observer.md.
+In: the drive state, from ``joint_states`` (alpha' = ip q', km I = effort / ip, the drives
+file's conversion) or from ``drive_states`` (rotor speed and km I measured by the drive) when
+``use_drive_states``; and ``idp/torques`` (P). Out, one per state, with its stamp:
+  observer/disturbance  JointState, effort = ip D^ (output-shaft N m)
+  observer/residual     (``publish_residual``) JointState, position = e = alpha' - x (rad/s),
+                        velocity = mean K e + v over the step (rad/s^2, unfiltered),
+                        effort = theta (relative friction rise of the detector, 0.2 = +20 %)
+  /diagnostics          per joint OK / WARN / ERROR with the name and magnitude (on every level
+                        change and every diagnostics_period s of wall time)
+
+``timing: lockstep``: a state is processed once the ``idp/torques`` of the same stamp is in; if
+it does not come within ``pairing_timeout`` s of wall time (or a P of a newer stamp arrives
+first), with the latest P (zeros if none yet), WARN (counter ``p_fallbacks``).
+``timing: realtime``: every state is processed at once with the freshest P there is (normally
+one period old; its age is reported). Stamps follow umm_common.stamps (duplicates and stale
+states dropped and counted; only a new run resets the observers). docs/observer.md.
 """
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -23,115 +27,148 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from umm_dynamics import load_drives, ros_io
-from umm_dynamics.config import ConfigError, Section, as_section
-from umm_dynamics.model import load_arm
-from umm_dynamics.node_runtime import read_parameters, run_node, state_qos
+from umm_common import diagnostics, messages, topics
+from umm_common.parameters import Param, ParameterTable
+from umm_common.runtime import declare_parameters, run_node
+from umm_common.stamps import StampPolicy
+from umm_common.timing import LatencyStats
+from umm_dynamics import load_drives
 
-from .observer import (VARIANTS, DetectorParams, FaultDetector, ObserverParams,
-                       SlidingModeObserver)
+from .observer import VARIANTS, DetectorParams, FaultDetector, ObserverParams, SlidingModeObserver
 
-DEFAULTS = {
-    "arm_urdf": "config/paper_arm.urdf",
-    "arm_hydro": "config/paper_arm_hydro.yaml",
-    "drives": "config/paper_drives.yaml",
-    "K": 10.0,
-    "g_star": 7000.0,
-    "filter_tau": 0.001,
-    "variant": "boundary_layer",
-    "substeps": 10,
-    "boundary": 0.0,
-    "detect_threshold": 0.1,
-    "detect_window": 0.1,
-    "detect_hold_off": 20,
-    "detect_error_factor": 3.0,
-    "detect_ignore_before": 0.3,
-    "pairing_timeout": 0.5,
-    "diagnostics_period": 1.0,
-}
+TIMINGS = ("lockstep", "realtime")
+PARAMETERS = ParameterTable(
+    "observer_node",
+    Param("drives", "the nominal drives file (docs/arm_format.md)", "config/paper_drives.yaml", kind="path"),
+    Param("joint_names", "joints observed; [] = the drives file's", [], kind="strings"),
+    Param("K", "1/s, linear gain of eq. 17 (paper 10)", target=(ObserverParams, "K"), min=0.0, read_only=False),
+    Param("g_star", "rad/s^2, switching gain g* of eq. 17 (paper 7000)", target=(ObserverParams, "g_star"),
+          min=0.0, above=True, read_only=False),
+    Param("filter_tau", "s, LPF on K e + v (the paper gives none)", target=(ObserverParams, "filter_tau"),
+          min=0.0, read_only=False),
+    Param("variant", "sign (the paper's, chatters at 1 kHz) | boundary_layer", target=(ObserverParams, "variant"),
+          choices=VARIANTS),
+    Param("substeps", "internal Euler steps per sample", target=(ObserverParams, "substeps"), min=1, max=1000),
+    Param("boundary", "rad/s, boundary layer phi; 0 = 2 g* dt / substeps", target=(ObserverParams, "boundary"),
+          min=0.0, read_only=False),
+    Param("detect_threshold", "relative friction rise that raises WARN (0.1 = +10 %)",
+          target=(DetectorParams, "threshold"), min=0.0, above=True, read_only=False),
+    Param("detect_window", "s, forgetting window of the friction-rise estimate",
+          target=(DetectorParams, "window"), min=0.0, above=True),
+    Param("detect_hold_off", "samples above threshold before WARN (below 0.8x before clearing)",
+          target=(DetectorParams, "hold_off"), min=1),
+    Param("detect_error_factor", "ERROR above this times the threshold", target=(DetectorParams, "error_factor"),
+          min=1.0, read_only=False),
+    Param("detect_ignore_before", "s, start-up transient not judged", target=(DetectorParams, "ignore_before"),
+          min=0.0),
+    Param("timing", "lockstep: pair each state with its own P; realtime: never wait, use the freshest P",
+          "lockstep", choices=TIMINGS),
+    Param("use_drive_states", "read alpha' and km I from drive_states instead of joint_states", False),
+    Param("publish_residual", "publish observer/residual (analysis; one more message per step)", True),
+    Param("pairing_timeout", "s of wall time to wait for the idp/torques of a state (lockstep)", 0.5,
+          min=0.0, above=True),
+    Param("diagnostics_period", "s of wall time between /diagnostics reports", 1.0, min=0.0, above=True),
+)
 
 
-@dataclass(frozen=True)
-class ObserverNodeParams:
-    arm_urdf: str
-    arm_hydro: str
-    drives: str
-    observer: ObserverParams
-    detector: DetectorParams
-    pairing_timeout: float
-    diagnostics_period: float
-
-
-def validate_parameters(s) -> ObserverNodeParams:
-    """Check observer_node's parameters (Section or dict); ConfigError naming the field."""
-    s = as_section(s, "observer_node parameters")
-    files = {k: s.file_path(k, DEFAULTS[k]) for k in ("arm_urdf", "arm_hydro", "drives")}
-    obs = ObserverParams(K=s.float("K", DEFAULTS["K"], min=0.0),
-                         g_star=s.float("g_star", DEFAULTS["g_star"], min=0.0, strict=True),
-                         filter_tau=s.float("filter_tau", DEFAULTS["filter_tau"], min=0.0),
-                         variant=s.str("variant", DEFAULTS["variant"], choices=VARIANTS),
-                         substeps=s.int("substeps", DEFAULTS["substeps"], min=1, max=1000),
-                         boundary=s.float("boundary", DEFAULTS["boundary"], min=0.0))
-    det = DetectorParams(threshold=s.float("detect_threshold", DEFAULTS["detect_threshold"], min=0.0, strict=True),
-                         window=s.float("detect_window", DEFAULTS["detect_window"], min=0.0, strict=True),
-                         hold_off=s.int("detect_hold_off", DEFAULTS["detect_hold_off"], min=1),
-                         error_factor=s.float("detect_error_factor", DEFAULTS["detect_error_factor"], min=1.0),
-                         ignore_before=s.float("detect_ignore_before", DEFAULTS["detect_ignore_before"], min=0.0))
-    p = ObserverNodeParams(**files, observer=obs, detector=det,
-                           pairing_timeout=s.float("pairing_timeout", DEFAULTS["pairing_timeout"], min=0.0, strict=True),
-                           diagnostics_period=s.float("diagnostics_period", DEFAULTS["diagnostics_period"],
-                                                      min=0.0, strict=True))
-    s.raw("use_sim_time", False)
-    s.done()
-    return p
+def validate_parameters(s) -> dict:
+    """observer_node's parameters (Section or dict), validated; ConfigError naming the field."""
+    return PARAMETERS.validate(s)
 
 
 class ObserverNode(Node):
-    """n sliding-mode observers + fault detector, lockstep-paired on the state's stamp."""
+    """n sliding-mode observers + fault detector, one estimate per drive state."""
 
     def __init__(self, **kwargs):
         super().__init__("observer_node", **kwargs)
-        self.params = validate_parameters(read_parameters(self, DEFAULTS))
-        arm = load_arm(self.params.arm_urdf, self.params.arm_hydro)
-        self.joint_names = list(arm.joint_names)
-        self.drives = load_drives(self.params.drives, self.joint_names)
-        self.observer = SlidingModeObserver(self.drives, self.params.observer)
+        self.params = p = declare_parameters(self, PARAMETERS, validate_parameters, self._on_change)
+        self.drives = load_drives(p["drives"], p["joint_names"] or None)
+        self.joint_names = list(self.drives.joint_names)
+        self.observer = SlidingModeObserver(self.drives, PARAMETERS.build(ObserverParams, p))
+        self.detector = FaultDetector(self.drives, PARAMETERS.build(DetectorParams, p))
         self.drives.coulomb(np.zeros(self.drives.n))   # load the compiled eq. 1 helpers before the first state
-        self.detector = FaultDetector(self.drives, self.params.detector)
+        self.realtime = p["timing"] == "realtime"
         self.exit_code = None
         self.dropped = 0
         self.published = 0
         self.p_fallbacks = 0
+        self.new_runs = 0
+        self.p_age = LatencyStats()
+        self.stamps = StampPolicy()
         self._pending = {}       # stamp_ns -> (alpha_dot, motor_torque, wall time)
         self._torques = {}       # stamp_ns -> P
         self._latest_P = None
+        self._latest_P_stamp = None
         self._last_stamp = None
         self._levels = np.zeros(self.drives.n, dtype=int)
-        self.pub = self.create_publisher(JointState, "/observer/disturbance", state_qos())
-        self.res_pub = self.create_publisher(JointState, "/observer/residual", state_qos())
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(JointState, "/drive_states", self._on_drive_state, state_qos())
-        self.create_subscription(JointState, "/idp/torques", self._on_torques, state_qos())
+        qos = topics.state_qos()
+        self.pub = self.create_publisher(JointState, topics.DISTURBANCE, qos)
+        self.res_pub = self.create_publisher(JointState, topics.RESIDUAL, qos) if p["publish_residual"] else None
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        if p["use_drive_states"]:
+            self.create_subscription(JointState, topics.DRIVE_STATES, self._on_drive_state, qos)
+        else:
+            self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_state, qos)
+        self.create_subscription(JointState, topics.IDP_TORQUES, self._on_torques, qos)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(min(0.05, self.params.pairing_timeout / 2), self._check_timeouts, clock=wall)
-        self.create_timer(self.params.diagnostics_period, self._report, clock=wall)
+        if not self.realtime:
+            self.create_timer(min(0.05, p["pairing_timeout"] / 2), self._check_timeouts, clock=wall)
+        self.create_timer(p["diagnostics_period"], self._report, clock=wall)
+        z = np.zeros(self.drives.n)
+        self._msg = messages.arrays_to_joint_state(0, self.joint_names, effort=z)
+        self._res_msg = messages.arrays_to_joint_state(0, self.joint_names, z, z, z)
+
+    def _on_change(self, changed: dict) -> None:
+        """``ros2 param set`` of a gain or threshold: the observers keep their state."""
+        self.observer.params = PARAMETERS.build(ObserverParams, self.params)
+        self.detector.params = PARAMETERS.build(DetectorParams, self.params)
+        self.get_logger().info(f"parameters changed: {changed}")
 
     # ------------------------------------------------------------------ inputs
+    def _on_joint_state(self, msg: JointState) -> None:
+        try:
+            stamp, a = messages.joint_state_to_arrays(msg, self.joint_names, ("velocity", "effort"))
+        except messages.BadMessage as exc:
+            return self._drop(topics.JOINT_STATES, exc)
+        alpha_dot, motor_torque = self.drives.rotor_state(a["velocity"], a["effort"])
+        self._state(topics.JOINT_STATES, stamp, alpha_dot, motor_torque)
+
     def _on_drive_state(self, msg: JointState) -> None:
         try:
-            stamp, a = ros_io.joint_state_to_arrays(msg, self.joint_names, ("velocity", "effort"))
-        except ros_io.BadMessage as exc:
-            return self._drop("/drive_states", exc)
-        self._pending[stamp] = (a["velocity"], a["effort"], time.monotonic())
+            stamp, a = messages.joint_state_to_arrays(msg, self.joint_names, ("velocity", "effort"))
+        except messages.BadMessage as exc:
+            return self._drop(topics.DRIVE_STATES, exc)
+        self._state(topics.DRIVE_STATES, stamp, a["velocity"], a["effort"])
+
+    def _state(self, topic: str, stamp: int, alpha_dot, motor_torque) -> None:
+        try:
+            verdict = self.stamps.check(stamp)
+        except messages.BadMessage as exc:
+            return self._drop(topic, exc)
+        if verdict == StampPolicy.NEW_RUN:
+            self._new_run()
+        if self.realtime:
+            P = self._latest_P
+            if P is None:
+                self.p_fallbacks += 1
+                P = np.zeros(self.drives.n)
+            else:
+                self.p_age.add((stamp - self._latest_P_stamp) * 1e-9)
+            self._pending[stamp] = (alpha_dot, motor_torque, 0.0)
+            return self._process(stamp, P)
+        self._pending[stamp] = (alpha_dot, motor_torque, time.monotonic())
         self._flush()
 
     def _on_torques(self, msg: JointState) -> None:
         try:
-            stamp, a = ros_io.joint_state_to_arrays(msg, self.joint_names, ("effort",))
-        except ros_io.BadMessage as exc:
-            return self._drop("/idp/torques", exc)
-        self._torques[stamp] = a["effort"]
+            stamp, a = messages.joint_state_to_arrays(msg, self.joint_names, ("effort",))
+        except messages.BadMessage as exc:
+            return self._drop(topics.IDP_TORQUES, exc)
         self._latest_P = a["effort"]
+        self._latest_P_stamp = stamp
+        if self.realtime:
+            return
+        self._torques[stamp] = a["effort"]
         if len(self._torques) > 100:
             for s in sorted(self._torques)[:-100]:
                 del self._torques[s]
@@ -145,6 +182,15 @@ class ObserverNode(Node):
         self.dropped += 1
         self.get_logger().warn(f"{topic} dropped ({self.dropped} so far): {exc}", throttle_duration_sec=1.0)
 
+    def _new_run(self) -> None:
+        """A new run (stamp 0 again, or a new time base): observers and detector restart."""
+        self.new_runs += 1
+        self.observer.reset()
+        self.detector = FaultDetector(self.drives, self.detector.params)
+        self._last_stamp = None
+        self._pending.clear()
+        self._levels[:] = 0
+
     def _flush(self) -> None:
         for s in sorted(self._pending):
             if s in self._torques:
@@ -155,7 +201,7 @@ class ObserverNode(Node):
     def _check_timeouts(self) -> None:
         now = time.monotonic()
         for s in sorted(self._pending):
-            if now - self._pending[s][2] < self.params.pairing_timeout:
+            if now - self._pending[s][2] < self.params["pairing_timeout"]:
                 break
             P = self._latest_P if self._latest_P is not None else np.zeros(self.drives.n)
             self._process(s, P, fallback=True)
@@ -165,21 +211,23 @@ class ObserverNode(Node):
         alpha_dot, motor_torque, _ = self._pending.pop(stamp)
         if fallback:
             self.p_fallbacks += 1
-            self.get_logger().warn(f"no /idp/torques for stamp {stamp * 1e-9:.3f} s: latest P used "
+            self.get_logger().warn(f"no {topics.IDP_TORQUES} for stamp {stamp * 1e-9:.3f} s: latest P used "
                                    f"({self.p_fallbacks} so far)", throttle_duration_sec=1.0)
-        if self._last_stamp is not None and stamp <= self._last_stamp:
-            self.observer.reset()           # time went backwards: a new run
-            self.detector = FaultDetector(self.drives, self.params.detector)
-            self._last_stamp = None
         dt = 0.0 if self._last_stamp is None else (stamp - self._last_stamp) * 1e-9
         D_hat = self.observer.update(dt, alpha_dot, motor_torque, P)
         levels = self.detector.update(stamp * 1e-9, D_hat, alpha_dot)
         self._last_stamp = stamp
-        ip = self.drives.ip
-        self.pub.publish(ros_io.arrays_to_joint_state(stamp, self.joint_names, effort=ip * D_hat))
-        self.res_pub.publish(ros_io.arrays_to_joint_state(
-            stamp, self.joint_names, position=self.observer.residual, velocity=self.observer.switching,
-            effort=self.detector.theta))
+        ros_stamp = messages.ns_to_stamp(stamp)
+        self._msg.header.stamp = ros_stamp
+        self._msg.effort = (self.drives.ip * D_hat).tolist()
+        self.pub.publish(self._msg)
+        if self.res_pub is not None:
+            r = self._res_msg
+            r.header.stamp = ros_stamp
+            r.position = self.observer.residual.tolist()
+            r.velocity = self.observer.switching.tolist()
+            r.effort = self.detector.theta.tolist()
+            self.res_pub.publish(r)
         self.published += 1
         if np.any(levels != self._levels):
             self._levels = levels
@@ -187,7 +235,7 @@ class ObserverNode(Node):
 
     # ------------------------------------------------------------------ diagnostics
     def statuses(self) -> list:
-        name = self.get_name()
+        name = diagnostics.status_prefix(self)
         out = []
         Dout = self.drives.ip * self.observer.estimate
         for j, joint in enumerate(self.joint_names):
@@ -195,21 +243,30 @@ class ObserverNode(Node):
             rise = 100.0 * float(self.detector.theta[j])
             text = ("ok" if lvl == 0 else f"unmodelled torque on {joint}: friction {rise:+.0f} % "
                     f"(ip D^ = {Dout[j]:.3g} N m)")
-            out.append(ros_io.diagnostic_status(
-                name, joint, (ros_io.OK, ros_io.WARN, ros_io.ERROR)[lvl], text, joint,
+            out.append(diagnostics.diagnostic_status(
+                name, joint, diagnostics.LEVELS[lvl], text, joint,
                 {"ip_D_hat_Nm": float(Dout[j]), "friction_rise": float(self.detector.theta[j]),
                  "first_detection_s": float(self.detector.first_detection[j])}))
-        level = ros_io.WARN if (self.p_fallbacks or self.dropped) else ros_io.OK
-        text = "ok" if level == ros_io.OK else f"{self.dropped} dropped, {self.p_fallbacks} P fallbacks"
-        out.append(ros_io.diagnostic_status(name, "inputs", level, text, "umm_observer",
-                                            {"published": self.published, "dropped": self.dropped,
-                                             "p_fallbacks": self.p_fallbacks}))
+        problems = []
+        if self.dropped:
+            problems.append(f"{self.dropped} dropped")
+        if self.p_fallbacks:
+            problems.append(f"{self.p_fallbacks} P fallbacks")
+        level = diagnostics.WARN if problems else diagnostics.OK
+        values = {"published": self.published, "dropped": self.dropped, "p_fallbacks": self.p_fallbacks,
+                  "new_runs": self.new_runs, **self.stamps.counters()}
+        if self.realtime:
+            age = self.p_age.percentiles()
+            values.update({"P_age_p50_ms": round(1e3 * age["p50"], 4), "P_age_p99_ms": round(1e3 * age["p99"], 4),
+                           "P_age_max_ms": round(1e3 * self.p_age.max, 4)})
+        out.append(diagnostics.diagnostic_status(name, "inputs", level, "; ".join(problems) or "ok",
+                                                 "umm_observer", values))
         return out
 
     def _report(self, stamp: int | None = None) -> None:
         if stamp is None:
             stamp = self._last_stamp if self._last_stamp is not None else 0
-        self.diag_pub.publish(ros_io.diagnostic_array(stamp, self.statuses()))
+        self.diag_pub.publish(diagnostics.diagnostic_array(stamp, self.statuses()))
 
 
 def main(args=None) -> int:

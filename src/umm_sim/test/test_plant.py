@@ -8,8 +8,8 @@ import pytest
 import yaml
 
 from umm_dynamics import load_arm, load_drives
-from umm_dynamics.config import ConfigError
-from umm_dynamics.scenario import load_scenario
+from umm_common.config import ConfigError
+from umm_scenario.scenario import load_scenario
 from umm_sim.plant import Plant
 from umm_sim.simulation import Simulation, drives_in_force
 from umm_sim.sim_node import validate_parameters
@@ -249,7 +249,9 @@ def test_validate_parameters_names_the_field():
     with pytest.raises(ConfigError, match=r"unknown key"):
         validate_parameters({"internal_stp": 1e-4})
     p = validate_parameters({})
-    assert p.mode == "lockstep" and p.internal_step == 1e-4 and p.expected_subscribers == 1
+    assert p["mode"] == "lockstep" and p["internal_step"] == 1e-4 and p["expected_subscribers"] == 1
+    with pytest.raises(ConfigError, match=r"internal_step: 0.0003 s does not divide the control period"):
+        validate_parameters({"internal_step": 3e-4})
 
 
 def test_a_non_finite_plant_state_stops_the_run(tmp_path):

@@ -13,8 +13,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from umm_dynamics import load_arm, ros_io
-from umm_dynamics.node_runtime import latched_qos
+from umm_dynamics import load_arm
+from umm_common import diagnostics, messages
+from umm_common.topics import latched_qos
 from umm_dynamics.trajectory import JointReference
 from umm_sim.sim_node import SimNode, main
 
@@ -57,7 +58,7 @@ class PdController:
     def on_state(self, msg):
         self.states.append(msg)
         k = len(self.states) - 1
-        stamp, a = ros_io.joint_state_to_arrays(msg, self.names, ("position", "velocity"))
+        stamp, a = messages.joint_state_to_arrays(msg, self.names, ("position", "velocity"))
         t = stamp * 1e-9
         qs = np.array(Q0) + 0.2 * np.sin(10.0 * t)
         u = 20.0 * (qs - a["position"]) - 2.0 * a["velocity"]
@@ -66,7 +67,7 @@ class PdController:
             return
         if what == "bad":
             u = u[:2]
-        self.pub.publish(ros_io.float_array(u))
+        self.pub.publish(messages.float_array(u))
 
 
 def run(tmp_path, scenario, domain, misbehave=None, reference=None, extra_params=()):
@@ -81,7 +82,7 @@ def run(tmp_path, scenario, domain, misbehave=None, reference=None, extra_params
         ex.add_node(ctl.node)
         if reference is not None:
             latched = ctl.node.create_publisher(JointTrajectory, "/reference_trajectory", latched_qos())
-            latched.publish(ros_io.reference_to_msg(reference))
+            latched.publish(messages.reference_to_msg(reference))
         end = time.monotonic() + 60.0
         while not sim.done and time.monotonic() < end:
             ex.spin_once(timeout_sec=0.05)
@@ -99,7 +100,7 @@ def run(tmp_path, scenario, domain, misbehave=None, reference=None, extra_params
 
 
 def as_tuples(states):
-    return [(ros_io.stamp_to_ns(m.header.stamp), tuple(m.position), tuple(m.velocity), tuple(m.effort))
+    return [(messages.stamp_to_ns(m.header.stamp), tuple(m.position), tuple(m.velocity), tuple(m.effort))
             for m in states]
 
 
@@ -136,7 +137,7 @@ def test_rejected_and_missing_commands(tmp_path):
     c = r["counters"]
     assert c["rejected"] == 2 and c["timeouts"] == 1 and c["steps"] == 50
     levels = [st.level for d in r["diags"] for st in d.status if st.name == "sim_node: drives"]
-    assert ros_io.ERROR in levels
+    assert diagnostics.ERROR in levels
 
 
 def test_bad_scenario_exits_2_before_publishing(tmp_path, capsys):
@@ -148,8 +149,21 @@ def test_bad_scenario_exits_2_before_publishing(tmp_path, capsys):
     assert str(bad) in err and "duration" in err and "must be > 0" in err
 
 
-def test_free_running_publishes_every_state_once(tmp_path):
-    scenario = write_scenario(tmp_path, name="free", duration=0.05, events=[])
-    r = run(tmp_path, scenario, 23, extra_params=[Parameter("mode", value="free_running")])
-    assert [s[0] for s in as_tuples(r["states"])] == [k * 1_000_000 for k in range(51)]
-    assert r["exit_code"] == 0 and r["counters"]["steps"] == 50
+def test_realtime_runs_on_the_wall_clock(tmp_path):
+    """mode realtime: states on a 1 ms grid of wall-clock stamps (a late wake-up skips
+    periods, counted), the whole run in about its duration, latency measured."""
+    scenario = write_scenario(tmp_path, name="free", duration=0.2, events=[])
+    wall0 = time.time_ns()
+    t0 = time.monotonic()
+    r = run(tmp_path, scenario, 23, extra_params=[Parameter("mode", value="realtime")])
+    stamps = [s[0] for s in as_tuples(r["states"])]
+    c = r["counters"]
+    assert c["steps"] == 200 and r["exit_code"] == 0
+    assert stamps[0] >= wall0 and stamps[0] - wall0 < 30e9          # wall time, not sim time
+    steps = np.diff(stamps)
+    assert np.all(steps > 0) and np.all(steps % 1_000_000 == 0)       # the period grid
+    # every period either published or counted as missed
+    assert len(stamps) + c["missed_periods"] == 201
+    assert (stamps[-1] - stamps[0]) == 200 * 1_000_000
+    assert time.monotonic() - t0 < 30.0
+    assert c["latency_p50_ms"] > 0.0 and "latency_p99=" in r["summary"]

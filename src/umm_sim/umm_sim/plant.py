@@ -21,6 +21,14 @@ w (rad/s, rotor side; docs/sim.md). Limits per joint: |u| <= u_max (the command 
 counted as voltage saturation), |I| <= i_max (a current-limiting amplifier: at the limit the
 armature voltage folds back to the value that holds I' = 0, and a step that crosses the limit
 is projected back onto it; counted as current saturation).
+
+Every kernel here is total over finite states: nothing divides by a velocity (the drag of
+:mod:`umm_dynamics.hydrodynamics` rescales tiny and huge velocities exactly, so an arm that
+coasts to rest, q' -> 1e-300, steps on), and a state that overflows (possible only far outside
+the explicit RK4's stability region, e.g. |q'| ~ 1e6 rad/s at h = 1e-4 s) turns into nan
+instead of raising; :class:`umm_sim.simulation.Simulation` reports a non-finite state.
+Note for kernel edits: numba's on-disk cache of :func:`rates` and :func:`advance` embeds the
+compiled hydrodynamics and drive kernels but is invalidated only when this file changes.
 """
 from __future__ import annotations
 

@@ -1,21 +1,32 @@
 """sim_node: the simulated drive stack (docs/topics.md, docs/sim.md).
 
-Publishes /clock, /joint_states, /drive_states, /sim/ground_truth (all with the stamp of the
-state, t_k = k * control_period) and /diagnostics; subscribes /drive_commands and, when the
-scenario gives no initial_q, the latched /reference_trajectory (its first point is the start).
+Publishes ``joint_states`` (and ``drive_states`` when ``publish_drive_states``),
+``sim/ground_truth`` and /diagnostics, plus /clock in lockstep; subscribes ``drive_commands``
+and, when the scenario gives no initial_q, the latched ``reference_trajectory`` (its first point
+is the start).
 
-Lockstep (default): publish state k, wait for exactly one /drive_commands message, advance one
-control period with it, publish k+1, ... up to state ``steps``; then a one-line summary and
-the node is done (``node.done``, ``node.done_event``; ``main()`` returns 0). A rejected
-command (wrong length, non-finite) is counted and answers its step with the last valid
-command held; no command within ``command_timeout`` (wall s) advances with zero volts and
-reports ERROR. Free running: steps at the wall-clock rate with the latest valid command held.
+``mode: lockstep`` (default, deterministic): publish state k (stamp k * control_period, sim
+time), wait for exactly one ``drive_commands`` message, advance one control period with it,
+publish k+1, ... A rejected command (wrong length, non-finite) is counted and answers its step
+with the last valid command held; no command within ``command_timeout`` (wall s) advances with
+zero volts and reports ERROR.
+
+``mode: realtime`` (like a real arm): the plant is integrated against the wall clock on a
+drift-free schedule of absolute deadlines (start + k * control_period), in a thread of its
+own. It never waits: each command is held from the internal step at which it arrived (sample
+and hold, as an amplifier does); a node that falls behind integrates the elapsed periods at
+once and counts them as missed. States are stamped with wall time (ROS time, no /clock);
+``sim/ground_truth`` keeps ``t`` = plant time since the start. Latency (state published to the
+next command in), missed periods and command timeouts are on /diagnostics (WARN above 1 % of
+the last second's periods missed).
 """
 from __future__ import annotations
 
+import array
+import sys
 import threading
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -25,70 +36,62 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from umm_dynamics import ros_io
-from umm_dynamics.config import ConfigError, Section, as_section, resolve_path
-from umm_dynamics.node_runtime import clock_qos, latched_qos, read_parameters, run_node, state_qos
-from umm_dynamics.scenario import load_scenario
+from umm_common import diagnostics, messages, topics
+from umm_common.config import ConfigError, as_section
+from umm_common.parameters import Param, ParameterTable
+from umm_common.runtime import declare_parameters, parameters_label, run_node
+from umm_common.timing import LatencyStats, MissRate
+from umm_scenario.scenario import load_scenario
 
 from .plant import COULOMB_WIDTH, INTERNAL_STEP
 from .simulation import Simulation
 
-MODES = ("lockstep", "free_running")
-DEFAULTS = {
-    "scenario": "config/scenarios/paper_sine.yaml",
-    "mode": "lockstep",
-    "internal_step": INTERNAL_STEP,
-    "coulomb_width": COULOMB_WIDTH,
-    "command_timeout": 1.0,
-    "expected_subscribers": 1,
-    "start_delay": 0.5,
-    "diagnostics_period": 1.0,
-    "arm_urdf": "",
-    "arm_hydro": "",
-    "drives": "",
-    "use_sim_time": False,
-}
+MODES = ("lockstep", "realtime")
+PARAMETERS = ParameterTable(
+    "sim_node",
+    Param("scenario", "the scenario file (docs/scenarios.md)", "config/scenarios/paper_sine.yaml", kind="path"),
+    Param("mode", "lockstep: wait for one command per state (deterministic); realtime: wall clock",
+          "lockstep", choices=MODES),
+    Param("internal_step", "s, RK4 step of the plant; must divide the control period", INTERNAL_STEP,
+          min=0.0, above=True),
+    Param("coulomb_width", "rad/s at the rotor: Mc = Mfr tanh(alpha'/width); 0 = sign()", COULOMB_WIDTH, min=0.0),
+    Param("command_timeout", "wall s without a valid command -> 0 V and ERROR", 1.0, min=0.0, above=True),
+    Param("expected_subscribers", "start once joint_states has this many subscribers", 1, min=0),
+    Param("start_delay", "wall s to wait once the subscribers are there", 0.5, min=0.0),
+    Param("diagnostics_period", "plant s between /diagnostics reports", 1.0, min=0.0, above=True),
+    Param("arm_urdf", "the plant's URDF ('' = the scenario's)", "", kind="path", optional=True),
+    Param("arm_hydro", "the plant's hydrodynamics ('' = the scenario's)", "", kind="path", optional=True),
+    Param("drives", "the plant's drives file ('' = the scenario's)", "", kind="path", optional=True),
+    Param("joint_names", "order of the drive_commands entries; [] = the arm's (URDF) order", [], kind="strings"),
+    Param("publish_drive_states", "also publish drive_states (rotor side); joint_states carries the same",
+          False),
+    Param("publish_clock", "publish /clock in lockstep (the other nodes run on sim time)", True),
+)
 
 
-@dataclass(frozen=True)
-class SimParams:
-    scenario: str
-    mode: str
-    internal_step: float
-    coulomb_width: float
-    command_timeout: float
-    expected_subscribers: int
-    start_delay: float
-    diagnostics_period: float
-    arm_urdf: str
-    arm_hydro: str
-    drives: str
-
-
-def validate_parameters(s) -> SimParams:
-    """Check sim_node's parameters (a Section of the ros__parameters, or a dict); ConfigError
-    naming file and field if bad. Empty arm_urdf / arm_hydro / drives: the scenario's files."""
+def validate_parameters(s) -> dict:
+    """sim_node's parameters (Section of the ros__parameters, or a dict), checked together with
+    the scenario they name; ConfigError naming file and field."""
     s = as_section(s, "sim_node parameters")
-
-    def path(key):
-        v = s.str(key, DEFAULTS[key])
-        return resolve_path(v) if v else ""
-
-    p = SimParams(scenario=s.file_path("scenario", DEFAULTS["scenario"]),
-                  mode=s.str("mode", "lockstep", choices=MODES),
-                  internal_step=s.float("internal_step", INTERNAL_STEP, min=0.0, strict=True),
-                  coulomb_width=s.float("coulomb_width", COULOMB_WIDTH, min=0.0),
-                  command_timeout=s.float("command_timeout", 1.0, min=0.0, strict=True),
-                  expected_subscribers=s.int("expected_subscribers", 1, min=0),
-                  start_delay=s.float("start_delay", 0.5, min=0.0),
-                  diagnostics_period=s.float("diagnostics_period", 1.0, min=0.0, strict=True),
-                  arm_urdf=path("arm_urdf"), arm_hydro=path("arm_hydro"), drives=path("drives"))
-    if s.raw("use_sim_time", False) is not False:
-        raise s.error("use_sim_time", "must be false: sim_node is the source of /clock")
-    s.done()
-    if bool(p.arm_urdf) != bool(p.arm_hydro):
+    p = PARAMETERS.validate(s)
+    if p["use_sim_time"] is not False:
+        raise s.error("use_sim_time", "must be false: sim_node is the source of time")
+    if bool(p["arm_urdf"]) != bool(p["arm_hydro"]):
         raise s.error("arm_urdf", "give both arm_urdf and arm_hydro, or neither (the scenario's)")
+    sc = load_scenario(p["scenario"])
+    ratio = sc.control_period / p["internal_step"]
+    if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+        raise s.error("internal_step", f"{p['internal_step']} s does not divide the control period "
+                                       f"{sc.control_period} s of {sc.file}")
     return p
+
+
+def _doubles(values) -> array.array:
+    """A float64 array as the array.array('d') rclpy stores sequence<double> fields in (no
+    per-element checks when assigned to a message field)."""
+    a = array.array("d")
+    a.frombytes(np.ascontiguousarray(values, dtype=float).tobytes())
+    return a
 
 
 class SimNode(Node):
@@ -96,19 +99,27 @@ class SimNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__("sim_node", **kwargs)
-        self.params = p = validate_parameters(read_parameters(self, DEFAULTS))
-        scenario = load_scenario(p.scenario)
-        if p.arm_urdf:
-            scenario = replace(scenario, arm_urdf=p.arm_urdf, arm_hydro=p.arm_hydro)
-        self.sim = Simulation(scenario, internal_step=p.internal_step, coulomb_width=p.coulomb_width,
-                              drives_file=p.drives or None)
+        self.params = p = declare_parameters(self, PARAMETERS, validate_parameters)
+        scenario = load_scenario(p["scenario"])
+        if p["arm_urdf"]:
+            scenario = replace(scenario, arm_urdf=p["arm_urdf"], arm_hydro=p["arm_hydro"])
+        self.sim = Simulation(scenario, internal_step=p["internal_step"], coulomb_width=p["coulomb_width"],
+                              drives_file=p["drives"] or None)
         self.scenario = scenario
-        self.joint_names = self.sim.joint_names
+        self.joint_names = list(p["joint_names"] or self.sim.joint_names)
+        if sorted(self.joint_names) != sorted(self.sim.joint_names):
+            raise ConfigError(parameters_label(self), "sim_node.ros__parameters.joint_names",
+                              f"must name the arm's joints {self.sim.joint_names}, got {self.joint_names}")
+        # command entry i (joint_names order) drives arm joint _to_arm[i]
+        self._to_arm = np.array([self.joint_names.index(j) for j in self.sim.joint_names])
         self.n = self.sim.n
+        self.realtime = p["mode"] == "realtime"
         # counters (exposed, and on /diagnostics)
         self.rejected = 0
         self.ignored = 0
         self.timeouts = 0
+        self.missed = 0
+        self.unanswered = 0              # real time: states no command answered before the next one
         self.done = False
         self.done_event = threading.Event()
         self.exit_code = None
@@ -122,49 +133,68 @@ class SimNode(Node):
         self._timed_out = False
         self._wall_start = None
         self._was_saturated = False
-        self._diag_every = max(1, int(round(p.diagnostics_period / self.sim.dt)))
-        # publishers only after everything loaded
-        self.clock_pub = self.create_publisher(
-            Clock, "/clock", clock_qos())
-        self.joint_pub = self.create_publisher(JointState, "/joint_states", state_qos())
-        self.drive_pub = self.create_publisher(JointState, "/drive_states", state_qos())
-        self.truth_pub = self.create_publisher(Float64MultiArray, "/sim/ground_truth", state_qos())
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(Float64MultiArray, "/drive_commands", self._on_command, state_qos())
+        self._diag_every = max(1, int(round(p["diagnostics_period"] / self.sim.dt)))
+        # real time: commands in arrival order (monotonic s, u), latency of state -> command
+        self._arrivals = []
+        self._lock = threading.Lock()
+        self._published_at = None
+        self._answered = True
+        self.latency = LatencyStats()
+        self.jitter = LatencyStats()     # publish time - deadline
+        self.miss_rate = MissRate(int(round(1.0 / self.sim.dt)))
+        self._thread = None
+        self._stamp0 = 0
+        # publishers only after everything loaded; messages built once, fields refreshed per step
+        qos = topics.state_qos()
+        self.clock_pub = (self.create_publisher(Clock, topics.CLOCK, topics.clock_qos())
+                          if p["publish_clock"] and not self.realtime else None)
+        self.joint_pub = self.create_publisher(JointState, topics.JOINT_STATES, qos)
+        self.drive_pub = (self.create_publisher(JointState, topics.DRIVE_STATES, qos)
+                          if p["publish_drive_states"] else None)
+        self.truth_pub = self.create_publisher(Float64MultiArray, topics.GROUND_TRUTH, qos)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.create_subscription(Float64MultiArray, topics.DRIVE_COMMANDS, self._on_command, qos)
         if self.initial_q is None:
-            self.create_subscription(JointTrajectory, "/reference_trajectory", self._on_reference, latched_qos())
+            self.create_subscription(JointTrajectory, topics.REFERENCE_TRAJECTORY, self._on_reference,
+                                     topics.latched_qos())
+        self._joint_msg = messages.arrays_to_joint_state(0, self.sim.joint_names, np.zeros(self.n),
+                                                         np.zeros(self.n), np.zeros(self.n))
+        self._drive_msg = messages.arrays_to_joint_state(0, self.sim.joint_names, np.zeros(self.n),
+                                                         np.zeros(self.n), np.zeros(self.n))
+        self._truth_msg = messages.float_array(np.zeros(len(self.sim.ground_truth_labels())),
+                                               ",".join(self.sim.ground_truth_labels()))
         self._start_timer = self.create_timer(0.01, self._try_start)
         self._watch_timer = None
-        self._truth_label = ",".join(self.sim.ground_truth_labels())
 
     # ------------------------------------------------------------------ start
     def _on_reference(self, msg: JointTrajectory) -> None:
         if self.initial_q is not None:
             return
         try:
-            ref = ros_io.msg_to_reference(msg, self.joint_names)
-        except ros_io.BadMessage as exc:
+            _t, q, _qd, _qdd = messages.trajectory_to_arrays(msg, self.sim.joint_names)
+        except messages.BadMessage as exc:
             self.ignored += 1
-            self.get_logger().warn(f"/reference_trajectory rejected: {exc}")
+            self.get_logger().warn(f"{topics.REFERENCE_TRAJECTORY} rejected: {exc}")
             return
-        self.initial_q = ref.q[0].copy()
+        self.initial_q = q[0].copy()
 
     def _try_start(self) -> None:
         if self.started:
             return
         if self.initial_q is None:
-            self.get_logger().info("waiting for /reference_trajectory (the scenario gives no initial_q)",
+            self.get_logger().info(f"waiting for {topics.REFERENCE_TRAJECTORY} (the scenario gives no initial_q)",
                                    throttle_duration_sec=5.0)
             return
-        ready = (self.count_publishers("/drive_commands") >= 1
-                 and self.count_subscribers("/joint_states") >= self.params.expected_subscribers)
+        ready = (self.count_publishers(self.resolve_topic_name(topics.DRIVE_COMMANDS)) >= 1
+                 and self.count_subscribers(self.resolve_topic_name(topics.JOINT_STATES))
+                 >= self.params["expected_subscribers"])
         now = time.monotonic()
         if not ready:
             self._ready_since = None
             return
         if self._ready_since is None:
             self._ready_since = now
-        if now - self._ready_since < self.params.start_delay:
+        if now - self._ready_since < self.params["start_delay"]:
             return
         self._start_timer.cancel()
         self.started = True
@@ -172,40 +202,54 @@ class SimNode(Node):
         self._wall_start = now
         self._last_valid = now
         self.get_logger().info(f"start: scenario {self.scenario.name}, {self.sim.steps} steps of "
-                               f"{self.sim.dt} s, {self.params.mode}, q0 = {np.round(self.initial_q, 6).tolist()}")
+                               f"{self.sim.dt} s, {self.params['mode']}, "
+                               f"q0 = {np.round(self.initial_q, 6).tolist()}")
+        if self.realtime:
+            self._thread = threading.Thread(target=self._realtime_loop, name="sim_node realtime", daemon=True)
+            self._thread.start()
+            return
         self._publish_state()
-        if self.params.mode == "lockstep":
-            self._waiting_since = time.monotonic()
-            self._watch_timer = self.create_timer(0.01, self._watch_lockstep)
-        else:
-            self._watch_timer = self.create_timer(self.sim.dt, self._free_tick)
+        self._waiting_since = time.monotonic()
+        self._watch_timer = self.create_timer(0.01, self._watch_lockstep)
 
     # ------------------------------------------------------------------ commands
     def _on_command(self, msg: Float64MultiArray) -> None:
+        arrival = time.monotonic()
         if not self.started or self.done:
             self.ignored += 1
             return
         try:
-            self._u_hold = ros_io.float_array_to_vector(msg, self.n)
-            self._last_valid = time.monotonic()
-            self._timed_out = False
-        except ros_io.BadMessage as exc:
+            u = messages.float_array_to_vector(msg, self.n)[self._to_arm]
+        except messages.BadMessage as exc:
             self.rejected += 1
-            self.get_logger().warn(f"/drive_commands rejected ({self.rejected} so far): {exc}",
+            self.get_logger().warn(f"{topics.DRIVE_COMMANDS} rejected ({self.rejected} so far): {exc}",
                                    throttle_duration_sec=1.0)
-        if self.params.mode == "lockstep" and self._waiting_since is not None:
+            u = None
+        if self.realtime:
+            with self._lock:
+                if not self._answered and self._published_at is not None:
+                    self.latency.add(arrival - self._published_at)
+                    self._answered = True
+                if u is not None:
+                    self._arrivals.append((arrival, u))
+            return
+        if u is not None:
+            self._u_hold = u
+            self._last_valid = arrival
+            self._timed_out = False
+        if self._waiting_since is not None:
             # valid or not, this message answers state k: advance once with the held command
             self._advance(self._held())
 
     def _held(self) -> np.ndarray:
-        if time.monotonic() - self._last_valid > self.params.command_timeout:
+        if time.monotonic() - self._last_valid > self.params["command_timeout"]:
             return np.zeros(self.n)
         return self._u_hold
 
     def _watch_lockstep(self) -> None:
         if self.done or self._waiting_since is None:
             return
-        if time.monotonic() - self._waiting_since > self.params.command_timeout:
+        if time.monotonic() - self._waiting_since > self.params["command_timeout"]:
             self._timeout()
             self._advance(self._u_hold)
 
@@ -214,81 +258,175 @@ class SimNode(Node):
         self._u_hold = np.zeros(self.n)
         if not self._timed_out:
             self._timed_out = True
-            self.get_logger().error(f"no valid /drive_commands for {self.params.command_timeout} s at "
+            self.get_logger().error(f"no valid {topics.DRIVE_COMMANDS} for {self.params['command_timeout']} s at "
                                     f"t = {self.sim.k * self.sim.dt:.3f} s: applying 0 V")
-        self._diagnose(force_level=ros_io.ERROR,
-                       text=f"no valid /drive_commands within {self.params.command_timeout} s: 0 V applied")
+        self._diagnose(force_level=diagnostics.ERROR,
+                       text=f"no valid {topics.DRIVE_COMMANDS} within {self.params['command_timeout']} s: 0 V applied")
 
-    def _free_tick(self) -> None:
-        if self.done:
-            return
-        if time.monotonic() - self._last_valid > self.params.command_timeout:
-            self._timeout()
-            self._last_valid = time.monotonic()
-        self._advance(self._u_hold)
-
-    # ------------------------------------------------------------------ stepping
+    # ------------------------------------------------------------------ lockstep stepping
     def _advance(self, u) -> None:
         self._waiting_since = None
         try:
             self.sim.step(u)
         except FloatingPointError as exc:
-            self.get_logger().error(str(exc))
-            self._diagnose(force_level=ros_io.ERROR, text=str(exc))
-            self._finish(exit_code=1)
-            return
+            return self._diverged(exc)
         self._publish_state()
         if self.sim.finished:
             self._finish()
-        elif self.params.mode == "lockstep":
+        else:
             self._waiting_since = time.monotonic()
 
-    def _publish_state(self) -> None:
-        stamp = self.sim.stamp_ns
+    def _diverged(self, exc) -> None:
+        self.get_logger().error(str(exc))
+        self._diagnose(force_level=diagnostics.ERROR, text=str(exc))
+        self._finish(exit_code=1)
+
+    # ------------------------------------------------------------------ real-time stepping
+    def _schedule(self, t_from: float, periods: int) -> list:
+        """The piecewise-constant command over ``periods`` control periods from wall time
+        ``t_from``: each command from the internal step at which it arrived (sample and hold),
+        zero volts from ``command_timeout`` after the last valid one (the watchdog)."""
+        h = self.sim.plant.h
+        total = periods * self.sim.steps_per_period
+        with self._lock:
+            arrivals, self._arrivals = self._arrivals, []
+        schedule = []
+        step = 0
+        u = self._u_hold
+        for t_arr, u_new in arrivals:
+            j = min(total, max(step, int(np.ceil((t_arr - t_from) / h - 1e-9))))
+            if j > step:
+                schedule.append((j - step, self._watchdog(u, t_from + step * h)))
+                step = j
+            u = u_new
+            self._last_valid = t_arr
+        if step < total:
+            schedule.append((total - step, self._watchdog(u, t_from + step * h)))
+        self._u_hold = u
+        return schedule
+
+    def _watchdog(self, u, t: float) -> np.ndarray:
+        if t - self._last_valid > self.params["command_timeout"]:
+            if not self._timed_out:
+                self._timeout()
+            return np.zeros(self.n)
+        self._timed_out = False
+        return u
+
+    def _realtime_loop(self) -> None:
+        """The plant against the wall clock: absolute deadlines t0 + k dt (no drift); late
+        wake-ups integrate every elapsed period and count the extra ones as missed."""
+        sys.setswitchinterval(1e-4)   # let this thread take the GIL within 0.1 ms of a deadline
+        dt = self.sim.dt
+        t0 = time.monotonic()
+        self._stamp0 = self.get_clock().now().nanoseconds
+        self._last_valid = t0
+        self._publish_state(deadline=t0)
+        k = 0
+        while not self.done and rclpy_ok(self.context):
+            deadline = t0 + (k + 1) * dt
+            pause = deadline - time.monotonic()
+            if pause > 0:
+                time.sleep(pause)
+            now = time.monotonic()
+            periods = max(1, min(int((now - t0) / dt) - k, self.sim.steps - k))
+            self.missed += periods - 1
+            try:
+                self.sim.step_held(self._schedule(t0 + k * dt, periods), periods)
+            except FloatingPointError as exc:
+                return self._diverged(exc)
+            k += periods
+            self.miss_rate.add(k, periods - 1)
+            self._publish_state(deadline=t0 + k * dt)
+            if self.sim.finished:
+                self._finish()
+
+    # ------------------------------------------------------------------ outputs
+    def _publish_state(self, deadline: float | None = None) -> None:
+        if self.realtime:
+            stamp = self._stamp0 + self.sim.k * self.sim.dt_ns
+        else:
+            stamp = self.sim.stamp_ns
         m = self.sim.measurement()
-        self.clock_pub.publish(Clock(clock=ros_io.ns_to_stamp(stamp)))
-        self.joint_pub.publish(ros_io.arrays_to_joint_state(stamp, self.joint_names, m["q"], m["qd"], m["joint_effort"]))
-        self.drive_pub.publish(ros_io.arrays_to_joint_state(stamp, self.joint_names, m["alpha"], m["alpha_dot"],
-                                                            m["rotor_effort"]))
-        self.truth_pub.publish(ros_io.float_array(self.sim.ground_truth(), self._truth_label))
-        if np.any(self.sim.saturated):
-            joints = [j for j, s in zip(self.joint_names, self.sim.saturated) if s]
+        ros_stamp = messages.ns_to_stamp(stamp)
+        if self.clock_pub is not None:
+            self.clock_pub.publish(Clock(clock=ros_stamp))
+        js = self._joint_msg
+        js.header.stamp = ros_stamp
+        js.position, js.velocity, js.effort = _doubles(m["q"]), _doubles(m["qd"]), _doubles(m["joint_effort"])
+        if self.realtime:
+            with self._lock:
+                self._published_at = time.monotonic()
+                if not self._answered:
+                    self.unanswered += 1
+                self._answered = False
+            self.jitter.add(self._published_at - deadline)
+        self.joint_pub.publish(js)
+        if self.drive_pub is not None:
+            ds = self._drive_msg
+            ds.header.stamp = ros_stamp
+            ds.position, ds.velocity, ds.effort = (_doubles(m["alpha"]), _doubles(m["alpha_dot"]),
+                                                   _doubles(m["rotor_effort"]))
+            self.drive_pub.publish(ds)
+        self._truth_msg.data = _doubles(self.sim.ground_truth())
+        self.truth_pub.publish(self._truth_msg)
+        saturated = bool(np.any(self.sim.saturated))
+        if saturated:
+            joints = [j for j, s in zip(self.sim.joint_names, self.sim.saturated) if s]
             self.get_logger().warn(f"saturation at t = {self.sim.k * self.sim.dt:.3f} s on {joints}",
                                    throttle_duration_sec=1.0)
-        saturated = bool(np.any(self.sim.saturated))
         if self.sim.k % self._diag_every == 0 or (saturated and not self._was_saturated):
             self._diagnose()   # periodically, and at once when a drive enters saturation
         self._was_saturated = saturated
 
     def counters(self) -> dict:
         s = self.sim.summary()
-        return {"steps": s["steps"], "rejected": self.rejected, "timeouts": self.timeouts, "ignored": self.ignored,
-                "voltage_saturations": s["voltage_saturations"], "current_saturations": s["current_saturations"],
-                "max_abs_u": round(s["max_abs_u"], 6)}
+        c = {"steps": s["steps"], "rejected": self.rejected, "timeouts": self.timeouts, "ignored": self.ignored,
+             "voltage_saturations": s["voltage_saturations"], "current_saturations": s["current_saturations"],
+             "max_abs_u": round(s["max_abs_u"], 6)}
+        if self.realtime:
+            lat = self.latency.percentiles()
+            c.update({"missed_periods": self.missed, "missed_last_s": round(self.miss_rate.fraction, 6),
+                      "unanswered_states": self.unanswered,
+                      "latency_p50_ms": round(1e3 * lat["p50"], 4), "latency_p99_ms": round(1e3 * lat["p99"], 4),
+                      "latency_p99.9_ms": round(1e3 * lat["p99.9"], 4),
+                      "latency_max_ms": round(1e3 * self.latency.max, 4),
+                      "publish_jitter_p99_ms": round(1e3 * self.jitter.percentiles()["p99"], 4)})
+        return c
 
     def _diagnose(self, force_level=None, text="") -> None:
         c = self.counters()
         if force_level is not None:
             level = force_level
         elif np.any(self.sim.saturated):
-            level = ros_io.WARN
-            text = "saturation on " + ", ".join(j for j, s in zip(self.joint_names, self.sim.saturated) if s)
+            level = diagnostics.WARN
+            text = "saturation on " + ", ".join(j for j, s in zip(self.sim.joint_names, self.sim.saturated) if s)
+        elif self.realtime and self.miss_rate.fraction > 0.01:
+            level = diagnostics.WARN
+            text = f"{100 * self.miss_rate.fraction:.1f} % of the last second's periods missed"
         elif self.rejected:
-            level, text = ros_io.WARN, f"{self.rejected} commands rejected"
+            level, text = diagnostics.WARN, f"{self.rejected} commands rejected"
         else:
-            level, text = ros_io.OK, "ok"
-        st = ros_io.diagnostic_status(self.get_name(), "drives", level, text, "umm_sim", c)
-        self.diag_pub.publish(ros_io.diagnostic_array(self.sim.stamp_ns, [st]))
+            level, text = diagnostics.OK, "ok"
+        st = diagnostics.diagnostic_status(diagnostics.status_prefix(self), "drives", level, text, "umm_sim", c)
+        stamp = self._stamp0 + self.sim.stamp_ns if self.realtime else self.sim.stamp_ns
+        self.diag_pub.publish(diagnostics.diagnostic_array(stamp, [st]))
 
     def _finish(self, exit_code: int = 0) -> None:
         wall = time.monotonic() - self._wall_start
         c = self.counters()
         sim_time = self.sim.k * self.sim.dt
         status = "done" if exit_code == 0 else "FAILED"
+        extra = ""
+        if self.realtime:
+            lat = self.latency.percentiles(whole_run=True)
+            extra = (f" missed_periods={self.missed} latency_p50={1e3 * lat['p50']:.3f}ms "
+                     f"latency_p99={1e3 * lat['p99']:.3f}ms latency_p99.9={1e3 * lat['p99.9']:.3f}ms "
+                     f"latency_max={1e3 * self.latency.max:.3f}ms")
         self.summary_line = (f"sim_node: {self.scenario.name} {status}: steps={c['steps']} rejected={c['rejected']} "
                              f"timeouts={c['timeouts']} voltage_saturations={c['voltage_saturations']} "
                              f"current_saturations={c['current_saturations']} max|u|={c['max_abs_u']:.4g} V "
-                             f"wall={wall:.3f} s real_time_factor={sim_time / max(wall, 1e-9):.3g}")
+                             f"wall={wall:.3f} s real_time_factor={sim_time / max(wall, 1e-9):.3g}{extra}")
         print(self.summary_line, flush=True)
         if exit_code == 0:
             self._diagnose()
@@ -297,6 +435,10 @@ class SimNode(Node):
         self.done = True
         self.exit_code = exit_code
         self.done_event.set()
+
+
+def rclpy_ok(context) -> bool:
+    return context.ok()
 
 
 def main(args=None) -> int:

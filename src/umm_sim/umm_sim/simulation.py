@@ -17,7 +17,7 @@ from dataclasses import replace
 import numpy as np
 
 from umm_dynamics import load_arm, load_drives
-from umm_dynamics.config import ConfigError
+from umm_common.config import ConfigError
 from umm_dynamics.drive import Drives
 
 from .plant import COULOMB_WIDTH, INTERNAL_STEP, Plant
@@ -93,6 +93,7 @@ class Simulation:
         if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
             raise ConfigError(scenario.file, "control_period",
                               f"{self.dt} s is not a whole number of internal steps ({internal_step} s)")
+        self._ratio = int(round(ratio))
         if scenario.initial_q is not None and len(scenario.initial_q) != self.n:
             raise ConfigError(scenario.file, "plant.initial_q",
                               f"must have {self.n} elements (joints {self.joint_names}), got {len(scenario.initial_q)}")
@@ -131,25 +132,55 @@ class Simulation:
     def stamp_ns(self) -> int:
         return self.k * self.dt_ns
 
+    @property
+    def steps_per_period(self) -> int:
+        return self._ratio
+
     def step(self, u) -> None:
         """Advance state k -> k+1 with command u held (V at the amplifier input)."""
+        self.step_held([(self._ratio, u)])
+
+    def step_held(self, schedule, periods: int = 1) -> None:
+        """Advance ``periods`` control periods (state k -> k + periods) with a piecewise
+        constant command: ``schedule`` = [(internal steps, u), ...] covering exactly
+        periods * steps_per_period internal steps (real time: each command held from the
+        internal step at which it arrived). Events take effect at period boundaries."""
         if self.finished:
             raise RuntimeError(f"the run has ended (state {self.k} of {self.steps})")
-        try:
-            u_app, v_sat, i_sat = self.plant.advance(u, self.dt)
-            finite = bool(np.all(np.isfinite(self.plant.y)))
-        except ValueError:      # hydrodynamics.solve_spd met a non-finite mass matrix
-            finite = False
-        if not finite:
-            raise FloatingPointError(f"the plant state became non-finite in the step from t = {self.k * self.dt:.4f} s "
-                                     f"(command {np.asarray(u).tolist()}); internal_step or coulomb_width too large?")
-        self.u_applied = u_app
-        self.saturated = v_sat | i_sat
-        self.voltage_saturations += v_sat
-        self.current_saturations += i_sat
-        self.max_abs_u = max(self.max_abs_u, float(np.max(np.abs(u_app))))
-        self.k += 1
-        self._apply_events()
+        if sum(n for n, _ in schedule) != periods * self._ratio:
+            raise ValueError(f"schedule covers {sum(n for n, _ in schedule)} internal steps, "
+                             f"expected {periods * self._ratio}")
+        periods = min(periods, self.steps - self.k)
+        v_any = np.zeros(self.n, dtype=bool)
+        i_any = np.zeros(self.n, dtype=bool)
+        u_last = self.u_applied
+        done = 0
+        for nsteps, u in schedule:
+            while nsteps > 0 and done < periods * self._ratio:
+                # split at period boundaries so events apply where they belong
+                to_boundary = self._ratio - done % self._ratio
+                m = min(nsteps, to_boundary)
+                try:
+                    u_last, v_sat, i_sat = self.plant.advance(u, m * self.plant.h)
+                    finite = bool(np.all(np.isfinite(self.plant.y)))
+                except ValueError:      # hydrodynamics.solve_spd met a non-finite mass matrix
+                    finite = False
+                if not finite:
+                    raise FloatingPointError(
+                        f"the plant state became non-finite in the step from t = {self.k * self.dt:.4f} s "
+                        f"(command {np.asarray(u).tolist()}); internal_step or coulomb_width too large?")
+                v_any |= v_sat
+                i_any |= i_sat
+                self.max_abs_u = max(self.max_abs_u, float(np.max(np.abs(u_last))))
+                nsteps -= m
+                done += m
+                if done % self._ratio == 0:
+                    self.k += 1
+                    self._apply_events()
+        self.u_applied = u_last
+        self.saturated = v_any | i_any
+        self.voltage_saturations += v_any
+        self.current_saturations += i_any
 
     def _apply_events(self) -> None:
         if self.k in self._event_steps or self.k == 0:

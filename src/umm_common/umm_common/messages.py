@@ -2,21 +2,16 @@
 
 Every conversion validates: a message with the wrong joint names, wrong array lengths or
 non-finite values raises :class:`BadMessage`; nodes catch it, count it and drop the message.
+Joint-name reordering (a JointState's names in any order) is defined here once.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from .trajectory import JointReference
-
-OK, WARN, ERROR, STALE = (bytes([0]), bytes([1]), bytes([2]), bytes([3]))
 
 
 class BadMessage(ValueError):
@@ -36,7 +31,9 @@ def seconds_to_ns(t: float) -> int:
     return int(round(t * 1e9))
 
 
-def _permutation(names, joint_names) -> np.ndarray | None:
+def permutation(names, joint_names) -> np.ndarray | None:
+    """Indices that put ``names`` into ``joint_names`` order (None: already in order);
+    BadMessage when they are not the same set."""
     names = list(names)
     if names == joint_names:
         return None
@@ -49,7 +46,7 @@ def joint_state_to_arrays(msg: JointState, joint_names: list, fields=("position"
     """(stamp_ns, {field: array in joint_names order}) from a JointState; BadMessage on any
     mismatch. Only the listed ``fields`` are required (and checked finite)."""
     n = len(joint_names)
-    perm = _permutation(msg.name, joint_names)
+    perm = permutation(msg.name, joint_names)
     out = {}
     for f in fields:
         arr = np.asarray(getattr(msg, f), dtype=float)
@@ -94,7 +91,8 @@ def float_array_to_vector(msg: Float64MultiArray, n: int) -> np.ndarray:
     return arr
 
 
-def reference_to_msg(ref: JointReference, stamp_ns: int = 0) -> JointTrajectory:
+def reference_to_msg(ref, stamp_ns: int = 0) -> JointTrajectory:
+    """A /reference_trajectory message from a JointReference (t relative to ``stamp_ns``)."""
     msg = JointTrajectory()
     msg.header.stamp = ns_to_stamp(stamp_ns)
     msg.joint_names = list(ref.joint_names)
@@ -112,9 +110,11 @@ def reference_to_msg(ref: JointReference, stamp_ns: int = 0) -> JointTrajectory:
     return msg
 
 
-def msg_to_reference(msg: JointTrajectory, joint_names: list) -> JointReference:
-    """A JointReference on the clock of the states: t = header.stamp + time_from_start."""
-    perm = _permutation(msg.joint_names, joint_names)
+def trajectory_to_arrays(msg: JointTrajectory, joint_names: list):
+    """(t, q, qd, qdd) of a /reference_trajectory on the clock of the states:
+    t = header.stamp + time_from_start; BadMessage on any mismatch. The caller builds its
+    ``umm_dynamics.trajectory.JointReference`` from them."""
+    perm = permutation(msg.joint_names, joint_names)
     if not msg.points:
         raise BadMessage("trajectory has no points")
     n = len(joint_names)
@@ -139,31 +139,9 @@ def msg_to_reference(msg: JointTrajectory, joint_names: list) -> JointReference:
             raise BadMessage(f"point {k}: {len(p.accelerations)} accelerations, expected {n} or none")
     if perm is not None:
         q, qd, qdd = q[:, perm], qd[:, perm], qdd[:, perm]
-    try:
-        return JointReference(joint_names, t, q, qd, qdd)
-    except ValueError as exc:
-        raise BadMessage(str(exc)) from None
-
-
-def diagnostic_status(node_name: str, task: str, level: bytes, message: str, hardware_id: str = "",
-                      values: dict | None = None) -> DiagnosticStatus:
-    st = DiagnosticStatus()
-    st.level = level
-    st.name = f"{node_name}: {task}"
-    st.message = message
-    st.hardware_id = hardware_id or node_name
-    st.values = [KeyValue(key=str(k), value=_fmt(v)) for k, v in (values or {}).items()]
-    return st
-
-
-def diagnostic_array(stamp_ns: int, statuses) -> DiagnosticArray:
-    msg = DiagnosticArray()
-    msg.header.stamp = ns_to_stamp(stamp_ns)
-    msg.status = list(statuses)
-    return msg
-
-
-def _fmt(v) -> str:
-    if isinstance(v, float):
-        return repr(v) if math.isfinite(v) else str(v)
-    return str(v)
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(q)) and np.all(np.isfinite(qd))
+            and np.all(np.isfinite(qdd))):
+        raise BadMessage("trajectory has non-finite values")
+    if m > 1 and not np.all(np.diff(t) > 0):
+        raise BadMessage("trajectory times must be strictly increasing")
+    return t, q, qd, qdd

@@ -10,8 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .config import ConfigError, Section, load_yaml, resolve_path
-from .drive import PARAMETERS as DRIVE_PARAMETERS
+from umm_common.config import ConfigError, Section, load_yaml, resolve_path
+from umm_dynamics.drive import PARAMETERS as DRIVE_PARAMETERS
 
 PATH_TYPES = ("sine", "circle", "waypoints")
 

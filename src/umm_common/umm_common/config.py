@@ -124,7 +124,7 @@ class Section:
         return as_vector(raw, self.file, self.field(key), length, min=min, strict=strict)
 
     def file_path(self, key: str, default: Any = None) -> str:
-        """A file path, resolved with :func:`resolve_path` ($UMM_ROOT, else the current directory)."""
+        """A file path, resolved with :func:`resolve_path`."""
         return resolve_path(self.str(key, default))
 
     def list(self, key: str, default: Any = None) -> list:
@@ -210,15 +210,38 @@ def check_array(name: str, value: Any, length: int) -> np.ndarray:
     return arr
 
 
+def share_directory() -> str | None:
+    """The installed copy of the repository's ``config/`` lives in ``share/umm_common/``
+    (``setup.py`` data_files): found through the ament index (``AMENT_PREFIX_PATH``), as
+    ``ros2 run`` finds packages. None when umm_common is not installed (tests from src/)."""
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if prefix and os.path.isfile(os.path.join(prefix, "share", "ament_index", "resource_index",
+                                                  "packages", "umm_common")):
+            return os.path.join(prefix, "share", "umm_common")
+    return None
+
+
 def resolve_path(path: str, relative_to: str | None = None) -> str:
-    """Resolve a configuration path: absolute stays; relative is taken against ``relative_to``
-    (the directory of the file that names it) if given, else the ``UMM_ROOT`` environment
-    variable if set, else the current directory."""
+    """Resolve a configuration path. Absolute stays. Relative (``config/paper_arm.urdf``) is
+    taken against ``relative_to`` if given (the directory of the file that names it); else
+    against ``$UMM_ROOT`` (the repository) if set, else the current directory when the file
+    exists there, else the installed share directory of umm_common (so ``ros2 run`` finds the
+    shipped files from any directory with only ``install/setup.bash`` sourced)."""
     path = os.path.expanduser(path)
     if os.path.isabs(path):
         return path
-    base = relative_to if relative_to is not None else os.environ.get("UMM_ROOT", os.getcwd())
-    return os.path.normpath(os.path.join(base, path))
+    if relative_to is not None:
+        return os.path.normpath(os.path.join(relative_to, path))
+    root = os.environ.get("UMM_ROOT")
+    if root:
+        return os.path.normpath(os.path.join(root, path))
+    here = os.path.normpath(os.path.join(os.getcwd(), path))
+    if os.path.exists(here):
+        return here
+    share = share_directory()
+    if share is not None and os.path.exists(os.path.join(share, path)):
+        return os.path.normpath(os.path.join(share, path))
+    return here
 
 
 def ros_parameters(path: str, node_name: str) -> Section:

@@ -1,0 +1,60 @@
+"""Latency and deadline bookkeeping shared by the real-time nodes. No rclpy.
+
+:class:`LatencyStats` keeps the last ``window`` samples (s) and gives percentiles for
+/diagnostics; :class:`MissRate` counts missed periods over the last second of periods, the
+quantity the WARN threshold (more than 1 % missed) is about.
+"""
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+
+class LatencyStats:
+    """A ring of the last ``window`` samples plus totals over the whole run."""
+
+    def __init__(self, window: int = 1000):
+        self._ring = np.zeros(int(window))
+        self._n = 0
+        self.count = 0
+        self.max = 0.0
+        self.all = []            # every sample of the run (for the end-of-run summary)
+
+    def add(self, value: float) -> None:
+        self._ring[self._n % self._ring.shape[0]] = value
+        self._n += 1
+        self.count += 1
+        self.all.append(value)
+        if value > self.max:
+            self.max = value
+
+    def percentiles(self, qs=(50.0, 99.0, 99.9), whole_run: bool = False) -> dict:
+        """{"p50": s, "p99": s, ...} over the window (or the whole run); NaN when empty."""
+        data = np.asarray(self.all) if whole_run else self._ring[:min(self._n, self._ring.shape[0])]
+        if data.size == 0:
+            return {f"p{q:g}": float("nan") for q in qs}
+        vals = np.percentile(data, qs)
+        return {f"p{q:g}": float(v) for q, v in zip(qs, vals)}
+
+
+class MissRate:
+    """Missed periods among the last ``window`` periods (1 s at the control rate)."""
+
+    def __init__(self, window: int):
+        self.window = max(1, int(window))
+        self._events = deque()       # (period index, missed count)
+        self._in_window = 0
+        self.total = 0
+
+    def add(self, k: int, missed: int) -> None:
+        if missed > 0:
+            self._events.append((k, missed))
+            self._in_window += missed
+            self.total += missed
+        while self._events and self._events[0][0] <= k - self.window:
+            self._in_window -= self._events.popleft()[1]
+
+    @property
+    def fraction(self) -> float:
+        return self._in_window / self.window
