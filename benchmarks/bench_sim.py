@@ -64,8 +64,8 @@ def node_rtf(scenario_path, ref, h, repeats):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
     from trajectory_msgs.msg import JointTrajectory
-    from umm_dynamics import ros_io
-    from umm_common.runtime import latched_qos as reference_qos
+    from umm_common import messages
+    from umm_common.topics import latched_qos as reference_qos
     from umm_sim.sim_node import SimNode
 
     rtfs = []

@@ -5,4 +5,5 @@ idp_node:
     arm_urdf: config/paper_arm.urdf
     arm_hydro: config/paper_arm_hydro.yaml
     evaluation: measured       # measured: P(q, qd, qdd*(t)); desired: P(q*, qd*, qdd*)
+    timing: lockstep           # lockstep: every state | realtime: the freshest state only
     diagnostics_period: 1.0    # s (node clock)

@@ -42,3 +42,12 @@ def latched_qos() -> QoSProfile:
 def clock_qos() -> QoSProfile:
     """/clock as rosgraph publishes it: best effort, depth 1."""
     return QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
+
+
+def freshest_qos() -> QoSProfile:
+    """Reliable, keep last 1: what a real-time consumer of the per-step topics subscribes with
+    (controller, observer, idp in ``timing: realtime``). A node that fell behind takes the
+    newest state, not a backlog of old ones (a command for a state 100 ms old is worse than
+    none); every message still reaches the recorder, which keeps its own deep queue."""
+    return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)

@@ -1,5 +1,4 @@
 """IK round trip on both shipped arms, reach/singularity errors, the paper's paths (no ROS)."""
-import os
 
 import numpy as np
 import pytest

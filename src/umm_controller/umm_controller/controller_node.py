@@ -105,8 +105,8 @@ class ControllerNode(Node):
         self._inputs = {}           # lockstep: stamp -> {"js": (q, qd), "ds": alpha', "P": .., "D": .., "t0": wall}
         self._last_stamp = None
         self._missing = set()       # inputs that timed out: not waited for until they come back
-        qos = topics.state_qos()
-        self.pub = self.create_publisher(Float64MultiArray, topics.DRIVE_COMMANDS, qos)
+        qos = topics.freshest_qos() if self.realtime else topics.state_qos()
+        self.pub = self.create_publisher(Float64MultiArray, topics.DRIVE_COMMANDS, topics.state_qos())
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_subscription(JointTrajectory, topics.REFERENCE_TRAJECTORY, self._on_reference,
                                  topics.latched_qos())

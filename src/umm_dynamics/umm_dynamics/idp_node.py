@@ -33,6 +33,8 @@ PARAMETERS = ParameterTable(
           kind="path"),
     Param("evaluation", "measured: P(q, qd, qdd*(t)); desired: P(q*, qd*, qdd*(t))", "measured",
           choices=EVALUATIONS),
+    Param("timing", "lockstep: answer every state; realtime: the freshest state only (keep last 1)", "lockstep",
+          choices=("lockstep", "realtime")),
     Param("diagnostics_period", "s of wall time between /diagnostics reports", 1.0, min=0.0, above=True),
 )
 
@@ -62,7 +64,8 @@ class IdpNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_subscription(JointTrajectory, topics.REFERENCE_TRAJECTORY, self._on_reference,
                                  topics.latched_qos())
-        self.create_subscription(JointState, topics.JOINT_STATES, self._on_state, topics.state_qos())
+        self.create_subscription(JointState, topics.JOINT_STATES, self._on_state,
+                                 topics.freshest_qos() if p["timing"] == "realtime" else topics.state_qos())
         self.create_timer(p["diagnostics_period"], self._report)
         self._msg = messages.arrays_to_joint_state(0, self.joint_names, effort=self._zero)
 

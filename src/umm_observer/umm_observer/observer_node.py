@@ -101,9 +101,10 @@ class ObserverNode(Node):
         self._latest_P_stamp = None
         self._last_stamp = None
         self._levels = np.zeros(self.drives.n, dtype=int)
-        qos = topics.state_qos()
-        self.pub = self.create_publisher(JointState, topics.DISTURBANCE, qos)
-        self.res_pub = self.create_publisher(JointState, topics.RESIDUAL, qos) if p["publish_residual"] else None
+        out_qos = topics.state_qos()
+        qos = topics.freshest_qos() if self.realtime else out_qos
+        self.pub = self.create_publisher(JointState, topics.DISTURBANCE, out_qos)
+        self.res_pub = self.create_publisher(JointState, topics.RESIDUAL, out_qos) if p["publish_residual"] else None
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         if p["use_drive_states"]:
             self.create_subscription(JointState, topics.DRIVE_STATES, self._on_drive_state, qos)

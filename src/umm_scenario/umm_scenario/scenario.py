@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from umm_common.config import ConfigError, Section, load_yaml, resolve_path
+from umm_common.config import Section, load_yaml, resolve_path
 from umm_dynamics.drive import PARAMETERS as DRIVE_PARAMETERS
 
 PATH_TYPES = ("sine", "circle", "waypoints")

@@ -3,7 +3,6 @@ import os
 import time
 
 import numpy as np
-import pytest
 import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray

@@ -23,6 +23,7 @@ the last second's periods missed).
 from __future__ import annotations
 
 import array
+import os
 import sys
 import threading
 import time
@@ -47,6 +48,8 @@ from .plant import COULOMB_WIDTH, INTERNAL_STEP
 from .simulation import Simulation
 
 MODES = ("lockstep", "realtime")
+#: realtime: the GIL switch interval of the process (s); None keeps Python's 5 ms
+SWITCH_INTERVAL = float(os.environ.get("UMM_SWITCH_INTERVAL", "0")) or None
 PARAMETERS = ParameterTable(
     "sim_node",
     Param("scenario", "the scenario file (docs/scenarios.md)", "config/scenarios/paper_sine.yaml", kind="path"),
@@ -316,7 +319,8 @@ class SimNode(Node):
     def _realtime_loop(self) -> None:
         """The plant against the wall clock: absolute deadlines t0 + k dt (no drift); late
         wake-ups integrate every elapsed period and count the extra ones as missed."""
-        sys.setswitchinterval(1e-4)   # let this thread take the GIL within 0.1 ms of a deadline
+        if SWITCH_INTERVAL:
+            sys.setswitchinterval(SWITCH_INTERVAL)
         dt = self.sim.dt
         t0 = time.monotonic()
         self._stamp0 = self.get_clock().now().nanoseconds
