@@ -106,7 +106,11 @@ class Param:
                 if self.optional:
                     return ""
                 raise s.error(self.name, "must name a file")
-            return resolve_path(v)
+            import os
+            path = resolve_path(v)
+            if not os.path.isfile(path):
+                raise s.error(self.name, f"{'not a file' if os.path.exists(path) else 'file not found'}: {path}")
+            return path
         if kind == "strings":
             raw = s.list(self.name, list(d))
             if not all(isinstance(x, str) for x in raw):

@@ -58,3 +58,9 @@ class MissRate:
     @property
     def fraction(self) -> float:
         return self._in_window / self.window
+
+
+#: s: a sample interval below this carries no new information (a repeated or denormal stamp
+#: difference); the cores (PID, observer, filtered derivatives) treat it like dt = 0 instead of
+#: dividing by it.
+MIN_SAMPLE_INTERVAL = 1e-9

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from umm_common.timing import MIN_SAMPLE_INTERVAL
+
 
 class FilteredDerivative:
     """x' of a sampled signal: backward Euler of s / (tau s + 1); 0 at the first sample."""
@@ -29,7 +31,7 @@ class FilteredDerivative:
 
     def update(self, x, dt: float) -> np.ndarray:
         x = np.asarray(x, dtype=float)
-        if self.prev is None or not dt > 0:
+        if self.prev is None or not dt > MIN_SAMPLE_INTERVAL:
             if self.prev is None:
                 self.value = np.zeros_like(x)
             self.prev = x.copy()

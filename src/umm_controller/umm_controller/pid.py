@@ -3,7 +3,7 @@
 u = clamp(ff + kP e + I + kD e', u_min, u_max), I = integral of kI e with conditional
 integration (the integral only moves when the output is not saturated, or when the error
 drives it back out of saturation) and clamped to [i_min, i_max]. ``compute(e, dt)``:
-dt = 0 returns the previous command unchanged, dt < 0 raises ValueError, a non-finite
+dt = 0 (below 1 ns) returns the previous command unchanged, dt < 0 raises ValueError, a non-finite
 error, error rate or feed-forward returns NaN without touching the state (the caller must
 not publish it: the controller node falls back). No rclpy here.
 """
@@ -12,6 +12,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from umm_common.timing import MIN_SAMPLE_INTERVAL
 
 
 class PID:
@@ -41,7 +43,7 @@ class PID:
         (rad/s) if known, else the backward difference of the error."""
         if dt < 0:
             raise ValueError(f"PID: dt must be >= 0, got {dt}")
-        if dt == 0:
+        if dt < MIN_SAMPLE_INTERVAL:        # dt = 0 (or a denormal one): nothing new to act on
             return self.command.copy()
         e = np.broadcast_to(np.asarray(error, float), (self.n,))
         ff = np.broadcast_to(np.asarray(feedforward, float), (self.n,))

@@ -231,7 +231,7 @@ def test_mass_matrix_is_symmetric_positive_definite(name, data):
     assert np.max(np.abs(M - M.T)) <= 1e-12 * scale
     np.linalg.cholesky(0.5 * (M + M.T))
     assert np.linalg.eigvalsh(0.5 * (M + M.T)).min() > 0.0
-    if math.isfinite(np.cos(q).sum()) and np.max(np.abs(q)) < 1e6:
+    if np.max(np.abs(q)) < 1e6:
         dry = a.with_options(effects={"added_mass": False})
         Mp = pin.crba(dry.model, dry.data, q)
         Mp = np.triu(Mp) + np.triu(Mp, 1).T
@@ -245,7 +245,7 @@ def test_mass_matrix_is_symmetric_positive_definite(name, data):
 @given(data=st.data())
 def test_forward_dynamics_inverts_inverse_dynamics(name, data):
     """qdd = forward_dynamics(q, q', tau) is finite and inverse_dynamics(q, q', qdd) = tau to
-    1e-9 relative, for |q| <= pi, |q'| <= 10 rad/s (tiny and denormal included) and |tau| <= 100 N m."""
+    1e-9 relative (plus 1e-12 N m absolute), for |q| <= pi, |q'| <= 10 rad/s (tiny and denormal included) and |tau| <= 100 N m."""
     a = arm(name)
     q = data.draw(vectors(a.n, st.floats(-math.pi, math.pi)))
     qd = data.draw(vectors(a.n, scalars(10.0)))
@@ -253,13 +253,21 @@ def test_forward_dynamics_inverts_inverse_dynamics(name, data):
     qdd = a.forward_dynamics(q, qd, tau)
     assert np.all(np.isfinite(qdd))
     back = a.inverse_dynamics(q, qd, qdd)
-    ref = np.max(np.abs(tau)) + np.max(np.abs(a.bias_torques(q, qd))) + 1e-300
-    np.testing.assert_allclose(back, tau, rtol=0, atol=1e-9 * ref)
+    ref = np.max(np.abs(tau)) + np.max(np.abs(a.bias_torques(q, qd)))
+    # + 1e-12 N m: gravity and buoyancy of the neutrally buoyant paper arm cancel to ~1e-15 N m of
+    # rounding (weights ~10 N m), which a tiny tau cannot be compared below
+    np.testing.assert_allclose(back, tau, rtol=0, atol=1e-9 * ref + 1e-12)
 
 
 # ---------------------------------------------------------------- the closed-form moments
 def _moments(a, b, l):
     return np.array(hd.quadratic_moments(np.asarray(a, float), np.asarray(b, float), float(l)))
+
+
+def _norm(v):
+    """|v| without under- or overflow of the squares (np.linalg.norm loses digits below 1e-154)."""
+    m = np.max(np.abs(v))
+    return 0.0 if m == 0.0 else m * float(np.linalg.norm(v / m))
 
 
 @settings(max_examples=80, deadline=None, derandomize=True, database=None)
@@ -273,14 +281,16 @@ def test_quadratic_moments_total_bounded_and_homogeneous(a, b, l, k):
     the result itself is denormal), |k| <= 1000, while 2^k max(|a|, |b| l) stays finite."""
     g = _moments(a, b, l)
     assert np.all(np.isfinite(g)) and np.all(g >= 0.0), (a, b, l, g)
-    na, nb = np.linalg.norm(a), np.linalg.norm(b)
+    na, nb = _norm(a), _norm(b)
     pw = np.array([1, 2, 3], float)
     upper = na * l ** pw / pw + nb * l ** (pw + 1) / (pw + 1)
-    lower = np.array([np.linalg.norm(a * l ** p / p + b * l ** (p + 1) / (p + 1)) for p in pw])
-    rel = 1e-9
-    assert np.all(g <= upper * (1 + rel) + 1e-300), (g, upper)
-    assert np.all(g >= lower * (1 - rel) - 1e-300), (g, lower)
-    assert g[1] ** 2 <= g[0] * g[2] * (1 + 1e-9) + 1e-300 or g[0] * g[2] == 0.0
+    lower = np.array([_norm(a * l ** p / p + b * l ** (p + 1) / (p + 1)) for p in pw])
+    rel, tiny = 1e-9, 1e-300     # tiny: room for results in the denormal range
+    assert np.all(g <= upper * (1 + rel) + tiny), (g, upper)
+    assert np.all(g >= lower * (1 - rel) - tiny), (g, lower)
+    # Cauchy-Schwarz, on the normalised moments (the products of tiny moments underflow)
+    if g[0] > 0.0 and g[2] > 0.0:
+        assert (g[1] / g[0]) <= (g[2] / g[1] if g[1] > 0 else math.inf) * (1 + 1e-9) + 1e-300
     m = max(np.max(np.abs(a)), np.max(np.abs(b)) * l)
     if m == 0.0:
         assert np.all(g == 0.0)
@@ -303,10 +313,12 @@ def test_quadratic_moments_limits():
     assert _moments([0, 0, 0], [0, 0, 0], l).tolist() == [0.0, 0.0, 0.0]
     for s in (5e-324, 1e-310, 1e-160, 1e-100, 1.0, 1e100, 1e300):
         a = np.array([3.0, -4.0, 0.0]) * s / 5.0
+        s = _norm(a)     # (the denormal a is not exactly s (0.6, -0.8))
+        atol = 1e-322 if s < 1e-300 else 0.0
         np.testing.assert_allclose(_moments(a, [0, 0, 0], l), s * np.array([l, l ** 2 / 2, l ** 3 / 3]),
-                                   rtol=1e-12 if s > 1e-300 else 1e-2)
+                                   rtol=1e-12, atol=atol)
         np.testing.assert_allclose(_moments([0, 0, 0], a, l), s * np.array([l ** 2 / 2, l ** 3 / 3, l ** 4 / 4]),
-                                   rtol=1e-12 if s > 1e-300 else 1e-2)
+                                   rtol=1e-12, atol=atol)
     g = _moments([1.7976931348623157e308] * 3, [1.7976931348623157e308] * 3, 2.0)
     assert not np.any(np.isnan(g[:1])) and np.all(np.isinf(g) | (g > 1e300))
 

@@ -15,6 +15,12 @@ the strip-theory drag of each wetted cylinder is integrated along it, either wit
 segments (midpoint of each, the paper) or in closed form (the normal velocity is exactly
 linear along the cylinder, so the quadratic law integrates to square roots and asinh).
 
+Every kernel is total over finite inputs (issue 12): nothing divides by a quantity that can
+underflow to 0. The closed form's squares of tiny or huge velocities are kept in range by an
+exact power-of-two rescaling (the moments are positively homogeneous of degree 1), so
+results for ordinary velocities are bit for bit those of the plain formula, denormal
+velocities give the (correctly rounded) tiny torques, and only a true overflow gives inf/nan.
+
 ``weights`` = [rigid inertia, added mass, gravity, buoyancy, lateral drag, roll drag]: each
 effect is multiplied by its weight, so the torque splits exactly into its parts.
 """

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import os
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
@@ -120,7 +120,7 @@ class Arm:
             fr = model.frames[model.getFrameId(h.link, pin.BODY)]
             j = fr.parentJoint - 1
             jMl = fr.placement
-            Rl, pl = jMl.rotation, jMl.translation
+            Rl = jMl.rotation
             # buoyancy
             cb = jMl.act(h.center_of_buoyancy)
             buoy_v[j] += sc.buoyancy * h.volume
@@ -271,7 +271,9 @@ class Arm:
 # ====================================================================== loading
 def load_arm(urdf_path: str, hydro_path: str) -> Arm:
     """Read an arm: URDF (rigid bodies, via Pinocchio) plus its hydrodynamics YAML.
-    Every problem is a :class:`ConfigError` naming file, link and field."""
+    Every problem is a :class:`ConfigError` naming file, link and field; among them a moving
+    link without mass or with a rotational inertia that is not positive definite, and a mass
+    matrix (with added mass) at q = 0 that is not symmetric positive definite."""
     urdf_path, hydro_path = os.fspath(urdf_path), os.fspath(hydro_path)
     urdf_links = _check_urdf(urdf_path)
     try:

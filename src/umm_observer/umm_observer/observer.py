@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from umm_common.timing import MIN_SAMPLE_INTERVAL
+
 VARIANTS = ("sign", "boundary_layer")
 
 
@@ -89,7 +91,7 @@ class SlidingModeObserver:
         a1 = np.asarray(alpha_dot, dtype=float)
         m1 = np.asarray(motor_torque, dtype=float)
         P1 = np.asarray(P, dtype=float)
-        if self._prev is None or not dt > 0:
+        if self._prev is None or not dt > MIN_SAMPLE_INTERVAL:   # dt = 0 or denormal: restart here
             self._prev = (a1.copy(), m1.copy(), P1.copy())
             self.x = a1.copy()
             self.residual[:] = 0.0

@@ -260,3 +260,20 @@ def test_a_non_finite_plant_state_stops_the_run(tmp_path):
     sim.plant.y[4] = math.nan
     with pytest.raises(FloatingPointError, match="non-finite in the step from t = 0.0000 s"):
         sim.step([0.0, 0.0, 0.0])
+
+
+def test_arm_coasting_to_rest_at_zero_volts_steps_on():
+    """Issue 12 item 2: the paper circle's plant from q0 = 0.5 rad, 2 V on every drive for 300
+    control steps, then 0 V, crashed with ZeroDivisionError at step ~2218 (velocities ~1e-84
+    reached the closed-form drag). It steps on, and the arm stays at rest."""
+    sim = Simulation(load_scenario(os.path.join(ROOT, "config", "scenarios", "paper_circle.yaml")))
+    plant = sim.plant
+    plant.set_rest([0.5, 0.5, 0.5])
+    for k in range(2600):
+        plant.advance(np.full(3, 2.0 if k < 300 else 0.0), sim.dt)
+    assert np.all(np.isfinite(plant.y))
+    assert np.max(np.abs(plant.qd)) < 1e-90
+    q = plant.q
+    plant.set_state(q, [1e-100, -5e-324, 1e-310], [0.0, 0.0, 0.0])
+    plant.advance([0.0, 0.0, 0.0], sim.dt)
+    assert np.all(np.isfinite(plant.y)) and np.max(np.abs(plant.q - q)) < 1e-12
