@@ -66,26 +66,30 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=2.0)
     ap.add_argument("--periods", default="1,2,4", help="control periods, ms")
     ap.add_argument("--mode", default="acd_observer_ff")
+    ap.add_argument("--no-record", action="store_true", help="without the recorder (tool error from the sim's counters)")
+    ap.add_argument("--no-intra-process", action="store_true", help="every delivery through Fast DDS")
     a = ap.parse_args()
     out = "/tmp/umm_bench_realtime"
     rows = []
     for k, ms in enumerate(float(x) for x in a.periods.split(",")):
         sc = scenario_with_period(a.duration, ms * 1e-3, out)
         kept = {}
-        cpu0, wall0 = time.process_time(), time.monotonic()
+        wall0 = time.monotonic()
         r = run_in_process(sc, a.mode, run_dir=os.path.join(out, f"bag_{ms:g}ms"), extra=REALTIME,
-                           domain_id=60 + k, record=True,
+                           domain_id=60 + k, record=not a.no_record, intra_process=not a.no_intra_process,
                            keep=lambda nodes: kept.update(
                                sim=nodes["sim_node"].counters(),
                                ctl={kv.key: kv.value for kv in nodes["controller_node"].statuses()[0].values}))
-        cpu = time.process_time() - cpu0
+        cpu = r.cpu_time        # from the simulation's start to its end (start-up excluded)
         steps = kept["sim"]["steps"]
-        emax, erms, n = tool_error(r.bag)
+        emax, erms, n = tool_error(r.bag) if r.bag else (float("nan"), float("nan"), steps - kept["sim"]["missed_periods"])
         s, c = kept["sim"], kept["ctl"]
         rows.append((ms, emax, erms, s["latency_p50_ms"], s["latency_p99_ms"], s["latency_p99.9_ms"],
                      s["latency_max_ms"], 100.0 * s["missed_periods"] / max(steps, 1), c.get("P_age_p50_ms"),
                      c.get("P_age_p99_ms"), 1e3 * cpu / steps, 1e3 * cpu / max(n, 1), time.monotonic() - wall0))
-    print(f"\nreal-time closed loop, composed (one process, one executor, recorder included), "
+    print(f"\nreal-time closed loop, composed (one process, one executor), "
+          f"{'no recorder' if a.no_record else 'recorder in the process'}, "
+          f"{'Fast DDS between the nodes' if a.no_intra_process else 'intra-process delivery'}, "
           f"{a.mode}, paper circle {a.duration:g} s")
     print("| period | tool error max / RMS, mm | latency p50 / p99 / p99.9 / max, ms | missed periods "
           "| P age p50 / p99, ms | CPU per period, ms | CPU per published state, ms |")

@@ -16,6 +16,7 @@ from umm_common.config import load_yaml, ros_parameters
 from umm_common.runtime import make_executor
 
 from . import launcher
+from .composition import IntraProcess
 
 CLASSES = {
     "recorder_node": ("umm_bringup.recorder_node", "RecorderNode"),
@@ -34,6 +35,7 @@ class InProcessResult:
     sim_time: float
     bag: str | None
     counts: dict
+    cpu_time: float = 0.0  # s of CPU of this process from the simulation's start to its end
 
     @property
     def real_time_factor(self) -> float:
@@ -69,9 +71,14 @@ def parameters(spec) -> list:
 
 def run_in_process(scenario: str, mode: str, run_dir: str | None = None, executor: str = "events",
                    domain_id: int = 48, config_dir: str = "config/nodes", extra: list | None = None,
-                   timeout: float = 600.0, record: bool = True, keep=None) -> InProcessResult:
+                   timeout: float = 600.0, record: bool = True, keep=None,
+                   intra_process: bool = False) -> InProcessResult:
     """Build every node in one Context/executor, spin until sim_node is done, stop (the recorder
-    drained and its bag finished). ``keep(nodes)`` is called before the nodes are destroyed."""
+    drained and its bag finished). ``keep(nodes)`` is called before the nodes are destroyed.
+    ``intra_process``: the per-step topics between the control nodes are delivered by call
+    (umm_bringup.composition); the recorder still records them from the middleware. Off by
+    default here: a lockstep run then outpaces a recorder that shares its thread (the
+    recorder's reader history overflows); the real-time benchmark turns it on."""
     import rclpy
     from rclpy.context import Context
 
@@ -84,6 +91,10 @@ def run_in_process(scenario: str, mode: str, run_dir: str | None = None, executo
     elif os.path.exists(os.path.join(run_dir, "metadata.yaml")):
         import shutil
         shutil.rmtree(run_dir)
+    if intra_process:
+        sim_spec = next(s for s in specs if s.name == "sim_node")
+        # the control nodes' joint_states subscriptions become calls: only the recorder is counted
+        sim_spec.overrides["expected_subscribers"] = 1 if record else 0
     ctx = Context()
     rclpy.init(args=[], context=ctx, domain_id=domain_id)
     nodes = {}
@@ -93,6 +104,9 @@ def run_in_process(scenario: str, mode: str, run_dir: str | None = None, executo
             module, cls = CLASSES[spec.name]
             klass = getattr(importlib.import_module(module), cls)
             nodes[spec.name] = klass(context=ctx, parameter_overrides=parameters(spec))
+        if intra_process:
+            control = [n for name, n in nodes.items() if name != "recorder_node"]
+            IntraProcess(control, host=nodes["sim_node"]).wire()
         ex = make_executor(executor, ctx)
         for n in nodes.values():
             ex.add_node(n)
@@ -100,10 +114,10 @@ def run_in_process(scenario: str, mode: str, run_dir: str | None = None, executo
         t_end = time.monotonic() + timeout
         while not sim.started and time.monotonic() < t_end:
             ex.spin_once(timeout_sec=0.01)
-        t0 = time.monotonic()
+        t0, cpu0 = time.monotonic(), time.process_time()
         while not sim.done and time.monotonic() < t_end:
             ex.spin_once(timeout_sec=0.1)
-        wall = time.monotonic() - t0
+        wall, cpu = time.monotonic() - t0, time.process_time() - cpu0
         if not sim.done:
             raise launcher.LaunchError(f"sim_node not done within {timeout} s (in-process)", node="sim_node")
         # let the last answers (the controller's reply to the final state, ...) arrive
@@ -118,7 +132,7 @@ def run_in_process(scenario: str, mode: str, run_dir: str | None = None, executo
         if keep is not None:
             keep(nodes)
         return InProcessResult(nodes=nodes, wall_time=wall, sim_time=sim.sim.steps * sim.sim.dt,
-                               bag=run_dir if record else None, counts=counts)
+                               bag=run_dir if record else None, counts=counts, cpu_time=cpu)
     finally:
         if ex is not None:
             ex.shutdown()
@@ -127,4 +141,53 @@ def run_in_process(scenario: str, mode: str, run_dir: str | None = None, executo
                 n.destroy_node()
             except Exception:
                 pass
+        rclpy.try_shutdown(context=ctx)
+
+
+def run_stacks(scenario: str, mode: str, namespaces, domain_id: int = 49, config_dir: str = "config/nodes",
+               extra: list | None = None, timeout: float = 300.0, keep=None) -> dict:
+    """Several complete stacks (no recorder) side by side in one domain, one per namespace
+    (``["left", "right"]``), in one process: each node built with ``namespace`` and ``/clock``
+    remapped into it (``-r /clock:=/<ns>/clock``), as a launch file does for a namespaced
+    stack in sim time. Spins until every stack's simulator is done; ``keep({ns: nodes})`` runs
+    before the nodes are destroyed. Returns {ns: sim_node summary line}."""
+    import rclpy
+    from rclpy.context import Context
+
+    specs, _sc = launcher.plan(scenario, mode, "/tmp/umm_stacks_unused", config_dir, extra)
+    specs = launcher.without_recorder(specs)
+    ctx = Context()
+    rclpy.init(args=[], context=ctx, domain_id=domain_id)
+    stacks = {}
+    ex = None
+    try:
+        for ns in namespaces:
+            nodes = {}
+            for spec in specs:
+                module, cls = CLASSES[spec.name]
+                klass = getattr(importlib.import_module(module), cls)
+                nodes[spec.name] = klass(context=ctx, namespace=ns, parameter_overrides=parameters(spec),
+                                         cli_args=["--ros-args", "-r", f"/clock:=/{ns}/clock"])
+            stacks[ns] = nodes
+        ex = make_executor("events", ctx)
+        for nodes in stacks.values():
+            for n in nodes.values():
+                ex.add_node(n)
+        t_end = time.monotonic() + timeout
+        while not all(s["sim_node"].done for s in stacks.values()) and time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.05)
+        for _ in range(50):
+            ex.spin_once(timeout_sec=0.01)
+        if keep is not None:
+            keep(stacks)
+        return {ns: s["sim_node"].summary_line for ns, s in stacks.items()}
+    finally:
+        if ex is not None:
+            ex.shutdown()
+        for nodes in stacks.values():
+            for n in nodes.values():
+                try:
+                    n.destroy_node()
+                except Exception:
+                    pass
         rclpy.try_shutdown(context=ctx)

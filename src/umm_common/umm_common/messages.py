@@ -6,6 +6,8 @@ Joint-name reordering (a JointState's names in any order) is defined here once.
 """
 from __future__ import annotations
 
+import array
+
 import numpy as np
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState
@@ -58,6 +60,14 @@ def joint_state_to_arrays(msg: JointState, joint_names: list, fields=("position"
     return stamp_to_ns(msg.header.stamp), out
 
 
+def doubles(values) -> array.array:
+    """A float64 vector as the array.array('d') rclpy keeps sequence<double> fields in:
+    assigned to a message field without a per-element check."""
+    a = array.array("d")
+    a.frombytes(np.ascontiguousarray(values, dtype=float).tobytes())
+    return a
+
+
 def arrays_to_joint_state(stamp_ns: int, joint_names, position=None, velocity=None, effort=None,
                           frame_id: str = "") -> JointState:
     msg = JointState()
@@ -65,17 +75,17 @@ def arrays_to_joint_state(stamp_ns: int, joint_names, position=None, velocity=No
     msg.header.frame_id = frame_id
     msg.name = list(joint_names)
     if position is not None:
-        msg.position = [float(x) for x in position]
+        msg.position = doubles(position)
     if velocity is not None:
-        msg.velocity = [float(x) for x in velocity]
+        msg.velocity = doubles(velocity)
     if effort is not None:
-        msg.effort = [float(x) for x in effort]
+        msg.effort = doubles(effort)
     return msg
 
 
 def float_array(values, label: str = "") -> Float64MultiArray:
     msg = Float64MultiArray()
-    vals = [float(x) for x in values]
+    vals = doubles(values)
     msg.layout.dim = [MultiArrayDimension(label=label, size=len(vals), stride=len(vals))]
     msg.data = vals
     return msg

@@ -119,7 +119,6 @@ class ControllerNode(Node):
         if not self.realtime:
             self.create_timer(min(0.02, p["input_timeout"] / 2), self._check_timeouts, clock=wall)
         self.create_timer(p["diagnostics_period"], self._report, clock=wall)
-        self._msg = messages.float_array(np.zeros(self.drives.n), "u")
 
     def _on_change(self, changed: dict) -> None:
         """``ros2 param set`` of a gain: new gains from the next state on, integral kept."""
@@ -286,8 +285,7 @@ class ControllerNode(Node):
             u = np.zeros_like(u)
         self.last_mode = mode
         self._last_stamp = stamp
-        self._msg.data = u.tolist()
-        self.pub.publish(self._msg)
+        self.pub.publish(messages.float_array(u, "u"))
         self.published += 1
 
     # ------------------------------------------------------------------ diagnostics

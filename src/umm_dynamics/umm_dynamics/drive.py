@@ -86,6 +86,11 @@ def _flatten(*arrays):
 
 
 def _coulomb_broadcast(Mfr, alpha_dot, width):
+    if (type(alpha_dot) is np.ndarray and alpha_dot.dtype == np.float64 and alpha_dot.shape == Mfr.shape
+            and alpha_dot.ndim == 1):       # the per-step case: one value per drive, no broadcasting
+        out = np.empty(Mfr.shape[0])
+        _coulomb_flat(Mfr, np.ascontiguousarray(alpha_dot), float(width), out)
+        return out
     (m, a), shape = _flatten(Mfr, alpha_dot)
     out = np.empty(m.shape[0])
     _coulomb_flat(m, a, float(width), out)
@@ -133,10 +138,16 @@ class Drives:
         """km I: electromagnetic torque on the rotor (N m, rotor side)."""
         return self.km * np.asarray(current, dtype=float)
 
-    def rotor_acceleration(self, current, alpha_dot, load_rotor, coulomb_width: float = 0.0):
-        """alpha'' of eq. 1 for a rotor-side load torque ``load_rotor`` = P/ip + D."""
-        return (rotor_drive_torque(self.km, np.asarray(current, dtype=float), self.kv, np.asarray(alpha_dot, dtype=float),
-                                   self.coulomb(alpha_dot, coulomb_width)) - load_rotor) / self.J
+    def rotor_acceleration(self, motor_torque, alpha_dot, P, D=0.0) -> np.ndarray:
+        """alpha'' of eq. 1: (km I - kv alpha' - Mc(alpha') - P/ip - D) / J, from the motor
+        torque km I (rotor side), the output-shaft load P and the unmodelled rotor torque D
+        (the observers' model with D = 0)."""
+        a = np.asarray(alpha_dot, dtype=float)
+        drive = rotor_drive_torque(1.0, np.asarray(motor_torque, dtype=float), self.kv, a, self.coulomb(a))
+        acc = drive - np.asarray(P, dtype=float) / self.ip
+        if not (np.isscalar(D) and D == 0.0):
+            acc = acc - D
+        return acc / self.J
 
     def current_rate(self, u, alpha_dot, current) -> np.ndarray:
         """I' of eq. 1: (kg u - kw alpha' - R I) / L."""

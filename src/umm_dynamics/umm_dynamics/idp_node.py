@@ -67,7 +67,6 @@ class IdpNode(Node):
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_state,
                                  topics.freshest_qos() if p["timing"] == "realtime" else topics.state_qos())
         self.create_timer(p["diagnostics_period"], self._report)
-        self._msg = messages.arrays_to_joint_state(0, self.joint_names, effort=self._zero)
 
     def _on_reference(self, msg: JointTrajectory) -> None:
         try:
@@ -99,9 +98,7 @@ class IdpNode(Node):
             self.reference.new_run()
         self.reference.anchor(stamp)
         P = self.compute(stamp, a["position"], a["velocity"])
-        self._msg.header.stamp = msg.header.stamp
-        self._msg.effort = P.tolist()
-        self.pub.publish(self._msg)
+        self.pub.publish(messages.arrays_to_joint_state(stamp, self.joint_names, effort=P))
         self.published += 1
 
     def _report(self) -> None:

@@ -22,10 +22,35 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from umm_common.timing import MIN_SAMPLE_INTERVAL
 
 VARIANTS = ("sign", "boundary_layer")
+
+
+@njit(cache=True)
+def _integrate(a0, a1, f0, f1, x0, N, h, K, g_star, phi, sign_variant):
+    """The ``N`` explicit Euler substeps of eq. 17 between two samples (inputs first-order
+    held): returns x at the new sample and the sum over the substeps of K e + v. Compiled, the
+    same arithmetic in the same order as the NumPy expressions it replaces (bit-identical)."""
+    n = x0.shape[0]
+    x = x0.copy()
+    w_sum = np.zeros(n)
+    for j in range(N):
+        s = j / N
+        c = s + 0.5 / N
+        for i in range(n):
+            e = (a0[i] + s * (a1[i] - a0[i])) - x[i]
+            if sign_variant:
+                v = g_star * (1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0))
+            else:
+                r = e / phi
+                v = g_star * (-1.0 if r < -1.0 else (1.0 if r > 1.0 else r))
+            w = K * e + v
+            x[i] = x[i] + h * ((f0[i] + c * (f1[i] - f0[i])) + w)
+            w_sum[i] += w
+    return x, w_sum
 
 
 @dataclass(frozen=True)
@@ -73,19 +98,8 @@ class SlidingModeObserver:
         self.estimate[:] = 0.0
 
     def model_acceleration(self, alpha_dot, motor_torque, P) -> np.ndarray:
-        """The nominal drive's alpha'' with D = 0 (eq. 1): (km I - kv a - Mc(a) - P/ip) / J."""
-        d = self.drives
-        return (motor_torque - d.kv * alpha_dot - d.coulomb(alpha_dot) - P / d.ip) / d.J
-
-    def injection(self, e, h: float) -> np.ndarray:
-        """K e + v(e) for the variant (h: internal step, sets the default boundary layer)."""
-        p = self.params
-        if p.variant == "sign":
-            v = p.g_star * np.sign(e)
-        else:
-            phi = p.boundary if p.boundary > 0 else 2.0 * p.g_star * h
-            v = p.g_star * np.clip(e / phi, -1.0, 1.0)
-        return p.K * e + v
+        """The nominal drive's alpha'' with D = 0 (eq. 1, ``Drives.rotor_acceleration``)."""
+        return self.drives.rotor_acceleration(motor_torque, alpha_dot, P)
 
     def update(self, dt: float, alpha_dot, motor_torque, P) -> np.ndarray:
         a1 = np.asarray(alpha_dot, dtype=float)
@@ -102,14 +116,9 @@ class SlidingModeObserver:
         h = dt / N
         f0 = self.model_acceleration(a0, m0, P0)
         f1 = self.model_acceleration(a1, m1, P1)
-        x = self.x
-        w_sum = np.zeros_like(x)
-        for j in range(N):
-            s = j / N
-            e = (a0 + s * (a1 - a0)) - x
-            w = self.injection(e, h)
-            x = x + h * ((f0 + (s + 0.5 / N) * (f1 - f0)) + w)
-            w_sum += w
+        p = self.params
+        phi = p.boundary if p.boundary > 0 else 2.0 * p.g_star * h
+        x, w_sum = _integrate(a0, a1, f0, f1, self.x, N, h, p.K, p.g_star, phi, p.variant == "sign")
         self.x = x
         self.residual = a1 - x
         self.switching = w_sum / N

@@ -115,9 +115,6 @@ class ObserverNode(Node):
         if not self.realtime:
             self.create_timer(min(0.05, p["pairing_timeout"] / 2), self._check_timeouts, clock=wall)
         self.create_timer(p["diagnostics_period"], self._report, clock=wall)
-        z = np.zeros(self.drives.n)
-        self._msg = messages.arrays_to_joint_state(0, self.joint_names, effort=z)
-        self._res_msg = messages.arrays_to_joint_state(0, self.joint_names, z, z, z)
 
     def _on_change(self, changed: dict) -> None:
         """``ros2 param set`` of a gain or threshold: the observers keep their state."""
@@ -218,17 +215,10 @@ class ObserverNode(Node):
         D_hat = self.observer.update(dt, alpha_dot, motor_torque, P)
         levels = self.detector.update(stamp * 1e-9, D_hat, alpha_dot)
         self._last_stamp = stamp
-        ros_stamp = messages.ns_to_stamp(stamp)
-        self._msg.header.stamp = ros_stamp
-        self._msg.effort = (self.drives.ip * D_hat).tolist()
-        self.pub.publish(self._msg)
+        self.pub.publish(messages.arrays_to_joint_state(stamp, self.joint_names, effort=self.drives.ip * D_hat))
         if self.res_pub is not None:
-            r = self._res_msg
-            r.header.stamp = ros_stamp
-            r.position = self.observer.residual.tolist()
-            r.velocity = self.observer.switching.tolist()
-            r.effort = self.detector.theta.tolist()
-            self.res_pub.publish(r)
+            self.res_pub.publish(messages.arrays_to_joint_state(
+                stamp, self.joint_names, self.observer.residual, self.observer.switching, self.detector.theta))
         self.published += 1
         if np.any(levels != self._levels):
             self._levels = levels

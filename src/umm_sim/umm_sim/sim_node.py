@@ -22,7 +22,7 @@ the last second's periods missed).
 """
 from __future__ import annotations
 
-import array
+import gc
 import os
 import sys
 import threading
@@ -89,14 +89,6 @@ def validate_parameters(s) -> dict:
     return p
 
 
-def _doubles(values) -> array.array:
-    """A float64 array as the array.array('d') rclpy stores sequence<double> fields in (no
-    per-element checks when assigned to a message field)."""
-    a = array.array("d")
-    a.frombytes(np.ascontiguousarray(values, dtype=float).tobytes())
-    return a
-
-
 class SimNode(Node):
     """The drives plus the arm in water, behind the drive-stack topics."""
 
@@ -160,12 +152,7 @@ class SimNode(Node):
         if self.initial_q is None:
             self.create_subscription(JointTrajectory, topics.REFERENCE_TRAJECTORY, self._on_reference,
                                      topics.latched_qos())
-        self._joint_msg = messages.arrays_to_joint_state(0, self.sim.joint_names, np.zeros(self.n),
-                                                         np.zeros(self.n), np.zeros(self.n))
-        self._drive_msg = messages.arrays_to_joint_state(0, self.sim.joint_names, np.zeros(self.n),
-                                                         np.zeros(self.n), np.zeros(self.n))
-        self._truth_msg = messages.float_array(np.zeros(len(self.sim.ground_truth_labels())),
-                                               ",".join(self.sim.ground_truth_labels()))
+        self._truth_label = ",".join(self.sim.ground_truth_labels())
         self._start_timer = self.create_timer(0.01, self._try_start)
         self._watch_timer = None
 
@@ -211,9 +198,9 @@ class SimNode(Node):
             self._thread = threading.Thread(target=self._realtime_loop, name="sim_node realtime", daemon=True)
             self._thread.start()
             return
-        self._publish_state()
-        self._waiting_since = time.monotonic()
         self._watch_timer = self.create_timer(0.01, self._watch_lockstep)
+        self._waiting_since = time.monotonic()   # before publishing: the answer may come within the publish
+        self._publish_state()
 
     # ------------------------------------------------------------------ commands
     def _on_command(self, msg: Float64MultiArray) -> None:
@@ -273,11 +260,14 @@ class SimNode(Node):
             self.sim.step(u)
         except FloatingPointError as exc:
             return self._diverged(exc)
-        self._publish_state()
         if self.sim.finished:
+            self._publish_state()
             self._finish()
         else:
+            # waiting before publishing: with intra-process delivery the command comes back
+            # within the publish call
             self._waiting_since = time.monotonic()
+            self._publish_state()
 
     def _diverged(self, exc) -> None:
         self.get_logger().error(str(exc))
@@ -321,6 +311,9 @@ class SimNode(Node):
         wake-ups integrate every elapsed period and count the extra ones as missed."""
         if SWITCH_INTERVAL:
             sys.setswitchinterval(SWITCH_INTERVAL)
+        # what exists after start-up (models, kernels, messages types) is never garbage: keep
+        # the collector from walking it at every generation-2 pass (pauses of ms in a 1 ms loop)
+        gc.freeze()
         dt = self.sim.dt
         t0 = time.monotonic()
         self._stamp0 = self.get_clock().now().nanoseconds
@@ -355,9 +348,7 @@ class SimNode(Node):
         ros_stamp = messages.ns_to_stamp(stamp)
         if self.clock_pub is not None:
             self.clock_pub.publish(Clock(clock=ros_stamp))
-        js = self._joint_msg
-        js.header.stamp = ros_stamp
-        js.position, js.velocity, js.effort = _doubles(m["q"]), _doubles(m["qd"]), _doubles(m["joint_effort"])
+        js = messages.arrays_to_joint_state(stamp, self.sim.joint_names, m["q"], m["qd"], m["joint_effort"])
         if self.realtime:
             with self._lock:
                 self._published_at = time.monotonic()
@@ -367,13 +358,9 @@ class SimNode(Node):
             self.jitter.add(self._published_at - deadline)
         self.joint_pub.publish(js)
         if self.drive_pub is not None:
-            ds = self._drive_msg
-            ds.header.stamp = ros_stamp
-            ds.position, ds.velocity, ds.effort = (_doubles(m["alpha"]), _doubles(m["alpha_dot"]),
-                                                   _doubles(m["rotor_effort"]))
-            self.drive_pub.publish(ds)
-        self._truth_msg.data = _doubles(self.sim.ground_truth())
-        self.truth_pub.publish(self._truth_msg)
+            self.drive_pub.publish(messages.arrays_to_joint_state(stamp, self.sim.joint_names, m["alpha"],
+                                                                  m["alpha_dot"], m["rotor_effort"]))
+        self.truth_pub.publish(messages.float_array(self.sim.ground_truth(), self._truth_label))
         saturated = bool(np.any(self.sim.saturated))
         if saturated:
             joints = [j for j, s in zip(self.sim.joint_names, self.sim.saturated) if s]

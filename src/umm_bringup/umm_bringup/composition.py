@@ -1,0 +1,102 @@
+"""Intra-process delivery for nodes composed into one process: what rclcpp calls
+``use_intra_process_comms``, which rclpy does not have.
+
+Every node stays its own rclpy Node with its own publishers and subscriptions, and the topic
+contract is unchanged on the wire: each publish still goes out through the middleware for
+subscribers outside the process (the recorder, a user's tools). Between the nodes of the
+process, a per-step topic (reliable, volatile) is delivered by calling the subscriber's
+callback with the published message, in publish order, instead of through Fast DDS (serialize,
+loop back through the transport, wake the executor, take, deserialize: ~20-50 us per delivery
+in one process, measured in issue 8). The local DDS subscriptions are then removed, so nothing
+is delivered twice, and a publish with no subscriber outside the process skips the
+middleware altogether. Latched topics (the reference) and best-effort ones (/clock) stay on DDS.
+
+Delivery runs the callbacks on the publishing thread, depth first (what a callback publishes is
+delivered before the remaining subscribers of the message that triggered it): in real time the
+simulator's loop thread publishes a state and the whole chain (idp -> P -> observer -> D^ ->
+controller -> command) runs before it returns, so P and D^ carry the state's own stamp. A chain longer than ``max_chain`` deliveries
+(a lockstep run is one long chain) yields to the executor through a timer, so the nodes'
+timers (diagnostics, timeouts) still run. Messages are passed by reference: a callback must
+not keep the message object (umm's nodes convert it to arrays at once), and a publisher must
+not change a message after publishing it (umm's nodes build a new one per publish).
+"""
+from __future__ import annotations
+
+import threading
+from collections import deque
+
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+
+def _per_step(qos) -> bool:
+    return qos.reliability == ReliabilityPolicy.RELIABLE and qos.durability == DurabilityPolicy.VOLATILE
+
+
+class IntraProcess:
+    """Wires the per-step topics between ``nodes`` (call :meth:`wire` once they are built);
+    ``host`` is a node of the same executor for the resume timer."""
+
+    def __init__(self, nodes, host, max_chain: int = 32):
+        self.nodes = list(nodes)
+        self.queue = deque()
+        self.max_chain = int(max_chain)
+        self._lock = threading.Lock()
+        self._resume = host.create_timer(1e-6, self._on_resume)
+        self._resume.cancel()
+        self.links = {}          # topic -> number of local subscribers fed by call
+        self.delivered = 0
+
+    def wire(self) -> dict:
+        subs = [(node, s) for node in self.nodes for s in list(node.subscriptions)
+                if not s.raw and _per_step(s.qos_profile)]
+        wired = []
+        for node in self.nodes:
+            for pub in list(node.publishers):
+                if not _per_step(pub.qos_profile):
+                    continue
+                local = [(n, s) for n, s in subs if s.topic_name == pub.topic_name and s.msg_type is pub.msg_type]
+                if not local:
+                    continue
+                self._wrap(pub, tuple(s.callback for _n, s in local))
+                self.links[pub.topic_name] = self.links.get(pub.topic_name, 0) + len(local)
+                wired.extend(local)
+        for n, s in wired:
+            if s in list(n.subscriptions):
+                n.destroy_subscription(s)
+        return dict(self.links)
+
+    def _wrap(self, pub, callbacks) -> None:
+        dds_publish = pub.publish
+
+        def publish(msg, _dds=dds_publish, _cbs=callbacks, _count=pub.get_subscription_count):
+            if _count():                    # subscribers outside this process (the recorder, tools)
+                _dds(msg)
+            # depth first: what a callback publishes is delivered before the rest of the message
+            # that triggered it, so the controller sees the P and D^ of a state before the state
+            self.queue.extendleft((cb, msg) for cb in reversed(_cbs))
+            self.drain()
+
+        pub.publish = publish
+
+    def drain(self) -> None:
+        """Run queued deliveries; re-entrant calls (a callback that publishes) return at once
+        and the outer loop picks their deliveries up."""
+        while self.queue:
+            if not self._lock.acquire(blocking=False):
+                return                      # another drain (this thread's outer loop, or the other thread) runs
+            n = 0
+            try:
+                while self.queue and n < self.max_chain:
+                    cb, msg = self.queue.popleft()
+                    cb(msg)
+                    n += 1
+            finally:
+                self.delivered += n
+                self._lock.release()
+            if self.queue and n >= self.max_chain:
+                self._resume.reset()        # let the executor run timers, then continue
+                return
+
+    def _on_resume(self) -> None:
+        self._resume.cancel()
+        self.drain()
