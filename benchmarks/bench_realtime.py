@@ -26,11 +26,9 @@ for pkg in ("umm_common", "umm_dynamics", "umm_scenario", "umm_sim", "umm_observ
 os.environ.setdefault("UMM_ROOT", ROOT)
 
 from umm_bringup.inprocess import run_in_process, short_scenario  # noqa: E402
+from umm_bringup.registry import REALTIME_OVERRIDES  # noqa: E402
 
-REALTIME = ["sim_node:mode:=realtime", "controller_node:timing:=realtime", "observer_node:timing:=realtime",
-            "idp_node:timing:=realtime"] + [
-    f"{n}:use_sim_time:=false" for n in ("idp_node", "observer_node", "controller_node", "reference_node",
-                                         "recorder_node")]
+REALTIME = list(REALTIME_OVERRIDES)
 
 
 def scenario_with_period(duration: float, period: float, out_dir: str) -> str:

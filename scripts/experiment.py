@@ -5,6 +5,13 @@ only (report/README.md + PNG figures). Run by ./run.sh (command one), after scri
 
     python scripts/experiment.py [--modes pid,acd,...] [--paths sine,circle] [--duration S]
                                  [--executor events|single] [--in-process] [--report-only]
+                                 [--realtime-period S] [--no-realtime]
+
+After the lockstep runs, real-time runs of both paths in acd_observer and acd_observer_ff
+(REALTIME_MODES): the plant on the wall clock, composed (every node its own rclpy Node in one
+process and one executor, intra-process delivery, the recorder in the same process), at
+--realtime-period (default 2 ms: the rate that holds on a 2-core machine, README Performance);
+the report puts them beside the lockstep runs.
 
 Every node is started with its own entry point as `ros2 run <pkg> <exe> --ros-args ...` (or
 exactly as ros2run would, without ros2cli). --executor picks the executor the nodes spin
@@ -25,8 +32,10 @@ from umm_bringup import launcher, report  # noqa: E402
 from umm_bringup.inprocess import run_in_process, short_scenario  # noqa: E402
 from umm_common.config import ConfigError  # noqa: E402
 
+from umm_common.modes import MODES, OBSERVER_MODES as REALTIME_MODES  # noqa: E402
+
 SCENARIOS = {"sine": "config/scenarios/paper_sine.yaml", "circle": "config/scenarios/paper_circle.yaml"}
-MODES = ("pid", "acd", "acd_observer", "acd_observer_ff")
+from umm_bringup.registry import REALTIME_OVERRIDES  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -39,6 +48,8 @@ def main(argv=None) -> int:
     ap.add_argument("--bags", default=os.path.join(ROOT, "bags"))
     ap.add_argument("--out", default=os.path.join(ROOT, "report"))
     ap.add_argument("--report-only", action="store_true", help="only rebuild the report from existing bags")
+    ap.add_argument("--realtime-period", type=float, default=0.002, help="control period of the real-time runs, s")
+    ap.add_argument("--no-realtime", action="store_true", help="only the lockstep runs")
     a = ap.parse_args(argv)
     paths = [p for p in a.paths.split(",") if p]
     modes = [m for m in a.modes.split(",") if m]
@@ -76,6 +87,23 @@ def main(argv=None) -> int:
             return exc.code
         bags.append(bag)
         notes.append(f"| {p} | {m} | {wall:.1f} | {rtf if rtf is not None else float('nan'):.2f} |")
+    if not a.no_realtime:
+        rt = [(p, m) for p in paths for m in modes if m in REALTIME_MODES]
+        for i, (p, m) in enumerate(rt, 1):
+            name = f"realtime_{p}_{m}"
+            bag = os.path.join(a.bags, name)
+            if not a.report_only:
+                print(f"[experiment] real-time run {i}/{len(rt)}: {p} path, mode {m}, composed, "
+                      f"{1e3 * a.realtime_period:g} ms ({time.monotonic() - t_all:.0f} s so far)", flush=True)
+                scenario = realtime_scenario(os.path.join(ROOT, SCENARIOS[p]), a.realtime_period, a.duration,
+                                             os.path.join(a.bags, "scenarios"))
+                t0 = time.monotonic()
+                res = run_in_process(scenario, m, run_dir=bag, extra=list(REALTIME_OVERRIDES), domain_id=49, intra_process=True)
+                write_launch_record(bag, scenario, m, path=p, timing="realtime", deployment="composed",
+                                    period=a.realtime_period)
+                notes.append(f"| {p} | {m} (real time, {1e3 * a.realtime_period:g} ms) | "
+                             f"{time.monotonic() - t0:.1f} | {res.real_time_factor:.2f} |")
+            bags.append(bag)
     print(f"[experiment] {len(bags)} bags; writing the report to {a.out}", flush=True)
     extra = []
     if notes:
@@ -87,6 +115,25 @@ def main(argv=None) -> int:
         update_readme(os.path.join(ROOT, "README.md"), runs, pics, os.path.join(ROOT, "docs", "figures"))
     print(f"[experiment] done in {time.monotonic() - t_all:.0f} s: {os.path.join(a.out, 'README.md')}")
     return 0
+
+
+def realtime_scenario(scenario: str, period: float, duration: float | None, out_dir: str) -> str:
+    """A copy of a scenario at another control period (and duration), files made absolute."""
+    import yaml
+    from umm_common.config import load_yaml
+    data = load_yaml(short_scenario(scenario, duration or load_yaml(scenario)["duration"], out_dir))
+    data["control_period"] = float(period)
+    out = os.path.join(out_dir, f"{data['name']}_{1e3 * period:g}ms.yaml")
+    with open(out, "w", encoding="utf-8") as f:
+        yaml.safe_dump(data, f, sort_keys=False)
+    return out
+
+
+def write_launch_record(bag: str, scenario: str, mode: str, **extra) -> None:
+    """launch.yaml beside a bag the in-process runner recorded: what the report reads."""
+    import yaml
+    with open(os.path.join(bag, "launch.yaml"), "w", encoding="utf-8") as f:
+        yaml.safe_dump({"scenario": scenario, "mode": mode, **extra}, f, sort_keys=False)
 
 
 README_FIGURES = ("fig3_paths.png", "fig4_sine_error.png", "fig5_circle_error.png", "observer_circle.png")
@@ -114,11 +161,16 @@ def update_readme(readme: str, runs, pics, fig_dir: str) -> None:
             f"`umm_bringup.report`): both paths of section 6, the plant's drag and added masses +20 %, "
             "kv and Mfr +20 % on every drive at t = 2 s. Max / RMS tool error over t >= 0.5 s, mm; "
             "the paper's maxima in brackets (its figs. 4 and 5).", ""]
-    body += report.error_table(runs) + [""]
-    obs = report.observer_table(runs)
+    lock = [r for r in runs if r.timing != "realtime"]
+    body += report.error_table(lock) + [""]
+    obs = report.observer_table(lock)
     if obs:
         body += ["Observers (estimate against the simulator's ground truth, after the first 50 ms; "
                  "detection latency after the t = 2 s friction rise):", ""] + obs + [""]
+    rt = report.realtime_table(runs)
+    if rt:
+        body += ["Real time (the plant on the wall clock, nobody waits; composed in one process with intra-process "
+                 "delivery, the recorder in the same process; latency = state published to command in):", ""] + rt + [""]
     body += [f"![{n}]({rel}/{n})" for n in shown] + ["", "Full report with every figure: `report/README.md` "
              "(regenerate from bags: `python -m umm_bringup.report bags/paper_*/`)."]
     i, j = text.index(begin) + len(begin), text.index(end)

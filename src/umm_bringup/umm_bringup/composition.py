@@ -100,3 +100,59 @@ class IntraProcess:
     def _on_resume(self) -> None:
         self._resume.cancel()
         self.drain()
+
+
+def write_parameters(specs, path: str) -> str:
+    """One ROS 2 parameter file holding every node's section (its own file plus the run's
+    overrides), for a composed process: ``{node: {ros__parameters: {...}}}``."""
+    import yaml
+
+    from umm_common.config import ros_parameters
+
+    data = {}
+    for spec in specs:
+        values = dict(ros_parameters(spec.params_file, spec.name).data)
+        values.update(spec.overrides)
+        data[spec.name] = {"ros__parameters": values}
+    with open(path, "w", encoding="utf-8") as f:
+        yaml.safe_dump(data, f, sort_keys=False)
+    return path
+
+
+def main(args=None) -> int:
+    """``composed_nodes --nodes idp_node,observer_node,... --ros-args --params-file FILE ...``:
+    the listed nodes of the registry, each its own rclpy Node, in this one process and one
+    executor, the per-step topics between them delivered intra-process (``--no-intra-process``:
+    through the middleware). Each node reads its own section of the parameter file (one file
+    holds them all, as a component container's launch file passes them). Exit code: the
+    simulator's, when it is one of the nodes; 2 for a bad parameter, nothing started."""
+    import sys
+
+    from umm_common.runtime import EXIT_CONFIG, run_nodes
+
+    from .registry import NODES, node_class
+
+    argv = list(sys.argv if args is None else args)
+    ours, ros = argv[1:], []
+    if "--ros-args" in ours:
+        k = ours.index("--ros-args")
+        ours, ros = ours[:k], ours[k:]
+    intra = "--no-intra-process" not in ours
+    names = []
+    if "--nodes" in ours and ours.index("--nodes") + 1 < len(ours):
+        names = [n for n in ours[ours.index("--nodes") + 1].split(",") if n]
+    unknown = [n for n in names if n not in NODES]
+    if not names or unknown:
+        print(f"[ERROR] composed_nodes: --nodes must list nodes of {', '.join(NODES)}"
+              + (f" (unknown: {', '.join(unknown)})" if unknown else ""), file=sys.stderr, flush=True)
+        return EXIT_CONFIG
+
+    def wire(nodes):
+        if intra:
+            IntraProcess(nodes, host=nodes[-1]).wire()
+
+    return run_nodes([node_class(n) for n in names], [argv[0]] + ros, after_build=wire)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

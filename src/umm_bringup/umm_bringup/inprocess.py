@@ -5,7 +5,6 @@
 """
 from __future__ import annotations
 
-import importlib
 import os
 import time
 from dataclasses import dataclass
@@ -17,15 +16,8 @@ from umm_common.runtime import make_executor
 
 from . import launcher
 from .composition import IntraProcess
+from .registry import node_class
 
-CLASSES = {
-    "recorder_node": ("umm_bringup.recorder_node", "RecorderNode"),
-    "reference_node": ("umm_controller.reference_node", "ReferenceNode"),
-    "idp_node": ("umm_dynamics.idp_node", "IdpNode"),
-    "observer_node": ("umm_observer.observer_node", "ObserverNode"),
-    "controller_node": ("umm_controller.controller_node", "ControllerNode"),
-    "sim_node": ("umm_sim.sim_node", "SimNode"),
-}
 
 
 @dataclass
@@ -101,9 +93,7 @@ def run_in_process(scenario: str, mode: str, run_dir: str | None = None, executo
     ex = None
     try:
         for spec in specs:
-            module, cls = CLASSES[spec.name]
-            klass = getattr(importlib.import_module(module), cls)
-            nodes[spec.name] = klass(context=ctx, parameter_overrides=parameters(spec))
+            nodes[spec.name] = node_class(spec.name)(context=ctx, parameter_overrides=parameters(spec))
         if intra_process:
             control = [n for name, n in nodes.items() if name != "recorder_node"]
             IntraProcess(control, host=nodes["sim_node"]).wire()
@@ -164,10 +154,9 @@ def run_stacks(scenario: str, mode: str, namespaces, domain_id: int = 49, config
         for ns in namespaces:
             nodes = {}
             for spec in specs:
-                module, cls = CLASSES[spec.name]
-                klass = getattr(importlib.import_module(module), cls)
-                nodes[spec.name] = klass(context=ctx, namespace=ns, parameter_overrides=parameters(spec),
-                                         cli_args=["--ros-args", "-r", f"/clock:=/{ns}/clock"])
+                nodes[spec.name] = node_class(spec.name)(context=ctx, namespace=ns,
+                                                         parameter_overrides=parameters(spec),
+                                                         cli_args=["--ros-args", "-r", f"/clock:=/{ns}/clock"])
             stacks[ns] = nodes
         ex = make_executor("events", ctx)
         for nodes in stacks.values():

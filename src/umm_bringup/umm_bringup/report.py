@@ -24,7 +24,7 @@ import yaml
 
 PAPER_MAX_MM = {"sine": {"pid": 32.0, "acd": 15.0, "acd_observer": 4.0},
                 "circle": {"pid": 24.0, "acd": 12.0, "acd_observer": 3.0}}
-MODE_ORDER = ("pid", "acd", "acd_observer", "acd_observer_ff")
+from umm_common.modes import MODES as MODE_ORDER  # noqa: E402  (the one list of modes)
 MODE_STYLE = {"pid": ("k", "pid (no compensator)"), "acd": ("g", "acd (computed P)"),
               "acd_observer": ("r", "acd_observer (P + observers)"),
               "acd_observer_ff": ("b", "acd_observer_ff (+ feed-forward)")}
@@ -33,7 +33,7 @@ OBS_SKIP = 0.05  # s: observer accuracy "after the first 50 ms" (issue 4)
 NRMS_GOAL = 0.10  # normalised RMS error goal of the observers (issue 4)
 STAMP_TOL = 5e-7  # s: stamps within this of the fault instant are at it (float seconds of ns stamps)
 TOPICS = ("/sim/ground_truth", "/reference_path", "/joint_states", "/drive_states", "/idp/torques",
-          "/observer/disturbance", "/diagnostics")
+          "/observer/disturbance", "/diagnostics", "/drive_commands")
 
 
 @dataclass
@@ -55,6 +55,11 @@ class RunData:
     diagnostics: list = field(default_factory=list)  # (t, name, level, message, values)
     ip: float | None = None
     nominal: dict | None = None         # kv, Mfr per joint (nominal drive model)
+    timing: str = "lockstep"            # lockstep | realtime (launch.yaml)
+    deployment: str = ""                # separate processes | composed (launch.yaml)
+    period: float = 0.001               # s, control period of the run
+    receive: dict = field(default_factory=dict)   # topic -> (log_time s array) of the bag
+    counts: dict = field(default_factory=dict)    # topic -> messages in the bag
 
     def error(self) -> np.ndarray:
         return np.linalg.norm(self.tool - interpolate(self.ref_t, self.ref_p, self.t), axis=1)
@@ -79,15 +84,18 @@ def stamp(msg) -> float:
 def read_bag(directory: str, label: str | None = None) -> RunData:
     from mcap_ros2.reader import read_ros2_messages
     rec = {t: [] for t in TOPICS}
+    log = {t: [] for t in TOPICS}
     for f in bag_files(directory):
         for m in read_ros2_messages(f, topics=list(TOPICS)):
             rec[m.channel.topic].append(m.ros_msg)
+            log[m.channel.topic].append(m.log_time_ns * 1e-9)
     launch = {}
     lp = os.path.join(directory, "launch.yaml")
     if os.path.isfile(lp):
         launch = yaml.safe_load(open(lp, encoding="utf-8")) or {}
     scenario = os.path.splitext(os.path.basename(launch.get("scenario", "")))[0]
-    path = {"paper_sine": "sine", "paper_circle": "circle"}.get(scenario, scenario or os.path.basename(directory))
+    path = launch.get("path") or {"paper_sine": "sine", "paper_circle": "circle"}.get(
+        scenario, scenario or os.path.basename(directory))
     mode = launch.get("mode", "")
     label = label or (f"{path} {mode}".strip())
     if not rec["/reference_path"]:
@@ -96,7 +104,10 @@ def read_bag(directory: str, label: str | None = None) -> RunData:
     ref_t = np.array([p.header.stamp.sec + p.header.stamp.nanosec * 1e-9 for p in ref.poses])
     ref_p = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z] for p in ref.poses])
     run = RunData(directory=directory, label=label, path=path, mode=mode, t=np.zeros(0), tool=np.zeros((0, 3)),
-                  tool_source="", ref_t=ref_t, ref_p=ref_p)
+                  tool_source="", ref_t=ref_t, ref_p=ref_p, timing=launch.get("timing", "lockstep"),
+                  deployment=launch.get("deployment", "separate processes"),
+                  period=float(launch.get("period", 0.001)),
+                  receive={t: np.array(v) for t, v in log.items()}, counts={t: len(v) for t, v in rec.items()})
     if rec["/joint_states"]:
         run.joint_names = list(rec["/joint_states"][0].name)
     if rec["/sim/ground_truth"]:
@@ -466,6 +477,57 @@ def error_table(runs: list) -> list:
     return lines
 
 
+def last_status(run: RunData, name: str) -> dict:
+    """The key/values of the last /diagnostics status called ``name`` (e.g. "sim_node: drives")."""
+    for _t, n, _lvl, _msg, values in reversed(run.diagnostics):
+        if n == name:
+            return values
+    return {}
+
+
+def bag_latency(run: RunData) -> np.ndarray:
+    """State-to-command latency from the bag's receive times (s): each /drive_commands against
+    the last /joint_states received before it (the recorder's clock, so its own delivery
+    jitter is in it; the simulator's own measurement is on its /diagnostics)."""
+    ts, tc = run.receive.get("/joint_states"), run.receive.get("/drive_commands")
+    if ts is None or tc is None or ts.size == 0 or tc.size == 0:
+        return np.zeros(0)
+    ts, tc = np.sort(ts), np.sort(tc)
+    k = np.searchsorted(ts, tc, side="right") - 1
+    ok = k >= 0
+    return tc[ok] - ts[k[ok]]
+
+
+def realtime_table(runs: list) -> list:
+    """Markdown lines for the real-time runs: tool error, latency (bag and simulator), missed
+    periods, the age of P and D^ the controller used, messages lost per topic."""
+    rt = [r for r in runs if r.timing == "realtime"]
+    if not rt:
+        return []
+    lines = ["| path | mode | deployment, period | tool error max / RMS, mm | latency p50 / p99 / max, ms "
+             "(bag) | latency p50 / p99 / max, ms (sim) | missed periods | P, D^ age p99, ms | lost in the bag |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in sorted(rt, key=lambda r: (r.path, _mode_key(r))):
+        s = error_stats(r)
+        lat = 1e3 * bag_latency(r)
+        bag = (f"{np.percentile(lat, 50):.2f} / {np.percentile(lat, 99):.2f} / {lat.max():.2f}"
+               if lat.size else "-")
+        sim = last_status(r, "sim_node: drives")
+        ctl = last_status(r, "controller_node: control")
+        steps = int(sim.get("steps", 0) or 0)
+        missed = int(sim.get("missed_periods", 0) or 0)
+        states = steps + 1 - missed
+        lost = [f"{t} {states - r.counts.get(t, 0)}" for t in ("/joint_states", "/idp/torques",
+                                                               "/observer/disturbance", "/sim/ground_truth")
+                if r.counts.get(t, 0) < states]
+        lines.append(
+            f"| {r.path} | {r.mode} | {r.deployment}, {1e3 * r.period:g} ms | {s['max_mm']:.1f} / {s['rms_mm']:.1f} | "
+            f"{bag} | {sim.get('latency_p50_ms', '-')} / {sim.get('latency_p99_ms', '-')} / "
+            f"{sim.get('latency_max_ms', '-')} | {missed} of {steps} ({100.0 * missed / max(steps, 1):.1f} %) | "
+            f"{ctl.get('P_age_p99_ms', '-')}, {ctl.get('D_age_p99_ms', '-')} | {', '.join(lost) or 'none'} |")
+    return lines
+
+
 def observer_table(runs: list) -> list:
     """Markdown lines per joint of the runs with the observers in the loop: issue 4's accuracy
     (normalised RMS error over t >= OBS_SKIP against NRMS_GOAL, with the RMS and max behind it)
@@ -495,7 +557,14 @@ def markdown(runs: list, pictures: list, extra_lines: list | None = None) -> str
     lines += ["Generated by `umm_bringup.report` from the recorded bags only (`bags/<run>/`).",
               f"Tool error eps(t) = |p_tool(t) - p*(t)|; max and RMS over t >= {SKIP} s (after transients);",
               "paper values (max) in brackets.", ""]
-    lines += error_table(runs) + [""]
+    lock = [r for r in runs if r.timing != "realtime"]
+    lines += error_table(lock) + [""]
+    rt = realtime_table(runs)
+    if rt:
+        lines += ["## Real time", "",
+                  "The plant integrated against the wall clock (sim_node `mode: realtime`, the other nodes",
+                  "`timing: realtime`, no /clock); latency = state published to the command in.", ""] + rt + [""]
+    runs = lock
     src = sorted({r.tool_source for r in runs})
     lines.append(f"Tool position source: {', '.join(src)}; reference: /reference_path (cubic interpolation).")
     lines.append("")
@@ -531,7 +600,7 @@ def write_report(bags: list, out: str, extra_lines: list | None = None, log=prin
     for b in bags:
         runs.append(read_bag(b))
         log(f"[report] read {b}: {len(runs[-1].t)} states")
-    pics = figures(runs, out)
+    pics = figures([r for r in runs if r.timing != "realtime"], out)
     text = markdown(runs, pics, extra_lines)
     path = os.path.join(out, "README.md")
     with open(path, "w", encoding="utf-8") as f:

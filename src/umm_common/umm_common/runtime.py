@@ -159,26 +159,43 @@ def shutdown_rclpy(context=None) -> None:
 
 def run_node(factory: Callable[..., Node], args=None) -> int:
     """rclpy.init, build the node, spin it until shutdown or ``node.exit_code`` is set."""
+    return run_nodes([factory], args)
+
+
+def run_nodes(factories, args=None, after_build: Callable | None = None) -> int:
+    """rclpy.init, build every node (in order), ``after_build(nodes)``, spin them in one
+    executor until shutdown or one of them sets ``exit_code`` (the simulator at the end of its
+    run); that code is returned. A ConfigError while building is one line and EXIT_CONFIG,
+    and nothing has started."""
     if not init_rclpy(args):
         return EXIT_CONFIG
-    node = None
+    nodes = []
+
+    def code():
+        return next((n.exit_code for n in nodes if getattr(n, "exit_code", None) is not None), None)
+
     try:
         try:
-            node = factory()
+            for factory in factories:
+                nodes.append(factory())
         except ConfigError as exc:
             print(f"[ERROR] {exc}", file=sys.stderr, flush=True)
             return EXIT_CONFIG
+        if after_build is not None:
+            after_build(nodes)
         executor = make_executor()
-        executor.add_node(node)
-        while rclpy.ok() and getattr(node, "exit_code", None) is None:
+        for node in nodes:
+            executor.add_node(node)
+        while rclpy.ok() and code() is None:
             executor.spin_once(timeout_sec=0.1)
         if rclpy.ok():
-            wait_acked(node)
-        return int(getattr(node, "exit_code", None) or 0)
+            for node in nodes:
+                wait_acked(node)
+        return int(code() or 0)
     except (KeyboardInterrupt, ExternalShutdownException):
-        return int(getattr(node, "exit_code", None) or 0)
+        return int(code() or 0)
     finally:
-        if node is not None:
+        for node in nodes:
             try:
                 node.destroy_node()
             except Exception:  # shutting down: nothing left to report to

@@ -1,0 +1,30 @@
+"""The nodes of a run, defined once: name -> (package, module, class), in start order (the
+recorder first, the simulator last). The launcher, the in-process runner and the composed
+container all read it."""
+from __future__ import annotations
+
+import importlib
+
+NODES = {
+    "recorder_node": ("umm_bringup", "umm_bringup.recorder_node", "RecorderNode"),
+    "reference_node": ("umm_controller", "umm_controller.reference_node", "ReferenceNode"),
+    "idp_node": ("umm_dynamics", "umm_dynamics.idp_node", "IdpNode"),
+    "observer_node": ("umm_observer", "umm_observer.observer_node", "ObserverNode"),
+    "controller_node": ("umm_controller", "umm_controller.controller_node", "ControllerNode"),
+    "sim_node": ("umm_sim", "umm_sim.sim_node", "SimNode"),
+}
+
+
+def node_class(name: str):
+    """The rclpy Node class of a node of the registry."""
+    _package, module, cls = NODES[name]
+    return getattr(importlib.import_module(module), cls)
+
+#: ``NODE:KEY:=VALUE`` overrides of a real-time run (launcher ``--realtime``, the experiment's
+#: real-time runs, benchmarks/bench_realtime.py): the plant on the wall clock, nobody waits for
+#: a slow input, no /clock, every node on ROS (wall) time.
+REALTIME_OVERRIDES = (
+    "sim_node:mode:=realtime", "controller_node:timing:=realtime", "observer_node:timing:=realtime",
+    "idp_node:timing:=realtime",
+) + tuple(f"{n}:use_sim_time:=false" for n in ("idp_node", "observer_node", "controller_node", "reference_node",
+                                                "recorder_node"))
