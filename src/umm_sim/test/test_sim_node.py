@@ -66,6 +66,9 @@ class PdController:
             return
         if what == "bad":
             u = u[:2]
+        if what == "nan":           # a controller that only sends non-finite commands, slowly
+            time.sleep(0.005)
+            u = np.full_like(u, np.nan)
         self.pub.publish(messages.float_array(u))
 
 
@@ -137,6 +140,19 @@ def test_rejected_and_missing_commands(tmp_path):
     assert c["rejected"] == 2 and c["timeouts"] == 1 and c["steps"] == 50
     levels = [st.level for d in r["diags"] for st in d.status if st.name == "sim_node: drives"]
     assert diagnostics.ERROR in levels
+
+
+def test_nan_only_commands_trip_the_watchdog_in_lockstep(tmp_path):
+    """Issue 12 item 7: non-finite commands are rejected; once no valid command came for
+    command_timeout the watchdog applies 0 V, counts a timeout per step and reports ERROR."""
+    scenario = write_scenario(tmp_path, name="nan", duration=0.08, events=[])
+    r = run(tmp_path, scenario, 24, misbehave=lambda k: "nan" if k >= 3 else None,
+            extra_params=[Parameter("command_timeout", value=0.05)])
+    c = r["counters"]
+    assert c["steps"] == 80 and c["rejected"] == 77           # the answers to states 3..79
+    assert c["timeouts"] > 0                                  # the watchdog took over ...
+    levels = [st.level for d in r["diags"] for st in d.status if st.name == "sim_node: drives"]
+    assert diagnostics.ERROR in levels                        # ... and said so
 
 
 def test_bad_scenario_exits_2_before_publishing(tmp_path, capsys):

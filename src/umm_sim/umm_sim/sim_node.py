@@ -232,7 +232,11 @@ class SimNode(Node):
             self._advance(self._held())
 
     def _held(self) -> np.ndarray:
+        """Lockstep: the command for the step being answered; the watchdog's 0 V (a timeout:
+        counted, ERROR) when no valid command came for command_timeout, e.g. a controller that
+        only sends non-finite values."""
         if time.monotonic() - self._last_valid > self.params["command_timeout"]:
+            self._timeout()
             return np.zeros(self.n)
         return self._u_hold
 
