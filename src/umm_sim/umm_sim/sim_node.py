@@ -114,6 +114,7 @@ class SimNode(Node):
         self.ignored = 0
         self.timeouts = 0
         self.missed = 0
+        self.published = 0               # states published
         self.unanswered = 0              # real time: states no command answered before the next one
         self.done = False
         self.done_event = threading.Event()
@@ -361,6 +362,7 @@ class SimNode(Node):
                 self._answered = False
             self.jitter.add(self._published_at - deadline)
         self.joint_pub.publish(js)
+        self.published += 1
         if self.drive_pub is not None:
             self.drive_pub.publish(messages.arrays_to_joint_state(stamp, self.sim.joint_names, m["alpha"],
                                                                   m["alpha_dot"], m["rotor_effort"]))
@@ -376,7 +378,7 @@ class SimNode(Node):
 
     def counters(self) -> dict:
         s = self.sim.summary()
-        c = {"steps": s["steps"], "rejected": self.rejected, "timeouts": self.timeouts, "ignored": self.ignored,
+        c = {"steps": s["steps"], "published": self.published, "rejected": self.rejected, "timeouts": self.timeouts, "ignored": self.ignored,
              "voltage_saturations": s["voltage_saturations"], "current_saturations": s["current_saturations"],
              "max_abs_u": round(s["max_abs_u"], 6)}
         if self.realtime:
