@@ -55,6 +55,7 @@ class IdpNode(Node):
         self.reference = AnchoredReference()
         self.stamps = StampPolicy()
         self.dropped = 0
+        self.nonfinite = 0
         self.published = 0
         self.exit_code = None
         self._zero = np.zeros(self.arm.n)
@@ -98,19 +99,25 @@ class IdpNode(Node):
             self.reference.new_run()
         self.reference.anchor(stamp)
         P = self.compute(stamp, a["position"], a["velocity"])
+        if not np.all(np.isfinite(P)):      # finite but absurd state (|q'| ~ 1e150): P overflows
+            self.nonfinite += 1
+            self.get_logger().warn(f"P not finite for the state at {stamp * 1e-9:.3f} s: not published "
+                                   f"({self.nonfinite} so far)", throttle_duration_sec=1.0)
+            return
         self.pub.publish(messages.arrays_to_joint_state(stamp, self.joint_names, effort=P))
         self.published += 1
 
     def _report(self) -> None:
         if not self.reference.ready:
             level, text = diagnostics.WARN, f"no {topics.REFERENCE_TRAJECTORY} yet: P evaluated with qdd = 0"
-        elif self.dropped:
-            level, text = diagnostics.WARN, f"{self.dropped} bad messages dropped"
+        elif self.dropped or self.nonfinite:
+            level, text = diagnostics.WARN, f"{self.dropped} bad messages dropped, {self.nonfinite} non-finite P"
         else:
             level, text = diagnostics.OK, "ok"
         st = diagnostics.diagnostic_status(diagnostics.status_prefix(self), "inverse dynamics", level, text,
                                            "umm_dynamics",
                                            {"published": self.published, "dropped": self.dropped,
+                                            "nonfinite": self.nonfinite,
                                             "evaluation": self.params["evaluation"], **self.stamps.counters()})
         self.diag_pub.publish(diagnostics.diagnostic_array(self.get_clock().now().nanoseconds, [st]))
 

@@ -181,8 +181,10 @@ class FaultDetector:
         self._t_prev = t
         lam = np.exp(-dt / p.window)
         f = d.kv * np.asarray(alpha_dot, float) + d.coulomb(alpha_dot)
-        self._num = lam * self._num + f * np.asarray(D_hat, float)
-        self._den = lam * self._den + f * f
+        fd, ff = f * np.asarray(D_hat, float), f * f
+        ok = np.isfinite(fd) & np.isfinite(ff)      # an absurd speed (1e300 rad/s) is not evidence
+        self._num = np.where(ok, lam * self._num + fd, self._num)
+        self._den = np.where(ok, lam * self._den + ff, self._den)
         self.theta = np.where(self._den > 0, self._num / np.maximum(self._den, 1e-300), 0.0)
         if t - self._t0 < p.ignore_before:
             return self.level.copy()

@@ -93,6 +93,7 @@ class ObserverNode(Node):
         self.published = 0
         self.p_fallbacks = 0
         self.new_runs = 0
+        self.nonfinite = 0
         self.p_age = LatencyStats()
         self.stamps = StampPolicy()
         self._pending = {}       # stamp_ns -> (alpha_dot, motor_torque, wall time)
@@ -213,10 +214,20 @@ class ObserverNode(Node):
                                    f"({self.p_fallbacks} so far)", throttle_duration_sec=1.0)
         dt = 0.0 if self._last_stamp is None else (stamp - self._last_stamp) * 1e-9
         D_hat = self.observer.update(dt, alpha_dot, motor_torque, P)
+        if not np.all(np.isfinite(D_hat)):
+            # inputs finite but absurd (|alpha'| ~ 1e300): the estimate overflowed. Start the
+            # observers again from the next state; nothing is published for this one
+            self.nonfinite += 1
+            self.get_logger().warn(f"D^ not finite at {stamp * 1e-9:.3f} s: observers restarted "
+                                   f"({self.nonfinite} so far)", throttle_duration_sec=1.0)
+            self.observer.reset()
+            self._last_stamp = None
+            return
         levels = self.detector.update(stamp * 1e-9, D_hat, alpha_dot)
         self._last_stamp = stamp
         self.pub.publish(messages.arrays_to_joint_state(stamp, self.joint_names, effort=self.drives.ip * D_hat))
-        if self.res_pub is not None:
+        if self.res_pub is not None and np.all(np.isfinite(self.observer.residual)) and \
+                np.all(np.isfinite(self.observer.switching)) and np.all(np.isfinite(self.detector.theta)):
             self.res_pub.publish(messages.arrays_to_joint_state(
                 stamp, self.joint_names, self.observer.residual, self.observer.switching, self.detector.theta))
         self.published += 1
@@ -243,8 +254,11 @@ class ObserverNode(Node):
             problems.append(f"{self.dropped} dropped")
         if self.p_fallbacks:
             problems.append(f"{self.p_fallbacks} P fallbacks")
+        if self.nonfinite:
+            problems.append(f"{self.nonfinite} non-finite estimates (observers restarted)")
         level = diagnostics.WARN if problems else diagnostics.OK
         values = {"published": self.published, "dropped": self.dropped, "p_fallbacks": self.p_fallbacks,
+                  "nonfinite": self.nonfinite,
                   "new_runs": self.new_runs, **self.stamps.counters()}
         if self.realtime:
             age = self.p_age.percentiles()
