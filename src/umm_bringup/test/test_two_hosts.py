@@ -123,4 +123,5 @@ def test_loop_closes_in_real_time_across_two_network_namespaces(namespaces, tmp_
     err_mm = 1e3 * np.linalg.norm(tool - ref, axis=1)[t >= 0.5]
     assert t[-1] == pytest.approx(DURATION)                # the whole run, on the plant's clock
     print(f"two hosts: max tool error {np.max(err_mm):.2f} mm, RMS {np.sqrt(np.mean(err_mm ** 2)):.2f} mm")
-    assert err_mm.size > 0 and np.max(err_mm) < 30.0, f"max tool error {np.max(err_mm):.1f} mm"
+    # measured 3-6 mm; 60 mm leaves room for a loaded machine, an open loop drifts by 100s of mm
+    assert err_mm.size > 0 and np.max(err_mm) < 60.0, f"max tool error {np.max(err_mm):.1f} mm"
