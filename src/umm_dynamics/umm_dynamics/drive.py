@@ -15,7 +15,7 @@ torque divided by ip.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numba import njit
@@ -73,12 +73,6 @@ def _coulomb_flat(Mfr, alpha_dot, width, out):
         out[i] = coulomb_torque(Mfr[i], alpha_dot[i], width)
 
 
-@njit(cache=True)
-def _current_rate_flat(armature_voltage, kw, alpha_dot, R, current, L, out):
-    for i in range(out.shape[0]):
-        out[i] = armature_current_rate(armature_voltage[i], kw[i], alpha_dot[i], R[i], current[i], L[i])
-
-
 def _flatten(*arrays):
     """Broadcast the arguments (NumPy rules) and flatten them for the flat kernels above."""
     b = np.broadcast_arrays(*[np.asarray(a, dtype=float) for a in arrays])
@@ -94,13 +88,6 @@ def _coulomb_broadcast(Mfr, alpha_dot, width):
     (m, a), shape = _flatten(Mfr, alpha_dot)
     out = np.empty(m.shape[0])
     _coulomb_flat(m, a, float(width), out)
-    return out.reshape(shape)
-
-
-def _current_rate_broadcast(armature_voltage, kw, alpha_dot, R, current, L):
-    flat, shape = _flatten(armature_voltage, kw, alpha_dot, R, current, L)
-    out = np.empty(flat[0].shape[0])
-    _current_rate_flat(*flat, out)
     return out.reshape(shape)
 
 
@@ -134,10 +121,6 @@ class Drives:
         Mfr tanh(alpha'/width) used by the simulator (width in rad/s, rotor side)."""
         return _coulomb_broadcast(self.Mfr, np.asarray(alpha_dot, dtype=float), float(width))
 
-    def motor_torque(self, current) -> np.ndarray:
-        """km I: electromagnetic torque on the rotor (N m, rotor side)."""
-        return self.km * np.asarray(current, dtype=float)
-
     def rotor_acceleration(self, motor_torque, alpha_dot, P, D=0.0) -> np.ndarray:
         """alpha'' of eq. 1: (km I - kv alpha' - Mc(alpha') - P/ip - D) / J, from the motor
         torque km I (rotor side), the output-shaft load P and the unmodelled rotor torque D
@@ -148,12 +131,6 @@ class Drives:
         if not (np.isscalar(D) and D == 0.0):
             acc = acc - D
         return acc / self.J
-
-    def current_rate(self, u, alpha_dot, current) -> np.ndarray:
-        """I' of eq. 1: (kg u - kw alpha' - R I) / L."""
-        return _current_rate_broadcast(self.kg * np.asarray(u, dtype=float), self.kw,
-                                   np.asarray(alpha_dot, dtype=float), self.R,
-                                   np.asarray(current, dtype=float), self.L)
 
     def rotor_state(self, qd, effort):
         """(alpha', km I) from what ``joint_states`` carries (q' rad/s, effort = ip km I, the
@@ -182,11 +159,6 @@ class Drives:
                 raise KeyError(f"Drives.scaled: unknown parameter {key!r} (known: {', '.join(PARAMETERS)})")
             changes[key] = getattr(self, key) * float(factor)
         return replace(self, **changes)
-
-    def as_dict(self) -> dict:
-        return {f.name: (list(getattr(self, f.name)) if f.name == "joint_names"
-                         else [float(x) for x in getattr(self, f.name)]) for f in fields(self)}
-
 
 def load_drives(path: str, joint_names=None) -> Drives:
     """Read a drive YAML (``defaults`` for every joint, then per-joint overrides)::

@@ -79,26 +79,10 @@ def _mv(R, x):
 
 
 @njit(cache=True, inline="always")
-def _mtv(R, x):
-    return np.array([R[0, 0] * x[0] + R[1, 0] * x[1] + R[2, 0] * x[2],
-                     R[0, 1] * x[0] + R[1, 1] * x[1] + R[2, 1] * x[2],
-                     R[0, 2] * x[0] + R[1, 2] * x[1] + R[2, 2] * x[2]])
-
-
-@njit(cache=True, inline="always")
 def _mm(A, B, out):
     for r in range(3):
         for c in range(3):
             out[r, c] = A[r, 0] * B[0, c] + A[r, 1] * B[1, c] + A[r, 2] * B[2, c]
-
-
-@njit(cache=True, inline="always")
-def _m6v(I, x, out):
-    for r in range(6):
-        acc = 0.0
-        for c in range(6):
-            acc += I[r, c] * x[c]
-        out[r] = acc
 
 
 @njit(cache=True)
