@@ -13,8 +13,10 @@ selects the SingleThreadedExecutor (older rclpy has no EventsExecutor and falls 
 """
 from __future__ import annotations
 
+import math
 import os
 import sys
+import time
 from typing import Callable
 
 import rclpy
@@ -201,3 +203,15 @@ def run_nodes(factories, args=None, after_build: Callable | None = None) -> int:
             except Exception:  # shutting down: nothing left to report to
                 pass
         shutdown_rclpy()
+
+
+def warn_throttled(node: Node, key: str, text: str, period: float = 1.0) -> None:
+    """``node.get_logger().warn(text)`` at most once per ``period`` s for ``key``. rclpy's own
+    ``throttle_duration_sec`` inspects the caller's frame on every call, throttled or not
+    (~150 us measured here): too much for a message that may come with every 1 ms state of a
+    degraded run. This check costs a dictionary lookup."""
+    now = time.monotonic()
+    last = node.__dict__.setdefault("_umm_warned", {})
+    if now - last.get(key, -math.inf) >= period:
+        last[key] = now
+        node.get_logger().warn(text)

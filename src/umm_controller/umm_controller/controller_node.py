@@ -35,7 +35,7 @@ from trajectory_msgs.msg import JointTrajectory
 from umm_common import diagnostics, messages, topics
 from umm_common.modes import MODES, NEEDS, degraded_mode
 from umm_common.parameters import Param, ParameterTable
-from umm_common.runtime import declare_parameters, run_node
+from umm_common.runtime import declare_parameters, run_node, warn_throttled
 from umm_common.stamps import StampPolicy
 from umm_common.timing import LatencyStats
 from umm_dynamics import load_drives
@@ -135,7 +135,7 @@ class ControllerNode(Node):
 
     def _drop(self, topic, exc) -> None:
         self.dropped += 1
-        self.get_logger().warn(f"{topic} dropped ({self.dropped} so far): {exc}", throttle_duration_sec=1.0)
+        warn_throttled(self, "dropped", f"{topic} dropped ({self.dropped} so far): {exc}")
 
     def _on_reference(self, msg: JointTrajectory) -> None:
         try:
@@ -266,8 +266,8 @@ class ControllerNode(Node):
         lacking = [k for k in (("ds",) if self.params["use_drive_states"] else ()) + NEEDS[self.mode] if k not in b]
         if mode != self.mode or lacking:
             self.degraded += 1
-            self.get_logger().warn(f"stamp {stamp * 1e-9:.3f} s: inputs missing ({', '.join(lacking)}): mode {mode}",
-                                   throttle_duration_sec=1.0)
+            warn_throttled(self, "degraded", f"stamp {stamp * 1e-9:.3f} s: inputs missing ({', '.join(lacking)}): "
+                                             f"mode {mode}")
         self.reference.anchor(stamp)
         if not self.reference.ready:
             if self._hold is None:

@@ -19,7 +19,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from umm_common import diagnostics, messages, topics
 from umm_common.parameters import Param, ParameterTable
-from umm_common.runtime import declare_parameters, run_node
+from umm_common.runtime import declare_parameters, run_node, warn_throttled
 from umm_common.stamps import StampPolicy
 
 from .model import load_arm
@@ -92,8 +92,7 @@ class IdpNode(Node):
             verdict = self.stamps.check(stamp)
         except messages.BadMessage as exc:
             self.dropped += 1
-            self.get_logger().warn(f"{topics.JOINT_STATES} dropped ({self.dropped} so far): {exc}",
-                                   throttle_duration_sec=1.0)
+            warn_throttled(self, "dropped", f"{topics.JOINT_STATES} dropped ({self.dropped} so far): {exc}")
             return
         if verdict == StampPolicy.NEW_RUN:
             self.reference.new_run()
@@ -101,8 +100,8 @@ class IdpNode(Node):
         P = self.compute(stamp, a["position"], a["velocity"])
         if not np.all(np.isfinite(P)):      # finite but absurd state (|q'| ~ 1e150): P overflows
             self.nonfinite += 1
-            self.get_logger().warn(f"P not finite for the state at {stamp * 1e-9:.3f} s: not published "
-                                   f"({self.nonfinite} so far)", throttle_duration_sec=1.0)
+            warn_throttled(self, "nonfinite", f"P not finite for the state at {stamp * 1e-9:.3f} s: not published "
+                                   f"({self.nonfinite} so far)")
             return
         self.pub.publish(messages.arrays_to_joint_state(stamp, self.joint_names, effort=P))
         self.published += 1

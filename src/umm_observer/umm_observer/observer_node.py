@@ -29,7 +29,7 @@ from sensor_msgs.msg import JointState
 
 from umm_common import diagnostics, messages, topics
 from umm_common.parameters import Param, ParameterTable
-from umm_common.runtime import declare_parameters, run_node
+from umm_common.runtime import declare_parameters, run_node, warn_throttled
 from umm_common.stamps import StampPolicy
 from umm_common.timing import LatencyStats
 from umm_dynamics import load_drives
@@ -179,7 +179,7 @@ class ObserverNode(Node):
 
     def _drop(self, topic: str, exc) -> None:
         self.dropped += 1
-        self.get_logger().warn(f"{topic} dropped ({self.dropped} so far): {exc}", throttle_duration_sec=1.0)
+        warn_throttled(self, "dropped", f"{topic} dropped ({self.dropped} so far): {exc}")
 
     def _new_run(self) -> None:
         """A new run (stamp 0 again, or a new time base): observers and detector restart."""
@@ -210,16 +210,16 @@ class ObserverNode(Node):
         alpha_dot, motor_torque, _ = self._pending.pop(stamp)
         if fallback:
             self.p_fallbacks += 1
-            self.get_logger().warn(f"no {topics.IDP_TORQUES} for stamp {stamp * 1e-9:.3f} s: latest P used "
-                                   f"({self.p_fallbacks} so far)", throttle_duration_sec=1.0)
+            warn_throttled(self, "p_fallback", f"no {topics.IDP_TORQUES} for stamp {stamp * 1e-9:.3f} s: latest P used "
+                                   f"({self.p_fallbacks} so far)")
         dt = 0.0 if self._last_stamp is None else (stamp - self._last_stamp) * 1e-9
         D_hat = self.observer.update(dt, alpha_dot, motor_torque, P)
         if not np.all(np.isfinite(D_hat)):
             # inputs finite but absurd (|alpha'| ~ 1e300): the estimate overflowed. Start the
             # observers again from the next state; nothing is published for this one
             self.nonfinite += 1
-            self.get_logger().warn(f"D^ not finite at {stamp * 1e-9:.3f} s: observers restarted "
-                                   f"({self.nonfinite} so far)", throttle_duration_sec=1.0)
+            warn_throttled(self, "nonfinite", f"D^ not finite at {stamp * 1e-9:.3f} s: observers restarted "
+                                   f"({self.nonfinite} so far)")
             self.observer.reset()
             self._last_stamp = None
             return

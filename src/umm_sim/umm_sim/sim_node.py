@@ -40,7 +40,7 @@ from trajectory_msgs.msg import JointTrajectory
 from umm_common import diagnostics, messages, topics
 from umm_common.config import ConfigError, as_section
 from umm_common.parameters import Param, ParameterTable
-from umm_common.runtime import declare_parameters, parameters_label, run_node
+from umm_common.runtime import declare_parameters, parameters_label, run_node, warn_throttled
 from umm_common.timing import LatencyStats, MissRate
 from umm_scenario.scenario import load_scenario
 
@@ -213,8 +213,7 @@ class SimNode(Node):
             u = messages.float_array_to_vector(msg, self.n)[self._to_arm]
         except messages.BadMessage as exc:
             self.rejected += 1
-            self.get_logger().warn(f"{topics.DRIVE_COMMANDS} rejected ({self.rejected} so far): {exc}",
-                                   throttle_duration_sec=1.0)
+            warn_throttled(self, "rejected", f"{topics.DRIVE_COMMANDS} rejected ({self.rejected} so far): {exc}")
             u = None
         if self.realtime:
             with self._lock:
@@ -370,8 +369,7 @@ class SimNode(Node):
         saturated = bool(np.any(self.sim.saturated))
         if saturated:
             joints = [j for j, s in zip(self.sim.joint_names, self.sim.saturated) if s]
-            self.get_logger().warn(f"saturation at t = {self.sim.k * self.sim.dt:.3f} s on {joints}",
-                                   throttle_duration_sec=1.0)
+            warn_throttled(self, "saturation", f"saturation at t = {self.sim.k * self.sim.dt:.3f} s on {joints}")
         if self.sim.k % self._diag_every == 0 or (saturated and not self._was_saturated):
             self._diagnose()   # periodically, and at once when a drive enters saturation
         self._was_saturated = saturated
