@@ -20,6 +20,8 @@ setup(
         "console_scripts": [
             "recorder_node = umm_bringup.recorder_node:main",
             "launch_experiment = umm_bringup.launcher:main",
+            "reindex_bag = umm_bringup.reindex:main",
+            "composed_nodes = umm_bringup.composition:main",
         ],
     },
 )

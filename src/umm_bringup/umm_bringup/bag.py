@@ -9,7 +9,8 @@ Format: docs/recording.md and ../shared/notes/ros2-compat.md. A bag is a directo
 
 Chunks (768 KiB, uncompressed, as rosbag2) go to the file as soon as they fill, written
 unbuffered, so a killed recorder leaves a file readable up to its last chunk;
-:func:`reindex` then rebuilds ``metadata.yaml`` from what the file holds.
+:func:`reindex` (``reindex_bag BAG_DIR``, :mod:`umm_bringup.reindex`) then rebuilds the file's
+summary and ``metadata.yaml`` from what the file holds.
 """
 from __future__ import annotations
 
@@ -307,20 +308,20 @@ class BagWriter:
         return {name: t.count for name, t in self._topics.items()}
 
     # -- closing ----------------------------------------------------------------
-    def _information(self) -> dict:
+    def _information(self, custom_data: dict | None = None) -> dict:
         start = self.start_ns or 0
         duration = (self.end_ns - self.start_ns) if self.start_ns is not None else 0
         return information(
             [(t.name, t.type, t.qos, t.hash, t.count) for t in self._topics.values()],
-            start, duration, self.message_count, self.file_name, self.distro)
+            start, duration, self.message_count, self.file_name, self.distro, custom_data)
 
-    def close(self) -> None:
+    def close(self, custom_data: dict | None = None) -> None:
         """Finish the MCAP file (summary, indexes, final rosbag2 metadata record) and write
-        metadata.yaml. Idempotent."""
+        metadata.yaml; ``custom_data`` (str -> str, rosbag2's map) goes into both. Idempotent."""
         if self.closed:
             return
         self.closed = True
-        info = self._information()
+        info = self._information(custom_data)
         self._writer.add_metadata("rosbag2", {"serialized_metadata": _dump(info)})
         self._writer.finish()
         self._file.close()
@@ -333,10 +334,14 @@ class BagWriter:
         self.close()
 
 
-def information(topics, start_ns: int, duration_ns: int, message_count: int, file_name: str,
-                distro: str = DISTRO) -> dict:
+def information(topics, start_ns: int, duration_ns: int, message_count: int, file_name,
+                distro: str = DISTRO, custom_data: dict | None = None, files: list | None = None) -> dict:
     """The ``rosbag2_bagfile_information`` mapping (version 9). ``topics``: (name, type,
-    qos list, hash, count) tuples."""
+    qos list, hash, count) tuples; ``file_name`` the bag's one file, or ``files`` its files as
+    (name, start ns, duration ns, message count); ``custom_data`` str -> str (None: none)."""
+    if files is None:
+        files = [(file_name, start_ns, duration_ns, message_count)]
+    custom = OrderedDict((str(k), str(v)) for k, v in custom_data.items()) if custom_data else None
     return OrderedDict([
         ("version", 9),
         ("storage_identifier", "mcap"),
@@ -354,14 +359,14 @@ def information(topics, start_ns: int, duration_ns: int, message_count: int, fil
             ]) for name, type_name, qos, h, count in topics]),
         ("compression_format", ""),
         ("compression_mode", ""),
-        ("relative_file_paths", [file_name]),
+        ("relative_file_paths", [f[0] for f in files]),
         ("files", [OrderedDict([
-            ("path", file_name),
-            ("starting_time", {"nanoseconds_since_epoch": int(start_ns)}),
-            ("duration", {"nanoseconds": int(duration_ns)}),
-            ("message_count", int(message_count)),
-        ])]),
-        ("custom_data", None),
+            ("path", name),
+            ("starting_time", {"nanoseconds_since_epoch": int(f_start)}),
+            ("duration", {"nanoseconds": int(f_duration)}),
+            ("message_count", int(f_count)),
+        ]) for name, f_start, f_duration, f_count in files]),
+        ("custom_data", custom),
         ("ros_distro", distro),
     ])
 
@@ -376,89 +381,19 @@ def write_metadata_yaml(directory: str, info: dict) -> str:
 
 
 def reindex(directory: str) -> dict:
-    """Make a bag whose recorder died usable again (``ros2 bag reindex`` and more): the MCAP
-    file is read front to back as far as it is complete; if it has no summary (the writer was
-    killed) it is rewritten as a finished file holding every message of its complete chunks,
-    and ``metadata.yaml`` is rebuilt from what it holds. Returns the information mapping."""
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
-    from mcap.records import Channel, Chunk, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader, breakup_chunk
-
-    directory = os.path.normpath(directory)
-    name = os.path.basename(directory)
-    file_name = f"{name}_0.mcap"
-    path = os.path.join(directory, file_name)
-    try:
-        with open(path, "rb") as f:
-            complete = make_reader(f).get_summary() is not None
-    except (McapError, EOFError, ValueError, OSError, struct.error):
-        complete = False
-    schemas, channels, counts, messages = {}, OrderedDict(), {}, []
-    start = end = None
-    total = 0
-
-    def take(rec):
-        nonlocal start, end, total
-        if isinstance(rec, Schema):
-            schemas[rec.id] = rec
-        elif isinstance(rec, Channel):
-            channels.setdefault(rec.id, rec)
-        elif isinstance(rec, Message):
-            counts[rec.channel_id] = counts.get(rec.channel_id, 0) + 1
-            total += 1
-            start = rec.log_time if start is None else min(start, rec.log_time)
-            end = rec.log_time if end is None else max(end, rec.log_time)
-            if not complete:
-                messages.append(rec)
-
-    with open(path, "rb") as f:
-        try:
-            for rec in StreamReader(f, skip_magic=False, emit_chunks=True).records:
-                if isinstance(rec, Chunk):
-                    for inner in breakup_chunk(rec, validate_crc=True):
-                        take(inner)
-                elif not isinstance(rec, Metadata):
-                    take(rec)
-        except (McapError, EOFError, ValueError, OSError, struct.error):
-            pass   # truncated: everything up to the last complete record counts
-    topics = []
-    for cid, ch in channels.items():
-        qos = yaml.safe_load(ch.metadata.get("offered_qos_profiles", "[]")) or []
-        topics.append((ch.topic, schemas[ch.schema_id].name if ch.schema_id in schemas else "",
-                       qos, ch.metadata.get("topic_type_hash", ""), counts.get(cid, 0)))
-    info = information(topics, start or 0, (end - start) if start is not None else 0, total, file_name)
-    if not complete:
-        tmp = path + ".recovered"
-        out = _UnbufferedFile(tmp)
-        w = Writer(out, chunk_size=CHUNK_SIZE, compression=CompressionType.NONE)
-        w.start(profile=PROFILE, library=LIBRARY + " (recovered)")
-        schema_ids = {sid: w.register_schema(name=s.name, encoding=s.encoding, data=s.data)
-                      for sid, s in schemas.items()}
-        channel_ids = {cid: w.register_channel(topic=ch.topic, message_encoding=ch.message_encoding,
-                                               schema_id=schema_ids.get(ch.schema_id, 0),
-                                               metadata=dict(ch.metadata))
-                       for cid, ch in channels.items()}
-        for m in messages:
-            w.add_message(channel_id=channel_ids[m.channel_id], log_time=m.log_time, data=m.data,
-                          publish_time=m.publish_time, sequence=m.sequence)
-        w.add_metadata("rosbag2", {"serialized_metadata": _dump(info)})
-        w.finish()
-        out.close()
-        os.replace(tmp, path)
-    write_metadata_yaml(directory, info)
-    return info
+    """Make a bag whose recorder died usable again: :func:`umm_bringup.reindex.reindex`."""
+    from .reindex import reindex as _reindex
+    return _reindex(directory)
 
 
 def main(argv=None) -> int:
-    """``python -m umm_bringup.bag reindex DIR``: rebuild metadata.yaml of a killed recording."""
+    """``python -m umm_bringup.bag reindex DIR``: the same as ``reindex_bag DIR``."""
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) != 2 or argv[0] != "reindex":
-        print("usage: python -m umm_bringup.bag reindex BAG_DIR", file=sys.stderr)
+        print("usage: python -m umm_bringup.bag reindex BAG_DIR   (or: reindex_bag BAG_DIR)", file=sys.stderr)
         return 2
-    info = reindex(argv[1])
-    print(f"{argv[1]}: {info['message_count']} messages in {len(info['topics_with_message_count'])} topics")
-    return 0
+    from .reindex import main as _main
+    return _main(argv[1:])
 
 
 if __name__ == "__main__":

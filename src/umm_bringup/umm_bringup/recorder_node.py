@@ -2,25 +2,35 @@
 
 Subscriptions are ``raw=True`` (the CDR bytes are written as they came, never re-serialised),
 one per topic, with a QoS that matches the publisher (transient local for latched topics,
-best effort for /clock, reliable otherwise) and a deep reader queue so a burst is not lost.
+best effort for /clock, reliable otherwise) and a deep reader queue (``queue_depth``, 10000)
+so a burst waits in the reader's history instead of being overwritten.
 ``log_time`` is the receive time on the node clock (sim time with ``use_sim_time``),
 ``publish_time`` the source stamp: the message's own header stamp (or Clock value) when its
 first field is a Header or a Time, else the receive time. (The EventsExecutor, needed to keep up
-with ~10k messages/s, delivers no message info, hence no DDS source timestamp.) SIGINT/SIGTERM: the queues are drained,
-then the bag is finished (summary, metadata.yaml).
+with ~10k messages/s, delivers no message info, hence no DDS source timestamp.)
 
-Parameters (config/nodes/recorder_node.yaml):
-    bag             bag directory (bags/<run>); relative: against UMM_ROOT or cwd
-    topics          ["/name:pkg/msg/Type" (subscribed at once) or "/name" (type from the graph)]
-    record_all      also record every other topic that appears in the graph (like ``ros2 bag record -a``)
-    transient_local_topics, best_effort_topics   QoS of the recorder's subscriptions
-    queue_depth     reader history depth (keep last)
-    copy_files      files copied into <bag>/inputs/ at start (the scenario and parameter files)
-    discovery_period  wall seconds between graph scans
+Lost messages are counted per topic, from two sources: the middleware's "message lost" events
+(every subscription; rmw_fastrtps reports the samples a reliable writer dropped from its
+history before this reader had them, and the gaps a best-effort reader saw), and, for the
+stamped per-step topics (``step_topics``) when ``step_period`` > 0, gaps in the stamp sequence
+(a stamp more than one period after the previous one). The larger of the two counts of a topic
+is its loss. It is on /diagnostics (status ``recorder_node: recording``, WARN when anything is
+lost), in the bag's metadata.yaml (``custom_data``: ``umm.lost_messages``,
+``umm.lost_by_topic``) and printed as the last line when the bag is closed.
+
+The same status says whether the recorder is idle: no message (other than /diagnostics) for
+``idle_time`` wall seconds; it is published every ``diagnostics_period`` and at once when the
+recorder becomes idle or busy again, so its latest status is its state. The launcher waits for
+"idle" before stopping the nodes.
+SIGINT/SIGTERM: the queues are drained (until idle), then the bag is finished (summary,
+metadata.yaml).
+
+Parameters: the table PARAMETERS (config/nodes/recorder_node.yaml, docs/recording.md).
 """
 from __future__ import annotations
 
 import importlib
+import json
 import os
 import shutil
 import signal
@@ -28,65 +38,101 @@ import sys
 import time
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from umm_common.config import ConfigError, Section, resolve_path
-from umm_common.runtime import EXIT_CONFIG, init_rclpy, make_executor, shutdown_rclpy
+from umm_common import diagnostics, topics as contract
+from umm_common.config import ConfigError, as_section, resolve_path
+from umm_common.parameters import Param, ParameterTable
+from umm_common.runtime import EXIT_CONFIG, declare_parameters, init_rclpy, make_executor, parameters_label, \
+    shutdown_rclpy
 
-from .bag import INFINITE, BagWriter, cdr_stamp, qos_profile, starts_with_stamp
+from .bag import INFINITE, BagError, BagWriter, cdr_stamp, qos_profile, starts_with_stamp
 
 NODE_NAME = "recorder_node"
 HIDDEN = ("/parameter_events", "/rosout")
 INFINITE_NS = 9223372036854775807
-DEFAULTS = {
-    "bag": "",
-    "topics": [""],
-    "record_all": False,
-    "transient_local_topics": ["/reference_trajectory", "/reference_path"],
-    "best_effort_topics": ["/clock"],
-    "queue_depth": 1000,
-    "copy_files": [""],
-    "discovery_period": 0.1,
-    "use_sim_time": True,
-}
+#: the task of the recorder's status on /diagnostics ("recorder_node: recording")
+STATUS_TASK = "recording"
+#: wall s between polls of the subscriptions' "message lost" status
+LOST_POLL_PERIOD = 0.2
+
+PARAMETERS = ParameterTable(
+    NODE_NAME,
+    Param("bag", "bag directory ('' = bags/run_<date>_<time>; relative: against $UMM_ROOT or the current "
+                 "directory); must not hold a bag already", "", kind="str"),
+    Param("topics", "'/name:pkg/msg/Type' (subscribed at once) or '/name' (type from the graph)", [],
+          kind="strings"),
+    Param("record_all", "also record every other topic of the graph (ros2 bag record -a)", False),
+    Param("transient_local_topics", "topics subscribed transient local (latched)",
+          ["/reference_trajectory", "/reference_path"], kind="strings"),
+    Param("best_effort_topics", "topics subscribed best effort", ["/clock"], kind="strings"),
+    Param("queue_depth", "reader history per topic (keep last): a burst waits here", 10000, min=1),
+    Param("copy_files", "files copied into <bag>/inputs/ at start", [], kind="strings"),
+    Param("discovery_period", "wall s between graph scans (untyped topics, record_all)", 0.1, min=0.0, above=True),
+    Param("step_period", "s between the stamps of the step_topics (lockstep: the control period; "
+                         "the launcher sets it); a larger gap counts the missing messages as lost; 0 = no check",
+          0.0, min=0.0),
+    Param("step_topics", "stamped topics with one message per step_period (checked for stamp gaps)",
+          ["/clock", "/joint_states", "/drive_states", "/idp/torques", "/observer/disturbance",
+           "/observer/residual"], kind="strings"),
+    Param("idle_time", "wall s without a message after which the recorder is idle (status on /diagnostics; "
+                       "the drain on SIGINT/SIGTERM ends then)", 0.3, min=0.0, above=True),
+    Param("drain_limit", "wall s at most for the drain on SIGINT/SIGTERM", 10.0, min=0.0),
+    Param("diagnostics_period", "wall s between /diagnostics reports", 1.0, min=0.0, above=True),
+)
 
 
 def validate_parameters(params, file: str = NODE_NAME) -> dict:
     """Check recorder_node parameters (a Section from ``ros_parameters`` or a plain dict);
     returns the values with defaults. ConfigError names file and field."""
-    s = params if isinstance(params, Section) else Section(dict(params), file, f"{NODE_NAME}.ros__parameters")
-    out = {
-        "bag": s.str("bag", DEFAULTS["bag"]),
-        "topics": _names(s, "topics"),
-        "record_all": s.bool("record_all", False),
-        "transient_local_topics": _names(s, "transient_local_topics"),
-        "best_effort_topics": _names(s, "best_effort_topics"),
-        "queue_depth": s.int("queue_depth", DEFAULTS["queue_depth"], min=1),
-        "copy_files": _names(s, "copy_files"),
-        "discovery_period": s.float("discovery_period", DEFAULTS["discovery_period"], min=0.0, strict=True),
-        "use_sim_time": s.bool("use_sim_time", True),
-    }
-    for entry in out["topics"]:
-        name, _, type_name = entry.partition(":")
-        if not name.startswith("/"):
-            raise s.error("topics", f"entry {entry!r}: topic names must be absolute ('/name' or '/name:pkg/msg/Type')")
-        if type_name and type_name.count("/") != 2:
-            raise s.error("topics", f"entry {entry!r}: type must be pkg/msg/Type")
+    s = as_section(params, file)
+    if not s.path:
+        s.path = f"{NODE_NAME}.ros__parameters"
+    out = PARAMETERS.validate(s)
+    for key in ("topics", "transient_local_topics", "best_effort_topics", "step_topics"):
+        for entry in out[key]:
+            name, _, type_name = entry.partition(":")
+            if not name.startswith("/"):
+                raise s.error(key, f"entry {entry!r}: topic names must be absolute ('/name' or '/name:pkg/msg/Type')")
+            if key != "topics" and type_name:
+                raise s.error(key, f"entry {entry!r}: a topic name, without type")
+            if type_name and type_name.count("/") != 2:
+                raise s.error(key, f"entry {entry!r}: type must be pkg/msg/Type")
+    names = [e.partition(":")[0] for e in out["topics"]]
+    if len(set(names)) != len(names):
+        raise s.error("topics", f"a topic is listed twice: {names}")
+    if not out["topics"] and not out["record_all"]:
+        raise s.error("topics", "is empty and record_all is false: nothing would be recorded "
+                                "(list '/name:pkg/msg/Type' entries, or set record_all: true)")
     for f in out["copy_files"]:
         if not os.path.isfile(resolve_path(f)):
             raise s.error("copy_files", f"file not found: {resolve_path(f)}")
-    s.done()
+    if out["bag"]:
+        problem = _unwritable(resolve_path(out["bag"]))
+        if problem:
+            raise s.error("bag", problem)
     return out
 
 
-def _names(s: Section, key: str) -> list:
-    raw = s.raw(key, DEFAULTS[key])
-    if not isinstance(raw, list) or not all(isinstance(x, str) for x in raw):
-        raise s.error(key, f"must be a list of strings, got {raw!r}")
-    return [x for x in raw if x]   # [""] is how an empty string array is written in a params file
+def _unwritable(path: str) -> str | None:
+    """Why a bag directory cannot be created or written at ``path`` (None when it can)."""
+    if os.path.exists(path) and not os.path.isdir(path):
+        return f"{path} exists and is not a directory"
+    probe = path
+    while not os.path.exists(probe):
+        parent = os.path.dirname(probe)
+        if parent == probe:
+            break
+        probe = parent
+    if not os.path.isdir(probe):
+        return f"cannot create {path}: {probe} is not a directory"
+    if not os.access(probe, os.W_OK | os.X_OK):
+        return f"cannot create {path}: {probe} is not writable"
+    return None
 
 
 def get_message(type_name: str):
@@ -113,37 +159,130 @@ def _duration(d) -> dict:
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
 
 
+def message_lost_event(subscription):
+    """The rmw MESSAGE_LOST event of a subscription, to be polled with ``take_event()``; None
+    when the middleware has none.
+
+    Polled from a timer instead of registered with ``event_callbacks=SubscriptionEventCallbacks(
+    message_lost=...)``: with the EventsExecutor that registration arms rmw_fastrtps' listener
+    callback, whose ``on_sample_lost`` (DataReader mutex, then the event mutex) and
+    ``take_event`` (event mutex, then the DataReader mutex) deadlock under real loss (AB-BA,
+    ros2/rmw_fastrtps#890; seen here: the recorder hung in take_event after a burst). Polled, the
+    listener is never armed for it and ``take_event`` reads the DataReader's own sample-lost
+    status: the same counts, no deadlock."""
+    try:
+        from rclpy.event_handler import QoSSubscriptionEventType
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        with subscription.handle:
+            return _rclpy.EventHandle(subscription.handle, QoSSubscriptionEventType.RCL_SUBSCRIPTION_MESSAGE_LOST)
+    except Exception:    # UnsupportedEventTypeError (an rmw without it), or an older rclpy
+        return None
+
+
+class LossCounter:
+    """Lost messages per topic from rmw "message lost" events and from gaps in the stamps of
+    per-step topics; a topic's loss is the larger of its two counts (both may see the same
+    messages). No rclpy."""
+
+    def __init__(self, step_period: float = 0.0, step_topics=()):
+        self.period_ns = int(round(step_period * 1e9))
+        self.step_topics = set(step_topics) if self.period_ns > 0 else set()
+        self.events: dict = {}
+        self.gaps: dict = {}
+        self._last: dict = {}
+
+    def event(self, topic: str, count: int) -> None:
+        if count > 0:
+            self.events[topic] = self.events.get(topic, 0) + int(count)
+
+    def stamp(self, topic: str, stamp_ns: int) -> int:
+        """A message of ``topic`` with this stamp arrived; returns how many it shows lost."""
+        if topic not in self.step_topics:
+            return 0
+        last = self._last.get(topic)
+        missing = 0
+        if last is not None and stamp_ns > last:
+            missing = int(round((stamp_ns - last) / self.period_ns)) - 1
+            if missing > 0:
+                self.gaps[topic] = self.gaps.get(topic, 0) + missing
+            else:
+                missing = 0
+        if last is None or stamp_ns != last:
+            self._last[topic] = stamp_ns      # (a stamp going back: a new run, start again from it)
+        return missing
+
+    def by_topic(self) -> dict:
+        out = {}
+        for t in sorted(set(self.events) | set(self.gaps)):
+            n = max(self.events.get(t, 0), self.gaps.get(t, 0))
+            if n:
+                out[t] = n
+        return out
+
+    def total(self) -> int:
+        return sum(self.by_topic().values())
+
+    def describe(self) -> str:
+        lost = self.by_topic()
+        if not lost:
+            return "nothing lost"
+        return f"{sum(lost.values())} messages lost: " + ", ".join(
+            f"{t} {n} (message-lost events {self.events.get(t, 0)}, stamp gaps {self.gaps.get(t, 0)})"
+            for t, n in lost.items())
+
+    def custom_data(self) -> dict:
+        """The bag's metadata.yaml ``custom_data`` entries (rosbag2: strings only)."""
+        detection = "rmw message-lost events on every topic"
+        if self.step_topics:
+            detection += (f"; stamp gaps of {self.period_ns * 1e-9:g} s on "
+                          + ", ".join(sorted(self.step_topics)))
+        return {"umm.lost_messages": str(self.total()),
+                "umm.lost_by_topic": json.dumps(self.by_topic()),
+                "umm.lost_events": json.dumps(dict(sorted(self.events.items()))),
+                "umm.lost_stamp_gaps": json.dumps(dict(sorted(self.gaps.items()))),
+                "umm.loss_detection": detection}
+
+
 class RecorderNode(Node):
-    """Records the run's topics into ``bag``. ``counts()`` gives the messages written per topic."""
+    """Records the run's topics into ``bag``. ``counts()`` gives the messages written per topic,
+    ``lost`` the loss counter."""
 
     def __init__(self, **kwargs):
-        kwargs.setdefault("automatically_declare_parameters_from_overrides", False)
         super().__init__(kwargs.pop("node_name", NODE_NAME), **kwargs)
-        for key, default in DEFAULTS.items():
-            if key != "use_sim_time" and not self.has_parameter(key):
-                self.declare_parameter(key, default)
-        values = {k: self.get_parameter(k).value for k in DEFAULTS if k != "use_sim_time"}
-        values["use_sim_time"] = self.get_parameter("use_sim_time").value
-        self.params = validate_parameters(values)
-        bag_dir = self.params["bag"] or os.path.join("bags", time.strftime("run_%Y%m%d_%H%M%S"))
-        self.bag = BagWriter(resolve_path(bag_dir))
-        self._copy_inputs()
+        self.params = p = declare_parameters(self, PARAMETERS, validate_parameters)
+        label = parameters_label(self)
+        bag_dir = p["bag"] or os.path.join("bags", time.strftime("run_%Y%m%d_%H%M%S"))
+        try:
+            self.bag = BagWriter(resolve_path(bag_dir))
+        except (OSError, BagError) as exc:
+            raise ConfigError(label, f"{self.get_name()}.ros__parameters.bag", f"cannot write the bag: {exc}") from None
+        try:
+            self._copy_inputs()
+        except OSError as exc:
+            raise ConfigError(label, f"{self.get_name()}.ros__parameters.copy_files", f"cannot copy: {exc}") from None
         self._subs: dict = {}
         self._types: dict = {}
         self._stamped: dict = {}
         self._first_error: dict = {}
-        self.dropped = 0
+        self._lost_events: dict = {}            # topic -> rmw MESSAGE_LOST event handle (polled)
+        self.lost = LossCounter(p["step_period"], p["step_topics"])
+        self.last_activity = time.monotonic()   # wall time of the last message (not /diagnostics)
+        self.idle = True
         self._wanted = {}
-        for entry in self.params["topics"]:
+        for entry in p["topics"]:
             name, _, type_name = entry.partition(":")
             self._wanted[name] = type_name or None
         for name, type_name in self._wanted.items():
             if type_name:
                 self._subscribe(name, type_name)
-        self._timer = self.create_timer(self.params["discovery_period"], self._discover,
-                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
+        self._timer = self.create_timer(p["discovery_period"], self._discover, clock=wall)
+        self._idle_timer = self.create_timer(min(0.05, p["idle_time"] / 3), self._check_idle, clock=wall)
+        self._diag_timer = self.create_timer(p["diagnostics_period"], self.report, clock=wall)
+        self._lost_timer = self.create_timer(LOST_POLL_PERIOD, self.poll_lost, clock=wall)
         self.get_logger().info(f"recording to {self.bag.directory} "
-                               f"({len(self._wanted)} topics{', and every other' if self.params['record_all'] else ''})")
+                               f"({len(self._wanted)} topics{', and every other' if p['record_all'] else ''})")
 
     # -- subscriptions -------------------------------------------------------
     def _qos(self, topic: str) -> QoSProfile:
@@ -157,9 +296,10 @@ class RecorderNode(Node):
     def _subscribe(self, topic: str, type_name: str) -> None:
         msg_type = get_message(type_name)
         self._types[topic] = type_name
-        self._subs[topic] = self.create_subscription(
+        self._subs[topic] = sub = self.create_subscription(
             msg_type, topic, lambda data, t=topic: self._on_message(t, data),
             self._qos(topic), raw=True)
+        self._lost_events[topic] = message_lost_event(sub)
 
     def _discover(self) -> None:
         for topic, types in self.get_topic_names_and_types():
@@ -187,10 +327,65 @@ class RecorderNode(Node):
         publish_time = now
         if self._stamped[topic]:
             publish_time = cdr_stamp(data, now)
+            if self.lost.stamp(topic, publish_time):
+                self._warn_once(f"gap:{topic}", f"{topic}: gap in the stamps (messages lost; counted)")
         self.bag.write(topic, data, log_time=now, publish_time=publish_time)
+        if topic != contract.DIAGNOSTICS:       # (our own status must not keep us busy)
+            self.last_activity = time.monotonic()
+            if self.idle:
+                self.idle = False
+                self.report()                   # busy again: said at once, as idle is
+
+    def _on_lost(self, topic: str, info) -> None:
+        """rmw "message lost" status of a subscription: ``total_count_change`` more lost."""
+        n = int(getattr(info, "total_count_change", 0) or 0)
+        self.lost.event(topic, n)
+        if n:
+            self._warn_once(f"lost:{topic}", f"{topic}: the middleware reports lost messages (counted)")
+
+    def poll_lost(self) -> None:
+        """Take the "message lost" status of every subscription (timer, and at close)."""
+        for topic, handle in self._lost_events.items():
+            if handle is None:
+                continue
+            try:
+                with handle:
+                    info = handle.take_event()
+            except Exception:   # destroyed / context shutting down
+                continue
+            if info is not None:
+                self._on_lost(topic, info)
 
     def counts(self) -> dict:
         return self.bag.counts()
+
+    # -- status ----------------------------------------------------------------
+    def status(self):
+        lost = self.lost.by_topic()
+        idle_for = time.monotonic() - self.last_activity
+        values = {"messages": sum(self.counts().values()), "lost": sum(lost.values()),
+                  "idle": "true" if self.idle else "false", "idle_for_s": round(idle_for, 3),
+                  "topics": len(self._types)}
+        values.update({f"lost {t}": n for t, n in lost.items()})
+        level = diagnostics.WARN if lost else diagnostics.OK
+        message = (f"{values['messages']} messages, {self.lost.describe()}"
+                   + (", idle" if self.idle else ""))
+        return diagnostics.diagnostic_status(diagnostics.status_prefix(self), STATUS_TASK, level, message,
+                                             "umm_bringup", values)
+
+    def report(self) -> None:
+        """Publish the status on /diagnostics (periodic, and when the recorder becomes idle)."""
+        if self.bag.closed:
+            return
+        try:
+            self.diag_pub.publish(diagnostics.diagnostic_array(self.get_clock().now().nanoseconds, [self.status()]))
+        except Exception:   # context shutting down
+            pass
+
+    def _check_idle(self) -> None:
+        if not self.idle and time.monotonic() - self.last_activity >= self.params["idle_time"]:
+            self.idle = True
+            self.report()
 
     def _copy_inputs(self) -> None:
         files = self.params["copy_files"]
@@ -204,9 +399,11 @@ class RecorderNode(Node):
 
     def finish(self) -> None:
         """Register the wanted topics that never carried a message (so the bag lists them),
-        then finish the bag. Idempotent."""
+        then finish the bag, with the loss counts in its metadata; prints the loss line.
+        Idempotent."""
         if self.bag.closed:
             return
+        self.poll_lost()
         for topic, type_name in self._types.items():
             if not self.bag.has_topic(topic):
                 try:
@@ -214,32 +411,46 @@ class RecorderNode(Node):
                 except Exception:   # context already shut down
                     pubs = []
                 self.bag.add_topic(topic, type_name, pubs)
-        self.bag.close()
+        self.bag.close(custom_data=self.lost.custom_data())
+        for handle in self._lost_events.values():
+            if handle is not None:
+                try:
+                    handle.destroy_when_not_in_use()
+                except Exception:
+                    pass
+        self._lost_events = {}
         total = sum(self.bag.counts().values())
         self.get_logger().info(f"bag closed: {self.bag.directory}: {total} messages: "
                                + ", ".join(f"{k} {v}" for k, v in self.bag.counts().items()))
+        line = f"{self.get_name()}: {self.lost.describe()}"
+        if self.lost.total():
+            line = f"{self.get_name()}: WARNING: {self.lost.describe()}"
+            self.get_logger().warn(self.lost.describe())
+        print(line, flush=True)
 
     def destroy_node(self):
         self.finish()
         return super().destroy_node()
 
 
-def drain(executor, node: RecorderNode, idle: float = 0.3, limit: float = 10.0) -> None:
-    """Spin until no message arrived for ``idle`` wall seconds (at most ``limit``): what is
-    still queued when the stop signal comes is written, not lost."""
-    t_end = time.monotonic() + limit
-    last = sum(node.counts().values())
-    t_last = time.monotonic()
-    while time.monotonic() < t_end and time.monotonic() - t_last < idle:
+def drain(executor, node: RecorderNode, idle: float | None = None, limit: float | None = None) -> None:
+    """Spin until no message arrived for ``idle`` wall seconds (default the node's idle_time;
+    at most ``limit``, default drain_limit): what is still queued when the stop signal comes is
+    written, not lost."""
+    idle = node.params["idle_time"] if idle is None else idle
+    limit = node.params["drain_limit"] if limit is None else limit
+    t0 = time.monotonic()
+    t_end = t0 + limit
+    while True:
+        now = time.monotonic()
+        if now >= t_end or now - max(node.last_activity, t0) >= idle:
+            return
         executor.spin_once(timeout_sec=0.05)
-        n = sum(node.counts().values())
-        if n != last:
-            last, t_last = n, time.monotonic()
 
 
 def main(args=None) -> int:
     """Record until SIGINT/SIGTERM, drain the queues, finish the bag. Exit 0, or
-    parameter error 2 (printed as '<file>: <field>: <what>')."""
+    parameter error 2 (printed as '[ERROR] <file>: <field>: <what>')."""
     stop = {"flag": False}
 
     def on_signal(signum, frame):

@@ -54,7 +54,7 @@ def joint_state_to_arrays(msg: JointState, joint_names: list, fields=("position"
         arr = np.asarray(getattr(msg, f), dtype=float)
         if arr.shape != (n,):
             raise BadMessage(f"{f} has {arr.shape[0] if arr.ndim else 0} values, expected {n}")
-        if not np.all(np.isfinite(arr)):
+        if not np.isfinite(arr).all():
             raise BadMessage(f"{f} has non-finite values")
         out[f] = arr if perm is None else arr[perm]
     return stamp_to_ns(msg.header.stamp), out
@@ -96,7 +96,7 @@ def float_array_to_vector(msg: Float64MultiArray, n: int) -> np.ndarray:
     arr = np.asarray(msg.data, dtype=float)
     if arr.shape != (n,):
         raise BadMessage(f"expected {n} values, got {arr.shape[0] if arr.ndim else 0}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise BadMessage("non-finite values")
     return arr
 
@@ -149,8 +149,8 @@ def trajectory_to_arrays(msg: JointTrajectory, joint_names: list):
             raise BadMessage(f"point {k}: {len(p.accelerations)} accelerations, expected {n} or none")
     if perm is not None:
         q, qd, qdd = q[:, perm], qd[:, perm], qdd[:, perm]
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(q)) and np.all(np.isfinite(qd))
-            and np.all(np.isfinite(qdd))):
+    if not (np.isfinite(t).all() and np.isfinite(q).all() and np.isfinite(qd).all()
+            and np.isfinite(qdd).all()):
         raise BadMessage("trajectory has non-finite values")
     if m > 1 and not np.all(np.diff(t) > 0):
         raise BadMessage("trajectory times must be strictly increasing")

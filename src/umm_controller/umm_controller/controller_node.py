@@ -280,7 +280,7 @@ class ControllerNode(Node):
             qddds = self.reference.reference.sample_jerk(t)
         dt = self.params["control_period"] if self._last_stamp is None else (stamp - self._last_stamp) * 1e-9
         u = self.core.step(dt, q, qd, alpha_dot, qs, qds, qdds, qddds, b.get("P"), b.get("D"), mode=mode)
-        if not np.all(np.isfinite(u)):
+        if not np.isfinite(u).all():
             self.nonfinite += 1
             u = np.zeros_like(u)
         self.last_mode = mode

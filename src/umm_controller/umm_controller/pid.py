@@ -51,7 +51,7 @@ class PID:
             ed = np.zeros(self.n) if self.prev_error is None else (e - self.prev_error) / dt
         else:
             ed = np.broadcast_to(np.asarray(error_dot, float), (self.n,))
-        if not (np.all(np.isfinite(e)) and np.all(np.isfinite(ed)) and np.all(np.isfinite(ff))):
+        if not (np.isfinite(e).all() and np.isfinite(ed).all() and np.isfinite(ff).all()):
             return np.full(self.n, np.nan)
         # conditional integration (anti-windup): integrate unless saturated and pushed further
         trial = np.clip(self.integral + self.ki * e * dt, self.i_min, self.i_max)

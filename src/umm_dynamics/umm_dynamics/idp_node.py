@@ -98,7 +98,7 @@ class IdpNode(Node):
             self.reference.new_run()
         self.reference.anchor(stamp)
         P = self.compute(stamp, a["position"], a["velocity"])
-        if not np.all(np.isfinite(P)):      # finite but absurd state (|q'| ~ 1e150): P overflows
+        if not np.isfinite(P).all():      # finite but absurd state (|q'| ~ 1e150): P overflows
             self.nonfinite += 1
             warn_throttled(self, "nonfinite", f"P not finite for the state at {stamp * 1e-9:.3f} s: not published "
                                    f"({self.nonfinite} so far)")

@@ -214,7 +214,7 @@ class ObserverNode(Node):
                                    f"({self.p_fallbacks} so far)")
         dt = 0.0 if self._last_stamp is None else (stamp - self._last_stamp) * 1e-9
         D_hat = self.observer.update(dt, alpha_dot, motor_torque, P)
-        if not np.all(np.isfinite(D_hat)):
+        if not np.isfinite(D_hat).all():
             # inputs finite but absurd (|alpha'| ~ 1e300): the estimate overflowed. Start the
             # observers again from the next state; nothing is published for this one
             self.nonfinite += 1
@@ -226,8 +226,8 @@ class ObserverNode(Node):
         levels = self.detector.update(stamp * 1e-9, D_hat, alpha_dot)
         self._last_stamp = stamp
         self.pub.publish(messages.arrays_to_joint_state(stamp, self.joint_names, effort=self.drives.ip * D_hat))
-        if self.res_pub is not None and np.all(np.isfinite(self.observer.residual)) and \
-                np.all(np.isfinite(self.observer.switching)) and np.all(np.isfinite(self.detector.theta)):
+        if self.res_pub is not None and np.isfinite(self.observer.residual).all() and \
+                np.isfinite(self.observer.switching).all() and np.isfinite(self.detector.theta).all():
             self.res_pub.publish(messages.arrays_to_joint_state(
                 stamp, self.joint_names, self.observer.residual, self.observer.switching, self.detector.theta))
         self.published += 1

@@ -162,7 +162,7 @@ class Simulation:
                 m = min(nsteps, to_boundary)
                 try:
                     u_last, v_sat, i_sat = self.plant.advance(u, m * self.plant.h)
-                    finite = bool(np.all(np.isfinite(self.plant.y)))
+                    finite = bool(np.isfinite(self.plant.y).all())
                 except ValueError:      # hydrodynamics.solve_spd met a non-finite mass matrix
                     finite = False
                 if not finite:
