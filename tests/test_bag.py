@@ -248,3 +248,22 @@ def test_unknown_type_is_a_clear_error(tmp_path):
             b.write("/y", b"", 0)
     with pytest.raises(bagmod.BagError, match="exists"):
         BagWriter(str(tmp_path / "x"))
+
+
+def test_custom_data_goes_into_metadata_yaml_and_the_final_record(tmp_path):
+    """The recorder's loss counts: rosbag2's custom_data (string -> string) in metadata.yaml and
+    in the MCAP's final rosbag2 metadata record; every reader still opens the bag."""
+    d = tmp_path / "custom"
+    with BagWriter(str(d)) as b:
+        b.add_topic("/clock", "rosgraph_msgs/msg/Clock", [BEST_EFFORT])
+        for k in range(1, 11):
+            b.write("/clock", clock(k), log_time=k)
+        b.close(custom_data={"umm.lost_messages": 4, "umm.lost_by_topic": '{"/clock": 4}'})
+    info = yaml.safe_load((d / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["custom_data"] == {"umm.lost_messages": "4", "umm.lost_by_topic": '{"/clock": 4}'}
+    with open(d / "custom_0.mcap", "rb") as f:
+        records = [m for m in make_reader(f).iter_metadata() if m.name == "rosbag2"]
+    final = yaml.safe_load(records[-1].metadata["serialized_metadata"])
+    assert final["custom_data"]["umm.lost_messages"] == "4" and final["message_count"] == 10
+    with AnyReader([Path(d)]) as r:
+        assert r.message_count == 10

@@ -121,3 +121,31 @@ def test_cli_exit_code_and_message(tmp_path):
     assert r.returncode == launcher.EXIT_CONFIG
     assert r.stderr.strip() == f"launch_experiment: {p}: duration: must be a number, got 'long' (nothing started)"
     assert not (tmp_path / "bags").exists()
+
+
+def test_missing_file_of_a_node_parameter_names_the_file_and_the_parameter(tmp_path, no_start):
+    """Was '<path>: file not found' (from the URDF loader) once the node ran: now the parameter
+    table's check names the parameter file and the parameter, before anything starts."""
+    d, f = config_with(tmp_path, "idp_node", "arm_urdf", "config/no_such_arm.urdf")
+    from umm_common.config import ros_parameters, resolve_path
+    from umm_dynamics import idp_node
+    missing = resolve_path("config/no_such_arm.urdf")
+    with pytest.raises(ConfigError) as e:
+        idp_node.validate_parameters(ros_parameters(str(f), "idp_node"))
+    assert str(e.value) == f"{f}: idp_node.ros__parameters.arm_urdf: file not found: {missing}"
+    # through the launcher, with the override on the command line
+    with pytest.raises(ConfigError) as e:
+        launcher.run(str(CIRCLE), "pid", bags_dir=str(tmp_path / "bags"), progress=False,
+                     extra=["idp_node:arm_urdf:=config/no_such_arm.urdf"])
+    assert str(e.value) == (f"{ROOT / 'config/nodes/idp_node.yaml'}: idp_node.ros__parameters.arm_urdf: "
+                            f"file not found: {missing}")
+    assert not (tmp_path / "bags").exists()
+
+
+def test_missing_file_of_a_node_started_by_hand(tmp_path):
+    from umm_bringup import ros2run
+    _d, f = config_with(tmp_path, "idp_node", "arm_urdf", str(tmp_path / "gone.urdf"))
+    r = subprocess.run([ros2run.executable_path("umm_dynamics", "idp_node"), "--ros-args", "--params-file", str(f)],
+                       capture_output=True, text=True, timeout=120, env=dict(os.environ, ROS_DOMAIN_ID="45"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert f"[ERROR] {f}: idp_node.ros__parameters.arm_urdf: file not found: {tmp_path / 'gone.urdf'}" in r.stderr

@@ -244,7 +244,7 @@ def needs_reindex(run_dir: str) -> bool:
 
 def recovery_hint(run_dir: str) -> str:
     return (f"the bag has no metadata.yaml and no MCAP summary, so seeking readers cannot open it; recover it "
-            f"with: reindex_bag {run_dir}  (or python -m umm_bringup.reindex {run_dir})")
+            f"with: ros2 run umm_bringup reindex_bag {run_dir}  (or python -m umm_bringup.reindex {run_dir})")
 
 
 #: reliable topics with exactly one message per state in a lockstep run (/clock is best effort)

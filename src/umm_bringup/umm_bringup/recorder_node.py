@@ -9,9 +9,10 @@ so a burst waits in the reader's history instead of being overwritten.
 first field is a Header or a Time, else the receive time. (The EventsExecutor, needed to keep up
 with ~10k messages/s, delivers no message info, hence no DDS source timestamp.)
 
-Lost messages are counted per topic, from two sources: the middleware's "message lost" events
-(every subscription; rmw_fastrtps reports the samples a reliable writer dropped from its
-history before this reader had them, and the gaps a best-effort reader saw), and, for the
+Lost messages are counted per topic, from two sources: the middleware's "message lost" status
+(every subscription, polled: see :func:`message_lost_event`; rmw_fastrtps reports the samples a
+reliable writer dropped from its history before this reader had them, and the gaps a
+best-effort reader saw), and, for the
 stamped per-step topics (``step_topics``) when ``step_period`` > 0, gaps in the stamp sequence
 (a stamp more than one period after the previous one). The larger of the two counts of a topic
 is its loss. It is on /diagnostics (status ``recorder_node: recording``, WARN when anything is
