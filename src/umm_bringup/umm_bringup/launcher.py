@@ -17,6 +17,13 @@ finishes the bag). A node that dies or never comes up fails the run: the launche
 prints the tail of its log, stops the rest and exits 1. Each run gets its own ROS_DOMAIN_ID (a
 lock file per id) and localhost-only discovery.
 
+``--realtime``: the plant on the wall clock (umm_bringup.registry.REALTIME_OVERRIDES: sim_node
+``mode: realtime``, the other nodes ``timing: realtime``, no /clock), progress in wall time.
+``--composed``: reference, idp, observer, controller and simulator each their own rclpy Node in
+one process and one executor (``ros2 run umm_bringup composed_nodes``, intra-process delivery
+between them, one parameter file ``logs/composed.yaml`` with a section per node); the recorder
+stays a process of its own, as ``ros2 bag record`` is.
+
 Code: this module (command line, one run), :mod:`.plan` (planning and validation),
 :mod:`.supervise` (processes, domain locks), :mod:`.progress` (graph watcher, progress output).
 """
@@ -37,8 +44,11 @@ from umm_common.config import ConfigError, resolve_path
 from umm_common.modes import MODES
 
 from . import ros2run
+from .composition import write_parameters
 from .plan import (DOMAIN_MAX, GRAPH, NODES, NodeSpec, check_domain, check_run_dir, check_run_name,  # noqa: F401
-                   looks_like_run, parse_override, plan, ros_value, validate, without_recorder)
+                   graph as contract_graph, looks_like_run, parse_override, plan, ros_value, validate,
+                   without_recorder)
+from .registry import REALTIME_OVERRIDES
 from .progress import GraphWatcher, Progress
 from .supervise import (DOMAIN_RANGE, EXIT_CONFIG, EXIT_FAILED, EXIT_INTERRUPTED, STOP_TIMEOUT,  # noqa: F401
                         DomainLock, LaunchError, NodeProcess, child_env, describe_exit, stop)
@@ -75,10 +85,13 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         config_dir: str = "config/nodes", extra: list | None = None, overwrite: bool = False,
         domain_id: int | None = None, startup_timeout: float = 90.0, timeout: float | None = None,
         use_ros2: bool | None = None, progress=True, log=print, command=None,
-        record: bool = True) -> RunResult:
+        record: bool = True, realtime: bool = False, composed: bool = False) -> RunResult:
     """One run; returns a RunResult or raises LaunchError (ConfigError before anything starts).
     ``command(spec) -> argv`` replaces the ros2 run command line (benchmarks); ``record=False``
-    leaves the recorder out (no bag; benchmarks)."""
+    leaves the recorder out (no bag; benchmarks). ``realtime``: the real-time overrides (the
+    run's own ``extra`` win); ``composed``: every node but the recorder in one process."""
+    if realtime:
+        extra = list(REALTIME_OVERRIDES) + list(extra or [])
     check_domain(domain_id)
     scenario_name = os.path.splitext(os.path.basename(scenario))[0]
     run_name = check_run_name(run_name if run_name is not None else f"{scenario_name}_{mode}")
@@ -86,10 +99,24 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
     specs, sc = plan(scenario, mode, run_dir, config_dir, extra)       # ConfigError: nothing started
     if not record:
         specs = without_recorder(specs)
+    group = [s.name for s in specs if s.name != "recorder_node"] if composed else []
+    if composed:
+        # the composed nodes' joint_states subscriptions become calls: only the recorder counts
+        next(s for s in specs if s.name == "sim_node").overrides["expected_subscribers"] = int(record)
+    edges = contract_graph(realtime, group)
+    launched = [s for s in specs if s.name not in group]
+    if composed:
+        composed_params = os.path.join(run_dir, "logs", "composed.yaml")
+        launched.append(NodeSpec("composed", "umm_bringup", "composed_nodes", composed_params))
     argvs = {}
-    for spec in specs:
+    for spec in launched:
         try:
-            argvs[spec.name] = command(spec) if command else command_line(spec, use_ros2)
+            if spec.name == "composed":
+                argvs[spec.name] = ros2run.command("umm_bringup", "composed_nodes",
+                                                   ["--nodes", ",".join(group), "--ros-args", "--params-file",
+                                                    spec.params_file], use_ros2=use_ros2)
+            else:
+                argvs[spec.name] = command(spec) if command else command_line(spec, use_ros2)
         except (ros2run.PackageNotFound, ros2run.NoExecutable, ros2run.MultipleExecutables, EnvironmentError) as exc:
             raise LaunchError(f"{spec.name}: ros2 run {spec.package} {spec.executable}: {exc}",
                               node=spec.name, code=EXIT_CONFIG) from None
@@ -100,6 +127,8 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         if replace:
             shutil.rmtree(run_dir)          # a previous run's folder (check_run_dir), nothing else
         os.makedirs(log_dir)
+        if composed:
+            write_parameters([s for s in specs if s.name in group], composed_params)
     except OSError as exc:
         lock.release()
         raise LaunchError(f"cannot create {log_dir}: {exc}", code=EXIT_CONFIG) from None
@@ -122,7 +151,7 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
             old_handlers[s] = signal.signal(s, on_signal)
     printer = Progress(run_name, sc.duration, enabled=progress, log=log)
     try:
-        watcher = GraphWatcher(lock.domain_id)
+        watcher = GraphWatcher(lock.domain_id, graph=edges)
         printer.line(f"domain {lock.domain_id}, logs in {log_dir}")
 
         def start(spec):
@@ -151,25 +180,30 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
                                       node=culprit, tail=procs[culprit].tail() if culprit in procs else "")
                 time.sleep(0.1)
 
-        # 1. everything but the simulator, recorder first
+        # 1. everything but the simulator (composed: but the composed process), recorder first
         status["phase"] = "starting up"
-        for spec in specs[:-1]:
+        for spec in launched[:-1]:
             start(spec)
-        wait_graph({s.name for s in specs[:-1]}, "start-up")
-        printer.line(f"{len(specs) - 1} nodes up ({time.monotonic() - t0:.1f} s); starting sim_node")
+        wait_graph({s.name for s in launched[:-1]}, "start-up")
+        printer.line(f"{len(launched) - 1} nodes up ({time.monotonic() - t0:.1f} s); starting {launched[-1].name}"
+                     + (f" ({', '.join(group)})" if composed else ""))
         # 2. the simulator; connected graph checked before its autostart delay ends
-        start(specs[-1])
+        start(launched[-1])
         wait_graph({s.name for s in specs}, "connecting sim_node")
         graph = watcher.snapshot()
         printer.line(f"graph connected ({time.monotonic() - t0:.1f} s)")
         # 3. run: progress in sim time until sim_node is done
         status["phase"] = "running"
         t_run = time.monotonic()
-        sim = procs["sim_node"]
+        sim_key = "composed" if composed else "sim_node"
+        sim = procs[sim_key]
         while sim.poll() is None:
-            check_alive(allowed_done=("sim_node",))
+            check_alive(allowed_done=(sim_key,))
             watcher.spin_some()
-            printer.update(watcher.sim_time_ns, time.monotonic() - t_run)
+            # real time: no /clock; the plant runs on the wall clock
+            sim_ns = int((time.monotonic() - t_run) * 1e9) if realtime else watcher.sim_time_ns
+            printer.update(min(sim_ns, int(sc.duration * 1e9)) if sim_ns is not None else None,
+                           time.monotonic() - t_run)
             if time.monotonic() - t0 > timeout:
                 raise LaunchError(f"sim_node did not finish within {timeout:.0f} s "
                                   f"(sim time {((watcher.sim_time_ns or 0) * 1e-9):.3f} s of {sc.duration} s)",
@@ -178,7 +212,7 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         t_sim_done = time.monotonic()
         if sim.poll() != 0:
             raise LaunchError(f"sim_node failed ({describe_exit(sim.poll())})", node="sim_node", tail=sim.tail())
-        check_alive(allowed_done=("sim_node",))
+        check_alive(allowed_done=(sim_key,))
         printer.update(int(round(sc.duration * 1e9)), time.monotonic() - t_run, force=True)
         printer.done()
         summary = next((ln for ln in sim.tail(50).splitlines() if ln.startswith("sim_node:")), "")
@@ -191,7 +225,7 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
             # (a recorder that never published a status: do not wait the whole limit for one)
             limit = IDLE_LIMIT if watcher.recorder_status() is not None else 3.0
             if not watcher.wait_recorder_idle(t_sim_done, limit, alive=lambda: rec.poll() is None):
-                check_alive(allowed_done=("sim_node",))
+                check_alive(allowed_done=(sim_key,))
                 printer.line(f"recorder_node did not report idle within {limit:.0f} s; stopping anyway")
         others = [p for n, p in procs.items() if n != "recorder_node"]
         result_codes.update(stop(others, log=printer.line))
@@ -208,7 +242,10 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
                               node="recorder_node", tail=procs["recorder_node"].tail())
         if record:
             result.lost = bag_losses(run_dir)
-            result.warnings = loss_warnings(run_dir, sc.steps)
+            published = _summary_int(summary, "missed_periods")
+            published = None if published is None else sc.steps + 1 - published
+            result.warnings = loss_warnings(run_dir, sc.steps, published,
+                                            ("/joint_states", "/sim/ground_truth") if realtime else None)
             for line in result.warnings:
                 printer.warn(line)
         _write_launch_record(run_dir, scenario, mode, argvs, result, None)
@@ -260,18 +297,21 @@ def _bag_info(run_dir: str) -> dict | None:
         return None
 
 
-def bag_gaps(run_dir: str, steps: int) -> list:
+def bag_gaps(run_dir: str, steps: int, published: int | None = None, topics=None) -> list:
     """The per-step topics without exactly steps + 1 messages in the bag (lost: a publisher's
     keep-last history overran while the recorder was starved of CPU, or a node fell off the
     lockstep chain; see docs/recording.md), plus /clock (best effort) when it is short, as
-    readable lines; [] when complete."""
+    readable lines; [] when complete. Real time: ``published`` = the states the simulator
+    published (a missed period publishes none, which is not a loss) and ``topics`` = the
+    simulator's own (the other nodes answer the freshest state only, by design)."""
     info = _bag_info(run_dir)
     if info is None:
         return ["no metadata.yaml"]
     counts = {t["topic_metadata"]["name"]: t["message_count"] for t in info["topics_with_message_count"]}
-    out = [f"bag has {counts.get(t, 0)} of {steps + 1} states on {t}" for t in PER_STEP_TOPICS
-           if counts.get(t, 0) != steps + 1]
-    if "/clock" in counts and counts["/clock"] < steps + 1:
+    want = steps + 1 if published is None else published
+    out = [f"bag has {counts.get(t, 0)} of {want} states on {t}" for t in (topics or PER_STEP_TOPICS)
+           if counts.get(t, 0) != want]
+    if topics is None and "/clock" in counts and counts["/clock"] < steps + 1:
         out.append(f"bag has {counts['/clock']} of {steps + 1} states on /clock (best effort)")
     return out
 
@@ -288,7 +328,7 @@ def bag_losses(run_dir: str) -> dict:
     return {str(t): int(n) for t, n in lost.items() if int(n) > 0}
 
 
-def loss_warnings(run_dir: str, steps: int) -> list:
+def loss_warnings(run_dir: str, steps: int, published: int | None = None, topics=None) -> list:
     """The WARNING lines of a finished run: what the recorder counted as lost (its
     metadata.yaml custom_data), then the per-step topics whose count is short."""
     lines = []
@@ -297,7 +337,18 @@ def loss_warnings(run_dir: str, steps: int) -> list:
         lines.append(f"recorder_node lost {sum(lost.values())} messages: "
                      + ", ".join(f"{t} {n}" for t, n in lost.items())
                      + " (rmw message-lost events and stamp gaps; custom_data in metadata.yaml)")
-    return lines + bag_gaps(run_dir, steps)
+    return lines + bag_gaps(run_dir, steps, published, topics)
+
+
+def _summary_int(summary: str, key: str) -> int | None:
+    """An integer ``key=N`` of sim_node's summary line (real time: missed_periods), else None."""
+    for tok in summary.split():
+        if tok.startswith(key + "="):
+            try:
+                return int(tok.split("=", 1)[1])
+            except ValueError:
+                return None
+    return None
 
 
 def _main_thread() -> bool:
@@ -340,10 +391,14 @@ def main(argv=None) -> int:
     parser.add_argument("--startup-timeout", type=float, default=90.0, help="s for every node to come up")
     parser.add_argument("--timeout", type=float, help="s for the whole run (default from the scenario)")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
+    parser.add_argument("--realtime", action="store_true",
+                        help="the plant on the wall clock, nobody waits, no /clock (docs/topics.md, Real time)")
+    parser.add_argument("--composed", action="store_true",
+                        help="every node but the recorder in one process and one executor (composed_nodes)")
     a = parser.parse_args(argv)
     try:
         res = run(a.scenario, a.mode, a.run, a.bags, a.config, a.param, a.overwrite, a.domain,
-                  a.startup_timeout, a.timeout, progress=not a.quiet)
+                  a.startup_timeout, a.timeout, progress=not a.quiet, realtime=a.realtime, composed=a.composed)
     except ConfigError as exc:
         print(f"launch_experiment: {exc} (nothing started)", file=sys.stderr)
         return EXIT_CONFIG

@@ -27,8 +27,10 @@ import yaml
 
 from umm_common.config import ConfigError, load_yaml, resolve_path, ros_parameters
 from umm_common.modes import MODES
+
 from umm_scenario.scenario import load_scenario
 
+from .registry import NODES as REGISTRY
 from .supervise import EXIT_CONFIG, LaunchError
 
 #: valid ROS_DOMAIN_IDs: 0..101 on Linux with the default port mapping (see check_domain)
@@ -46,15 +48,8 @@ class NodeSpec:
     overrides: dict = field(default_factory=dict)
 
 
-# (name, package) in start order; the simulator is last
-NODES = (
-    ("recorder_node", "umm_bringup"),
-    ("reference_node", "umm_controller"),
-    ("idp_node", "umm_dynamics"),
-    ("observer_node", "umm_observer"),
-    ("controller_node", "umm_controller"),
-    ("sim_node", "umm_sim"),
-)
+# (name, package) in start order, from the one registry; the simulator is last
+NODES = tuple((name, package) for name, (package, _module, _cls) in REGISTRY.items())
 # The topic contract (docs/topics.md) as graph edges the loop needs: topic -> (publisher, subscribers)
 GRAPH = {
     "/clock": ("sim_node", ("recorder_node",)),
@@ -198,6 +193,21 @@ def plan(scenario_path: str, mode: str, run_dir: str, config_dir: str = "config/
     values["recorder_node"] = validate(by_name["recorder_node"])
     check_files(scenario, specs, values)
     return specs, scenario
+
+
+def graph(realtime: bool = False, composed=()) -> dict:
+    """The contract edges a run must show in the ROS graph before it starts: without /clock in
+    real time, and without the edges between nodes composed into one process (delivered by
+    call there, umm_bringup.composition, so they never appear as DDS endpoints)."""
+    composed = set(composed)
+    out = {}
+    for topic, (pub, subs) in GRAPH.items():
+        if realtime and topic == "/clock":
+            continue
+        subs = tuple(s for s in subs if not (pub in composed and s in composed))
+        if subs:
+            out[topic] = (pub, subs)
+    return out
 
 
 def without_recorder(specs: list) -> list:

@@ -16,7 +16,7 @@ class GraphWatcher:
     """An rclpy node of the launcher in the run's domain: graph queries, /clock progress and the
     recorder's status (``recorder_status(after)``)."""
 
-    def __init__(self, domain_id: int, recorder: str = "recorder_node"):
+    def __init__(self, domain_id: int, recorder: str = "recorder_node", graph: dict | None = None):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.context import Context
@@ -30,6 +30,7 @@ class GraphWatcher:
         self.node = rclpy.create_node("umm_launcher", context=self.context,
                                       enable_rosout=False, start_parameter_services=False)
         self.sim_time_ns = None
+        self.graph = GRAPH if graph is None else graph
         self._cdr_stamp = cdr_stamp
         self._recorder_name = f"{recorder}: {RECORDER_TASK}"
         self._recorder = []          # (monotonic receive time, {key: value}, level, message), newest last
@@ -82,7 +83,7 @@ class GraphWatcher:
     def snapshot(self) -> dict:
         """{topic: {"publishers": [node...], "subscribers": [node...]}} for the contract's topics."""
         out = {}
-        for topic in GRAPH:
+        for topic in self.graph:
             pubs = sorted(i.node_name for i in self.node.get_publishers_info_by_topic(topic))
             subs = sorted(i.node_name for i in self.node.get_subscriptions_info_by_topic(topic)
                           if i.node_name != "umm_launcher")
@@ -94,7 +95,7 @@ class GraphWatcher:
         between started nodes count: a run without recorder has no recorder edges)."""
         snap = snapshot or self.snapshot()
         gaps = []
-        for topic, (pub, subs) in GRAPH.items():
+        for topic, (pub, subs) in self.graph.items():
             if pub in nodes and pub not in snap[topic]["publishers"]:
                 gaps.append(f"{pub} publishes {topic}")
             for s in subs:
