@@ -1,30 +1,31 @@
 """Real-time closed loop: the paper circle against a plant integrated on the wall clock.
 
     python benchmarks/bench_realtime.py [--duration 2.0] [--periods 1,2,4] [--mode acd_observer_ff]
+                                        [--in-process] [--no-record] [--no-intra-process]
 
-Composed deployment (every node its own rclpy Node, all in one process and one executor, the
-recorder included, as ``umm_bringup.inprocess`` builds them), sim_node ``mode: realtime``,
-controller and observer ``timing: realtime``, no /clock. For each control period it prints
-the tool error (max / RMS over t >= 0.5 s, from the simulator's ground truth in the bag), the
-state-to-command latency the simulator measured (p50 / p99 / p99.9 / max), the share of missed
-periods, the age of P and D^ the controller used, and the CPU time of the process per control
-period. Measured, not asserted: run it on your machine.
+Default: through the launcher, recorder included (its own process), for each control period:
+lockstep (the deterministic reference, separate processes), real time in separate processes
+(``--realtime``) and real time composed (``--realtime --composed``: every node but the recorder
+in one process, intra-process delivery). Per run: the tool error (max / RMS over t >= 0.5 s,
+from the bag's ground truth), the observers' worst NRMS error (umm_bringup.report), the
+state-to-command latency the simulator measured (p50 / p99 / p99.9 / max), missed periods.
+
+``--in-process``: the composed nodes and the recorder in this very process (umm_bringup.inprocess),
+which also gives the CPU time of the process per control period (from the simulation's start
+to its end). Measured, not asserted: run it on your machine.
 """
 from __future__ import annotations
 
 import argparse
 import os
 import sys
-import time
 
-import numpy as np
 import yaml
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
-for pkg in ("umm_common", "umm_dynamics", "umm_scenario", "umm_sim", "umm_observer", "umm_controller", "umm_bringup"):
-    sys.path.insert(0, os.path.join(ROOT, "src", pkg))
 os.environ.setdefault("UMM_ROOT", ROOT)
 
+from umm_bringup import launcher, report  # noqa: E402
 from umm_bringup.inprocess import run_in_process, short_scenario  # noqa: E402
 from umm_bringup.registry import REALTIME_OVERRIDES  # noqa: E402
 
@@ -36,27 +37,72 @@ def scenario_with_period(duration: float, period: float, out_dir: str) -> str:
     with open(path, encoding="utf-8") as f:
         data = yaml.safe_load(f)
     data["control_period"] = period
-    data["name"] = f"paper_circle_{period * 1e3:g}ms"
     out = os.path.join(out_dir, f"circle_{period * 1e3:g}ms.yaml")
     with open(out, "w", encoding="utf-8") as f:
         yaml.safe_dump(data, f, sort_keys=False)
     return out
 
 
-def tool_error(bag: str) -> tuple:
-    from mcap_ros2.reader import read_ros2_messages
-    rows, labels = [], None
-    for name in sorted(os.listdir(bag)):
-        if name.endswith(".mcap"):
-            for m in read_ros2_messages(os.path.join(bag, name), topics=["/sim/ground_truth"]):
-                labels = labels or m.ros_msg.layout.dim[0].label.split(",")
-                rows.append(list(m.ros_msg.data))
-    gt = np.array(rows)
-    t = gt[:, labels.index("t")]
-    tool = gt[:, [labels.index(k) for k in ("tool_x", "tool_y", "tool_z")]]
-    ref = np.column_stack([0.3 * np.sin(1.5 * t) + 0.4, 0.3 * np.cos(1.5 * t) + 0.4, np.full_like(t, 0.01)])
-    e = 1e3 * np.linalg.norm(tool - ref, axis=1)[t >= 0.5]
-    return float(e.max()), float(np.sqrt(np.mean(e ** 2))), len(t)
+def summary_values(line: str) -> dict:
+    out = {}
+    for tok in line.split():
+        if "=" in tok:
+            k, v = tok.split("=", 1)
+            out[k] = v.rstrip("ms").rstrip("m") if k.startswith("latency") else v
+    return out
+
+
+def run_stats(bag: str) -> tuple:
+    run = report.read_bag(bag)
+    run.path = "circle"
+    e = report.error_stats(run)
+    obs = report.observer_stats(run)
+    nrms = float(max(obs["nrms"])) if obs is not None else float("nan")
+    return e["max_mm"], e["rms_mm"], 100.0 * nrms
+
+
+def via_launcher(a, periods) -> list:
+    rows = []
+    out = "/tmp/umm_bench_realtime"
+    for ms in periods:
+        sc = scenario_with_period(a.duration, ms * 1e-3, out)
+        for label, realtime, composed in (("lockstep, processes", False, False),
+                                          ("real time, processes", True, False),
+                                          ("real time, composed", True, True)):
+            name = f"bench_{'rt' if realtime else 'ls'}_{'c' if composed else 'p'}_{ms:g}ms"
+            res = launcher.run(sc, a.mode, run_name=name, bags_dir=os.path.join(out, "bags"), overwrite=True,
+                               progress=False, realtime=realtime, composed=composed)
+            emax, erms, nrms = run_stats(res.bag)
+            s = summary_values(res.sim_summary)
+            steps = int(s.get("steps", 0))
+            missed = int(s.get("missed_periods", 0))
+            lat = (f"{s['latency_p50']} / {s['latency_p99']} / {s['latency_p99.9']} / {s['latency_max']}"
+                   if realtime else "-")
+            rows.append(f"| {ms:g} ms | {label} | {emax:.2f} / {erms:.2f} | {nrms:.1f} % | {lat} | "
+                        + (f"{100.0 * missed / max(steps, 1):.1f} % |" if realtime else "- |"))
+            print(rows[-1], flush=True)
+    return ["| period | timing, deployment | tool error max / RMS, mm | worst observer NRMS | "
+            "latency p50 / p99 / p99.9 / max, ms | missed periods |", "|---|---|---|---|---|---|"] + rows
+
+
+def in_process(a, periods) -> list:
+    rows = []
+    out = "/tmp/umm_bench_realtime"
+    for k, ms in enumerate(periods):
+        sc = scenario_with_period(a.duration, ms * 1e-3, out)
+        kept = {}
+        r = run_in_process(sc, a.mode, run_dir=os.path.join(out, f"bag_{ms:g}ms"), extra=REALTIME,
+                           domain_id=60 + k, record=not a.no_record, intra_process=not a.no_intra_process,
+                           keep=lambda nodes: kept.update(sim=nodes["sim_node"].counters()))
+        s = kept["sim"]
+        steps = s["steps"]
+        emax, erms, nrms = run_stats(r.bag) if r.bag else (float("nan"),) * 3
+        rows.append(f"| {ms:g} ms | {emax:.2f} / {erms:.2f} | {nrms:.1f} % | {s['latency_p50_ms']} / "
+                    f"{s['latency_p99_ms']} / {s['latency_p99.9_ms']} / {s['latency_max_ms']} | "
+                    f"{100.0 * s['missed_periods'] / max(steps, 1):.1f} % | {1e3 * r.cpu_time / steps:.2f} |")
+        print(rows[-1], flush=True)
+    return ["| period | tool error max / RMS, mm | worst observer NRMS | latency p50 / p99 / p99.9 / max, ms "
+            "(last 1000 periods) | missed periods | CPU per period, ms |", "|---|---|---|---|---|---|"] + rows
 
 
 def main() -> int:
@@ -64,37 +110,20 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=2.0)
     ap.add_argument("--periods", default="1,2,4", help="control periods, ms")
     ap.add_argument("--mode", default="acd_observer_ff")
-    ap.add_argument("--no-record", action="store_true", help="without the recorder (tool error from the sim's counters)")
-    ap.add_argument("--no-intra-process", action="store_true", help="every delivery through Fast DDS")
+    ap.add_argument("--in-process", action="store_true", help="composed in this process (CPU time measured)")
+    ap.add_argument("--no-record", action="store_true", help="--in-process without the recorder")
+    ap.add_argument("--no-intra-process", action="store_true", help="--in-process: every delivery through Fast DDS")
     a = ap.parse_args()
-    out = "/tmp/umm_bench_realtime"
-    rows = []
-    for k, ms in enumerate(float(x) for x in a.periods.split(",")):
-        sc = scenario_with_period(a.duration, ms * 1e-3, out)
-        kept = {}
-        wall0 = time.monotonic()
-        r = run_in_process(sc, a.mode, run_dir=os.path.join(out, f"bag_{ms:g}ms"), extra=REALTIME,
-                           domain_id=60 + k, record=not a.no_record, intra_process=not a.no_intra_process,
-                           keep=lambda nodes: kept.update(
-                               sim=nodes["sim_node"].counters(),
-                               ctl={kv.key: kv.value for kv in nodes["controller_node"].statuses()[0].values}))
-        cpu = r.cpu_time        # from the simulation's start to its end (start-up excluded)
-        steps = kept["sim"]["steps"]
-        emax, erms, n = tool_error(r.bag) if r.bag else (float("nan"), float("nan"), steps - kept["sim"]["missed_periods"])
-        s, c = kept["sim"], kept["ctl"]
-        rows.append((ms, emax, erms, s["latency_p50_ms"], s["latency_p99_ms"], s["latency_p99.9_ms"],
-                     s["latency_max_ms"], 100.0 * s["missed_periods"] / max(steps, 1), c.get("P_age_p50_ms"),
-                     c.get("P_age_p99_ms"), 1e3 * cpu / steps, 1e3 * cpu / max(n, 1), time.monotonic() - wall0))
-    print(f"\nreal-time closed loop, composed (one process, one executor), "
-          f"{'no recorder' if a.no_record else 'recorder in the process'}, "
-          f"{'Fast DDS between the nodes' if a.no_intra_process else 'intra-process delivery'}, "
-          f"{a.mode}, paper circle {a.duration:g} s")
-    print("| period | tool error max / RMS, mm | latency p50 / p99 / p99.9 / max, ms | missed periods "
-          "| P age p50 / p99, ms | CPU per period, ms | CPU per published state, ms |")
-    print("|---|---|---|---|---|---|---|")
-    for r in rows:
-        print(f"| {r[0]:g} ms | {r[1]:.1f} / {r[2]:.1f} | {r[3]:.3f} / {r[4]:.3f} / {r[5]:.3f} / {r[6]:.3f} | "
-              f"{r[7]:.1f} % | {r[8]} / {r[9]} | {r[10]:.2f} | {r[11]:.2f} |")
+    periods = [float(x) for x in a.periods.split(",")]
+    if a.in_process:
+        head = (f"real time, composed in one process ({'no recorder' if a.no_record else 'recorder in the process'}, "
+                f"{'Fast DDS between the nodes' if a.no_intra_process else 'intra-process delivery'})")
+        lines = in_process(a, periods)
+    else:
+        head = "through the launcher, recorder included (its own process)"
+        lines = via_launcher(a, periods)
+    print(f"\n{a.mode}, paper circle {a.duration:g} s, {head}")
+    print("\n".join(lines))
     return 0
 
 

@@ -104,6 +104,8 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         # the composed nodes' joint_states subscriptions become calls: only the recorder counts
         next(s for s in specs if s.name == "sim_node").overrides["expected_subscribers"] = int(record)
     edges = contract_graph(realtime, group)
+    how = {"timing": "realtime" if realtime else "lockstep",
+           "deployment": "composed" if composed else "separate processes", "period": sc.control_period}
     launched = [s for s in specs if s.name not in group]
     if composed:
         composed_params = os.path.join(run_dir, "logs", "composed.yaml")
@@ -248,7 +250,7 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
                                             ("/joint_states", "/sim/ground_truth") if realtime else None)
             for line in result.warnings:
                 printer.warn(line)
-        _write_launch_record(run_dir, scenario, mode, argvs, result, None)
+        _write_launch_record(run_dir, scenario, mode, argvs, result, None, **how)
         printer.line(f"done in {wall:.1f} s: bag {run_dir}")
         return result
     except LaunchError as exc:
@@ -260,7 +262,7 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
             result_codes.update(codes)
         if record and needs_reindex(run_dir):
             exc.args = (f"{exc}; {recovery_hint(run_dir)}",)
-        _write_launch_record(run_dir, scenario, mode, argvs, None, exc)
+        _write_launch_record(run_dir, scenario, mode, argvs, None, exc, **how)
         raise
     finally:
         for p in procs.values():
@@ -356,8 +358,10 @@ def _main_thread() -> bool:
     return threading.current_thread() is threading.main_thread()
 
 
-def _write_launch_record(run_dir, scenario, mode, argvs, result, error) -> None:
-    record = {"scenario": os.path.abspath(scenario), "mode": mode,
+def _write_launch_record(run_dir, scenario, mode, argvs, result, error, **how) -> None:
+    """launch.yaml: what ran (scenario, mode, ``how``: timing, deployment, period) and how it
+    ended; the report reads it."""
+    record = {"scenario": os.path.abspath(scenario), "mode": mode, **how,
               "commands": {n: " ".join(a) for n, a in argvs.items()}}
     if result is not None:
         record.update(domain_id=result.domain_id, wall_time=round(result.wall_time, 3),

@@ -124,17 +124,27 @@ def read_bag(directory: str, label: str | None = None) -> RunData:
         run.tool_source = "forward_kinematics"
     else:
         raise ValueError(f"{directory}: neither /sim/ground_truth nor /joint_states: no tool position")
-    run.d_hat = _joint_series(rec["/observer/disturbance"], "effort", run.joint_names)
-    run.drive_states = _joint_series(rec["/drive_states"], "velocity", run.joint_names)
-    run.idp = _joint_series(rec["/idp/torques"], "effort", run.joint_names)
+    # real time: stamps are wall time; the plant's t (ground truth) counts from the first state
+    origin = stamp(rec["/joint_states"][0]) if run.timing == "realtime" and rec["/joint_states"] else 0.0
+    run.d_hat = _shift(_joint_series(rec["/observer/disturbance"], "effort", run.joint_names), origin)
+    run.drive_states = _shift(_joint_series(rec["/drive_states"], "velocity", run.joint_names), origin)
+    run.idp = _shift(_joint_series(rec["/idp/torques"], "effort", run.joint_names), origin)
     for m in rec["/diagnostics"]:
         for st in m.status:
             level = st.level if isinstance(st.level, int) else int.from_bytes(bytes(st.level), "little")
-            run.diagnostics.append((stamp(m), st.name, level, st.message, {kv.key: kv.value for kv in st.values}))
+            run.diagnostics.append((stamp(m) - origin, st.name, level, st.message,
+                                    {kv.key: kv.value for kv in st.values}))
     nominal = nominal_drives(directory, run.joint_names)
     if nominal is not None:
         run.ip, run.nominal = nominal
     return run
+
+
+def _shift(series, origin: float):
+    """A (t, values) series with its times counted from ``origin`` (s)."""
+    if series is None or origin == 0.0:
+        return series
+    return series[0] - origin, series[1]
 
 
 def _ordered(msg, names):
