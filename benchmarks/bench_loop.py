@@ -8,7 +8,7 @@ processes, >= 3x in one process (2-core machine).
     python benchmarks/bench_loop.py [--duration 1.0] [--repeats 3] [--record] [--pings 1000]
 
 Separate processes: what `launch_experiment` runs, each node's own entry point
-(umm_dynamics.node_runtime.run_node), the executor chosen through UMM_EXECUTOR.
+(umm_common.runtime.run_node), the executor chosen through UMM_EXECUTOR.
 """
 from __future__ import annotations
 
@@ -27,26 +27,32 @@ DOMAIN = 49
 
 
 # ------------------------------------------------------------------ closed loop
-def loop_processes(scenario, executor, record, repeats):
+def loop_processes(scenario, executor, record, repeats, composed=False):
     from umm_bringup import launcher
     os.environ["UMM_EXECUTOR"] = executor      # inherited by the node processes (run_node)
     out = []
     for k in range(repeats):
         with tempfile.TemporaryDirectory() as d:
             res = launcher.run(scenario, "acd_observer", run_name=f"bench{k}", bags_dir=d, progress=False,
-                               record=record)
+                               record=record, composed=composed)
         rtf = next(float(t.split("=")[1]) for t in res.sim_summary.split() if t.startswith("real_time_factor="))
         out.append(rtf)
     return out
 
 
-def loop_one_process(scenario, executor, record, repeats):
+def loop_composed(scenario, executor, record, repeats):
+    """``launch_experiment --composed``: the control nodes in one composed_nodes process
+    (intra-process delivery), the recorder its own process."""
+    return loop_processes(scenario, executor, record, repeats, composed=True)
+
+
+def loop_one_process(scenario, executor, record, repeats, intra_process=False):
     from umm_bringup.inprocess import run_in_process
     out = []
     for k in range(repeats):
         with tempfile.TemporaryDirectory() as d:
             res = run_in_process(scenario, "acd_observer", run_dir=os.path.join(d, "b") if record else None,
-                                 executor=executor, domain_id=DOMAIN, record=record)
+                                 executor=executor, domain_id=DOMAIN, record=record, intra_process=intra_process)
         out.append(res.real_time_factor)
     return out
 
@@ -132,8 +138,11 @@ def main(argv=None) -> int:
     if not a.skip_loop:
         with tempfile.TemporaryDirectory() as d:
             sc = short_scenario(CIRCLE, a.duration, d)
-            for layout, fn in (("separate processes", loop_processes), ("one process", loop_one_process)):
-                for ex in ("single", "events"):
+            layouts = (("separate processes", loop_processes, ("single", "events")),
+                       ("one process", loop_one_process, ("single", "events")),
+                       ("composed (launcher --composed, intra-process)", loop_composed, ("events",)))
+            for layout, fn, executors in layouts:
+                for ex in executors:
                     print(f"[bench] loop: {layout}, {ex} executor, {a.repeats} x {a.duration} s ...", flush=True)
                     r = fn(sc, ex, a.record, a.repeats)
                     rows.append((layout, ex, statistics.median(r), min(r), max(r)))
@@ -142,7 +151,7 @@ def main(argv=None) -> int:
         print("| nodes | executor | RTF median | min | max | target |")
         print("|---|---|---|---|---|---|")
         for layout, ex, med, lo, hi in rows:
-            target = ">= 1.0x" if layout.startswith("separate") else ">= 3x"
+            target = {"separate processes": ">= 0.5x (issue 8)", "one process": "-"}.get(layout, ">= 1.0x (issue 8)")
             print(f"| {layout} | {ex} | {med:.2f}x | {lo:.2f} | {hi:.2f} | {target} |")
     print(f"\n[bench] hop latency, {a.pings} pings each ...", flush=True)
     print("\nOne hop (JointState, 3 joints), median of half the round trip:\n")

@@ -121,6 +121,9 @@ def run_in_process(scenario: str, mode: str, run_dir: str | None = None, executo
             counts = nodes["recorder_node"].counts()
         if keep is not None:
             keep(nodes)
+        # the simulator's own wall time (with intra-process delivery a lockstep run may happen
+        # inside the spin that started it)
+        wall = sim.wall_time if sim.wall_time is not None else wall
         return InProcessResult(nodes=nodes, wall_time=wall, sim_time=sim.sim.steps * sim.sim.dt,
                                bag=run_dir if record else None, counts=counts, cpu_time=cpu)
     finally:

@@ -120,6 +120,7 @@ class SimNode(Node):
         self.done_event = threading.Event()
         self.exit_code = None
         self.summary_line = ""
+        self.wall_time = None            # s from the start of the run to its end
         self.started = False
         self.initial_q = None if scenario.initial_q is None else np.asarray(scenario.initial_q, float)
         self._u_hold = np.zeros(self.n)
@@ -408,7 +409,7 @@ class SimNode(Node):
         self.diag_pub.publish(diagnostics.diagnostic_array(stamp, [st]))
 
     def _finish(self, exit_code: int = 0) -> None:
-        wall = time.monotonic() - self._wall_start
+        wall = self.wall_time = time.monotonic() - self._wall_start
         c = self.counters()
         sim_time = self.sim.k * self.sim.dt
         status = "done" if exit_code == 0 else "FAILED"
