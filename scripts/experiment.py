@@ -73,7 +73,6 @@ def main(argv=None) -> int:
         try:
             if a.in_process:
                 res = run_in_process(scenario, m, run_dir=bag, executor=a.executor)
-                launcher._write_launch_record(bag, scenario, m, {}, None, None)
                 wall, rtf = time.monotonic() - t0, res.real_time_factor
             else:
                 res = launcher.run(scenario, m, run_name=name, bags_dir=a.bags, overwrite=True)
@@ -98,9 +97,8 @@ def main(argv=None) -> int:
                 scenario = realtime_scenario(os.path.join(ROOT, SCENARIOS[p]), a.realtime_period, a.duration,
                                              os.path.join(a.bags, "scenarios"))
                 t0 = time.monotonic()
-                res = run_in_process(scenario, m, run_dir=bag, extra=list(REALTIME_OVERRIDES), domain_id=49, intra_process=True)
-                write_launch_record(bag, scenario, m, path=p, timing="realtime", deployment="composed",
-                                    period=a.realtime_period)
+                res = run_in_process(scenario, m, run_dir=bag, extra=list(REALTIME_OVERRIDES), domain_id=49,
+                                     intra_process=True)
                 notes.append(f"| {p} | {m} (real time, {1e3 * a.realtime_period:g} ms) | "
                              f"{time.monotonic() - t0:.1f} | {res.real_time_factor:.2f} |")
             bags.append(bag)
@@ -127,13 +125,6 @@ def realtime_scenario(scenario: str, period: float, duration: float | None, out_
     with open(out, "w", encoding="utf-8") as f:
         yaml.safe_dump(data, f, sort_keys=False)
     return out
-
-
-def write_launch_record(bag: str, scenario: str, mode: str, **extra) -> None:
-    """launch.yaml beside a bag the in-process runner recorded: what the report reads."""
-    import yaml
-    with open(os.path.join(bag, "launch.yaml"), "w", encoding="utf-8") as f:
-        yaml.safe_dump({"scenario": scenario, "mode": mode, **extra}, f, sort_keys=False)
 
 
 README_FIGURES = ("fig3_paths.png", "fig4_sine_error.png", "fig5_circle_error.png", "observer_circle.png")

@@ -53,6 +53,13 @@ def short_scenario(scenario: str, duration: float, out_dir: str) -> str:
     return out
 
 
+def write_launch_record(bag: str, scenario: str, mode: str, **how) -> None:
+    """launch.yaml beside a bag this runner recorded (what the report reads: scenario, mode,
+    timing, deployment, period), as the launcher writes it for its runs."""
+    with open(os.path.join(bag, "launch.yaml"), "w", encoding="utf-8") as f:
+        yaml.safe_dump({"scenario": os.path.abspath(scenario), "mode": mode, **how}, f, sort_keys=False)
+
+
 def parameters(spec) -> list:
     from rclpy.parameter import Parameter
     section = ros_parameters(spec.params_file, spec.name)
@@ -119,6 +126,9 @@ def run_in_process(scenario: str, mode: str, run_dir: str | None = None, executo
             drain(ex, nodes["recorder_node"], idle=0.3)
             nodes["recorder_node"].finish()
             counts = nodes["recorder_node"].counts()
+            write_launch_record(run_dir, scenario, mode, timing="realtime" if sim.realtime else "lockstep",
+                                deployment="composed, recorder in the process" if intra_process else "one process",
+                                period=sim.sim.dt, sim_summary=sim.summary_line)
         if keep is not None:
             keep(nodes)
         # the simulator's own wall time (with intra-process delivery a lockstep run may happen

@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import sys
 from dataclasses import dataclass, field
 
@@ -94,6 +95,7 @@ def read_bag(directory: str, label: str | None = None) -> RunData:
     if os.path.isfile(lp):
         launch = yaml.safe_load(open(lp, encoding="utf-8")) or {}
     scenario = os.path.splitext(os.path.basename(launch.get("scenario", "")))[0]
+    scenario = re.sub(r"(_[0-9.]+m?s)+$", "", scenario)     # paper_circle_4.2s_2ms: a derived copy
     path = launch.get("path") or {"paper_sine": "sine", "paper_circle": "circle"}.get(
         scenario, scenario or os.path.basename(directory))
     mode = launch.get("mode", "")
