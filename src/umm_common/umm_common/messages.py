@@ -91,6 +91,26 @@ def float_array(values, label: str = "") -> Float64MultiArray:
     return msg
 
 
+#: ``layout.dim[0].label`` of a command that says which state it answers: "u <stamp ns>"
+#: (Float64MultiArray has no header; a drive stack that ignores the label loses nothing)
+COMMAND_LABEL = "u"
+
+
+def command_label(stamp_ns: int) -> str:
+    return f"{COMMAND_LABEL} {int(stamp_ns)}"
+
+
+def answered_stamp(msg: Float64MultiArray) -> int | None:
+    """The state stamp a command carries in its label (command_label), else None."""
+    dims = msg.layout.dim
+    if not dims:
+        return None
+    head, _sep, tail = dims[0].label.partition(" ")
+    if head != COMMAND_LABEL or not tail.isdigit():
+        return None
+    return int(tail)
+
+
 def float_array_to_vector(msg: Float64MultiArray, n: int) -> np.ndarray:
     """The ``data`` of a command of exactly ``n`` finite values, else BadMessage."""
     arr = np.asarray(msg.data, dtype=float)

@@ -179,3 +179,33 @@ def test_stale_state_is_dropped_not_a_reset(ctx):
     assert len(got) == 1
     node.destroy_node()
     helper.destroy_node()
+
+
+def test_one_future_stamp_does_not_silence_the_controller(ctx):
+    """Issue 12 item 3: a /joint_states stamped 1e9 s in the future is dropped and counted; the
+    next valid state is answered at once (before: every later state was dropped as not newer)."""
+    node, helper, ex, got, pubs = make(ctx, mode="pid", input_timeout=30.0, wait_for_all_inputs=False)
+    publish_state(pubs, 1_000_000)
+    assert spin_until(ex, lambda: len(got) == 1)
+    publish_state(pubs, 1_000_000 + 10 ** 18)                 # +1e9 s
+    assert spin_until(ex, lambda: node.dropped == 1)
+    publish_state(pubs, 2_000_000)
+    assert spin_until(ex, lambda: len(got) == 2)
+    assert node.stamps.counts["future"] == 1
+    node.destroy_node()
+    helper.destroy_node()
+
+
+def test_disturbance_without_P_degrades_to_pid_not_nan(ctx):
+    """Issue 12 item 6: D^ but no P in acd_observer: the PID's command (not NaN, not 0 V), and the
+    log names the missing input."""
+    node, helper, ex, got, pubs = make(ctx, mode="acd_observer", input_timeout=0.3)
+    pubs["ref"].publish(messages.reference_to_msg(REF))
+    assert spin_until(ex, lambda: node.reference.ready)
+    publish_state(pubs, 500_000_000, with_P=False, with_D=True)
+    assert spin_until(ex, lambda: len(got) == 1)
+    assert node.last_mode == "pid" and node.nonfinite == 0
+    np.testing.assert_allclose(got[0], expected("pid"), rtol=1e-12)
+    assert np.any(np.abs(got[0]) > 0)
+    node.destroy_node()
+    helper.destroy_node()

@@ -285,7 +285,7 @@ class ControllerNode(Node):
             u = np.zeros_like(u)
         self.last_mode = mode
         self._last_stamp = stamp
-        self.pub.publish(messages.float_array(u, "u"))
+        self.pub.publish(messages.float_array(u, messages.command_label(stamp)))
         self.published += 1
 
     # ------------------------------------------------------------------ diagnostics

@@ -66,3 +66,27 @@ def test_validate_parameters():
         validate_parameters({"variant": "magic"})
     with pytest.raises(ConfigError, match="g_star: must be > 0"):
         validate_parameters({"g_star": 0.0})
+
+
+def test_duplicate_or_stale_state_is_dropped_not_a_reset(rig):
+    """Issue 12 item 4: a duplicate or a 100 ms old /drive_states is dropped and counted; the
+    observers and the detector keep their state (before: D^ back to 0, alarms cleared) and no
+    spike of D^ comes out of it."""
+    node, ex, got, ds, pt = rig
+    a = np.array([100.0, -50.0, 10.0])
+    for k in range(200):
+        stamp = k * 1_000_000
+        ds.publish(messages.arrays_to_joint_state(stamp, NAMES, np.zeros(3), a, np.full(3, 0.01)))
+        pt.publish(messages.arrays_to_joint_state(stamp, NAMES, effort=np.ones(3)))
+        assert spin_until(ex, lambda: len(got) == k + 1)
+    before = np.array(got[-1].effort)
+    assert np.any(np.abs(before) > 0)
+    for stale in (199_000_000, 99_000_000):                     # duplicate, then 100 ms old
+        ds.publish(messages.arrays_to_joint_state(stale, NAMES, np.zeros(3), 2 * a, np.full(3, 0.02)))
+        spin_until(ex, lambda: False, 0.2)
+    assert node.dropped == 2 and len(got) == 200 and node.new_runs == 0
+    np.testing.assert_array_equal(node.drives.ip * node.observer.estimate, before)
+    ds.publish(messages.arrays_to_joint_state(200_000_000, NAMES, np.zeros(3), a, np.full(3, 0.01)))
+    pt.publish(messages.arrays_to_joint_state(200_000_000, NAMES, effort=np.ones(3)))
+    assert spin_until(ex, lambda: len(got) == 201)
+    np.testing.assert_allclose(got[-1].effort, before, rtol=0.05, atol=0.05)   # continues, no spike

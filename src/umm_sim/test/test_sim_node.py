@@ -66,10 +66,12 @@ class PdController:
             return
         if what == "bad":
             u = u[:2]
+        if what == "slow":          # an artificially slowed controller: 3 ms per answer
+            time.sleep(0.003)
         if what == "nan":           # a controller that only sends non-finite commands, slowly
             time.sleep(0.005)
             u = np.full_like(u, np.nan)
-        self.pub.publish(messages.float_array(u))
+        self.pub.publish(messages.float_array(u, messages.command_label(stamp)))
 
 
 def run(tmp_path, scenario, domain, misbehave=None, reference=None, extra_params=()):
@@ -140,6 +142,20 @@ def test_rejected_and_missing_commands(tmp_path):
     assert c["rejected"] == 2 and c["timeouts"] == 1 and c["steps"] == 50
     levels = [st.level for d in r["diags"] for st in d.status if st.name == "sim_node: drives"]
     assert diagnostics.ERROR in levels
+
+
+def test_realtime_accounts_for_a_slow_controller(tmp_path):
+    """Real time against a controller that takes 3 ms per answer (period 1 ms): the simulator
+    does not wait, measures the state-to-command latency (>= the 3 ms by construction), counts
+    the states no command answered before the next one, and still ends the run on time."""
+    scenario = write_scenario(tmp_path, name="slow", duration=0.2, events=[])
+    r = run(tmp_path, scenario, 25, misbehave=lambda k: "slow",
+            extra_params=[Parameter("mode", value="realtime")])
+    c = r["counters"]
+    assert r["exit_code"] == 0 and c["steps"] == 200 and c["timeouts"] == 0
+    assert c["latency_p50_ms"] >= 3.0 and c["latency_max_ms"] >= 3.0
+    assert c["unanswered_states"] > 0, c
+    assert c["published"] + c["missed_periods"] == 201
 
 
 def test_nan_only_commands_trip_the_watchdog_in_lockstep(tmp_path):

@@ -136,6 +136,7 @@ class SimNode(Node):
         self._lock = threading.Lock()
         self._published_at = None
         self._answered = True
+        self._sent = {}                  # real time: stamp -> publish time of the states not yet answered
         self.latency = LatencyStats()
         self.jitter = LatencyStats()     # publish time - deadline
         self.miss_rate = MissRate(int(round(1.0 / self.sim.dt)))
@@ -218,9 +219,14 @@ class SimNode(Node):
             u = None
         if self.realtime:
             with self._lock:
-                if not self._answered and self._published_at is not None:
-                    self.latency.add(arrival - self._published_at)
-                    self._answered = True
+                answers = messages.answered_stamp(msg)
+                if answers is not None:          # the command says which state it answers
+                    sent = self._sent.pop(answers, None)
+                    if sent is not None:
+                        self.latency.add(arrival - sent)
+                elif not self._answered and self._published_at is not None:
+                    self.latency.add(arrival - self._published_at)   # else: since the latest state
+                self._answered = True
                 if u is not None:
                     self._arrivals.append((arrival, u))
             return
@@ -360,6 +366,10 @@ class SimNode(Node):
                 if not self._answered:
                     self.unanswered += 1
                 self._answered = False
+                self._sent[stamp] = self._published_at
+                if len(self._sent) > 2000:      # states never answered: forget the oldest
+                    for s in sorted(self._sent)[:-1000]:
+                        del self._sent[s]
             self.jitter.add(self._published_at - deadline)
         self.joint_pub.publish(js)
         self.published += 1
