@@ -157,7 +157,10 @@ def test_recorder_process_finishes_the_bag_on_sigint_and_sigterm(tmp_path, sig):
     assert proc.returncode == 0, out
     info = yaml.safe_load((bag_dir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     counts = {t["topic_metadata"]["name"]: t["message_count"] for t in info["topics_with_message_count"]}
-    assert counts["/joint_states"] == N and counts["/sim/ground_truth"] == N and counts["/clock"] == N
+    assert counts["/joint_states"] == N and counts["/sim/ground_truth"] == N
+    # /clock is best effort (as rosgraph publishes it): on a loaded machine a few may be dropped
+    # by the middleware; the reliable topics above are complete
+    assert 0.9 * N <= counts["/clock"] <= N
     with AnyReader([bag_dir]) as r:
         assert r.message_count == info["message_count"]
 
