@@ -1,6 +1,6 @@
 """Lint as tests, as ROS packages do with ament_flake8: ruff's pyflakes rules (F: undefined
 names, unused imports and variables, redefinitions) and syntax errors (E9), one test per package
-plus the scripts, benchmarks and top-level tests. Configuration: ruff.toml."""
+(its tests included) plus the scripts and benchmarks. Configuration: ruff.toml."""
 import os
 import shutil
 import subprocess
@@ -10,7 +10,7 @@ import pytest
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "..", ".."))
 TARGETS = sorted(d for d in os.listdir(os.path.join(ROOT, "src")) if d.startswith("umm_")) + [
-    "scripts", "benchmarks", "tests"]
+    "scripts", "benchmarks"]
 
 
 def _ruff():

@@ -26,7 +26,7 @@ from umm_bringup import bag as bagmod
 from umm_bringup import ros2run
 from umm_bringup.recorder_node import RecorderNode, drain
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 N = 1500
 
 

@@ -17,7 +17,7 @@ from umm_bringup.bag import BagWriter, qos_profile
 from umm_bringup.reindex import ReindexError, reindex
 from test_bag import clock, joint_state
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 N = 20000
 
 

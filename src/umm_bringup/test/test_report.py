@@ -3,11 +3,14 @@ alarm episodes from diagnostic level sequences (false alarms before the fault, l
 first rising edge at or after it, "already flagged"), and issue 4's normalised RMS error against
 the true D of NOTES.md section 1 (nominal Coulomb Mfr sign(alpha'))."""
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from umm_bringup import report as R
+
+ROOT = Path(__file__).resolve().parents[3]
 
 OK, WARN, ERROR = 0, 1, 2
 TF = 2.0
@@ -115,6 +118,16 @@ def test_alarm_levels_take_only_the_joints_observer_status():
 IP, KV, MFR, WIDTH = 100.0, 0.005, 0.06, 0.1
 
 
+def nominal_drive():
+    """One drive with the nominal kv and Mfr above (the rest from the paper's drives)."""
+    from dataclasses import replace
+
+    from umm_dynamics import load_drives
+    d = load_drives(str(ROOT / "config/paper_drives.yaml"), ["joint1", "joint2", "joint3"])
+    one = {k: getattr(d, k)[:1] for k in ("J", "R", "L", "kg", "ip", "kw", "km", "u_max", "i_max")}
+    return replace(d, joint_names=("j1",), kv=np.array([KV]), Mfr=np.array([MFR]), **one)
+
+
 def synthetic_run(d_hat_of):
     """One joint: alpha' = 30 sin(2 pi t) rad/s (reversals at 0.5 s, 1 s), plant Coulomb
     1.2 Mfr tanh(alpha'/w) (smoothed, 20 % above nominal), nominal viscous, an arm-load error."""
@@ -131,7 +144,7 @@ def synthetic_run(d_hat_of):
     run.truth = truth
     run.idp = (t, P[:, None])
     run.ip = np.array([IP])
-    run.nominal = {"kv": np.array([KV]), "Mfr": np.array([MFR])}
+    run.nominal = nominal_drive()
     run.d_hat = (t, d_hat_of(t, d_true)[:, None])
     return run, d_true
 

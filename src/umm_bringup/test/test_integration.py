@@ -17,7 +17,7 @@ from rosbags.highlevel import AnyReader
 from umm_bringup import launcher
 from umm_bringup.inprocess import run_in_process, short_scenario
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 CIRCLE = str(ROOT / "config/scenarios/paper_circle.yaml")
 DT = 0.001
 # max tool error over 0.25 s <= t <= 0.5 s of the circle; the paper's circle maxima are 24 / 12 / 3 mm

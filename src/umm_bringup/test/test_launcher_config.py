@@ -12,7 +12,7 @@ import yaml
 from umm_bringup import launcher
 from umm_common.config import ConfigError
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 CIRCLE = ROOT / "config/scenarios/paper_circle.yaml"
 
 
