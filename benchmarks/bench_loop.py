@@ -103,7 +103,8 @@ def hop_latency(executor: str, separate: bool, pings: int) -> float:
         node.create_subscription(JointState, "/bench/pong", lambda m: got.append(time.perf_counter()), 10)
         pub = node.create_publisher(JointState, "/bench/ping", 10)
         t_end = time.monotonic() + 30
-        while (pub.get_subscription_count() < 1 or node.count_publishers("/bench/pong") < 1) and time.monotonic() < t_end:
+        while ((pub.get_subscription_count() < 1 or node.count_publishers("/bench/pong") < 1)
+               and time.monotonic() < t_end):
             ex.spin_once(timeout_sec=0.05)
         msg = JointState(name=["joint1", "joint2", "joint3"], position=[0.1, 0.2, 0.3], velocity=[0.0] * 3,
                          effort=[0.0] * 3)

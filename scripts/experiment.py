@@ -8,10 +8,11 @@ only (report/README.md + PNG figures). Run by ./run.sh (command one), after scri
                                  [--realtime-period S] [--no-realtime]
 
 After the lockstep runs, real-time runs of both paths in acd_observer and acd_observer_ff
-(REALTIME_MODES): the plant on the wall clock, composed (every node its own rclpy Node in one
-process and one executor, intra-process delivery, the recorder in the same process), at
---realtime-period (default 2 ms: the rate that holds on a 2-core machine, README Performance);
-the report puts them beside the lockstep runs.
+(REALTIME_MODES): the plant on the wall clock, composed (launcher --realtime --composed: every
+node but the recorder its own rclpy Node in one process, intra-process delivery; the recorder its
+own process), at --realtime-period (default 2 ms); then the period sweep of the circle in
+acd_observer_ff (SWEEP_PERIODS: lockstep, real time in separate processes, real time composed).
+The report puts them beside the lockstep runs.
 
 Every node is started with its own entry point as `ros2 run <pkg> <exe> --ros-args ...` (or
 exactly as ros2run would, without ros2cli). --executor picks the executor the nodes spin
@@ -35,7 +36,9 @@ from umm_common.config import ConfigError  # noqa: E402
 from umm_common.modes import MODES, OBSERVER_MODES as REALTIME_MODES  # noqa: E402
 
 SCENARIOS = {"sine": "config/scenarios/paper_sine.yaml", "circle": "config/scenarios/paper_circle.yaml"}
-from umm_bringup.registry import REALTIME_OVERRIDES  # noqa: E402
+SWEEP_PERIODS = (0.001, 0.002, 0.004)
+#: (timing, deployment) of the sweep: (realtime, composed)
+SWEEP = (("lockstep", False, False), ("realtime", True, False), ("realtime", True, True))
 
 
 def main(argv=None) -> int:
@@ -50,6 +53,7 @@ def main(argv=None) -> int:
     ap.add_argument("--report-only", action="store_true", help="only rebuild the report from existing bags")
     ap.add_argument("--realtime-period", type=float, default=0.002, help="control period of the real-time runs, s")
     ap.add_argument("--no-realtime", action="store_true", help="only the lockstep runs")
+    ap.add_argument("--no-sweep", action="store_true", help="without the period sweep")
     a = ap.parse_args(argv)
     paths = [p for p in a.paths.split(",") if p]
     modes = [m for m in a.modes.split(",") if m]
@@ -86,22 +90,38 @@ def main(argv=None) -> int:
             return exc.code
         bags.append(bag)
         notes.append(f"| {p} | {m} | {wall:.1f} | {rtf if rtf is not None else float('nan'):.2f} |")
+    more = []        # (name, path, mode, period, realtime, composed)
     if not a.no_realtime:
-        rt = [(p, m) for p in paths for m in modes if m in REALTIME_MODES]
-        for i, (p, m) in enumerate(rt, 1):
-            name = f"realtime_{p}_{m}"
-            bag = os.path.join(a.bags, name)
-            if not a.report_only:
-                print(f"[experiment] real-time run {i}/{len(rt)}: {p} path, mode {m}, composed, "
-                      f"{1e3 * a.realtime_period:g} ms ({time.monotonic() - t_all:.0f} s so far)", flush=True)
-                scenario = realtime_scenario(os.path.join(ROOT, SCENARIOS[p]), a.realtime_period, a.duration,
-                                             os.path.join(a.bags, "scenarios"))
-                t0 = time.monotonic()
-                res = run_in_process(scenario, m, run_dir=bag, extra=list(REALTIME_OVERRIDES), domain_id=49,
-                                     intra_process=True)
-                notes.append(f"| {p} | {m} (real time, {1e3 * a.realtime_period:g} ms) | "
-                             f"{time.monotonic() - t0:.1f} | {res.real_time_factor:.2f} |")
-            bags.append(bag)
+        more += [(f"realtime_{p}_{m}", p, m, a.realtime_period, True, True)
+                 for p in paths for m in modes if m in REALTIME_MODES]
+    if not a.no_sweep and "circle" in paths and "acd_observer_ff" in modes:
+        for period in SWEEP_PERIODS:
+            for timing, realtime, composed in SWEEP:
+                name = f"sweep_{timing}_{'composed' if composed else 'processes'}_{1e3 * period:g}ms"
+                if not realtime and period == 0.001:
+                    continue                 # the main lockstep run is that point
+                if realtime and composed and period == a.realtime_period and not a.no_realtime:
+                    continue                 # the real-time run above is that point
+                more.append((name, "circle", "acd_observer_ff", period, realtime, composed))
+    for i, (name, p, m, period, realtime, composed) in enumerate(more, 1):
+        bag = os.path.join(a.bags, name)
+        bags.append(bag)
+        if a.report_only:
+            continue
+        how = f"{'real time' if realtime else 'lockstep'}, {'composed' if composed else 'processes'}"
+        print(f"[experiment] run {i}/{len(more)} of the real-time set: {p} path, mode {m}, {how}, "
+              f"{1e3 * period:g} ms ({time.monotonic() - t_all:.0f} s so far)", flush=True)
+        scenario = realtime_scenario(os.path.join(ROOT, SCENARIOS[p]), period, a.duration,
+                                     os.path.join(a.bags, "scenarios"))
+        try:
+            res = launcher.run(scenario, m, run_name=name, bags_dir=a.bags, overwrite=True, progress=False,
+                               realtime=realtime, composed=composed)
+        except launcher.LaunchError as exc:      # one failed point names itself; the rest go on
+            print(exc.report(), file=sys.stderr)
+            bags.remove(bag)
+            continue
+        notes.append(f"| {p} | {m} ({how}, {1e3 * period:g} ms) | {res.wall_time:.1f} | "
+                     f"{_rtf(res.sim_summary) or float('nan'):.2f} |")
     print(f"[experiment] {len(bags)} bags; writing the report to {a.out}", flush=True)
     extra = []
     if notes:
@@ -152,7 +172,7 @@ def update_readme(readme: str, runs, pics, fig_dir: str) -> None:
             f"`umm_bringup.report`): both paths of section 6, the plant's drag and added masses +20 %, "
             "kv and Mfr +20 % on every drive at t = 2 s. Max / RMS tool error over t >= 0.5 s, mm; "
             "the paper's maxima in brackets (its figs. 4 and 5).", ""]
-    lock = [r for r in runs if r.timing != "realtime"]
+    lock = report.main_lockstep(runs)
     body += report.error_table(lock) + [""]
     obs = report.observer_table(lock)
     if obs:
@@ -160,8 +180,12 @@ def update_readme(readme: str, runs, pics, fig_dir: str) -> None:
                  "detection latency after the t = 2 s friction rise):", ""] + obs + [""]
     rt = report.realtime_table(runs)
     if rt:
-        body += ["Real time (the plant on the wall clock, nobody waits; composed in one process with intra-process "
-                 "delivery, the recorder in the same process; latency = state published to command in):", ""] + rt + [""]
+        body += ["Real time (the plant on the wall clock, nobody waits; `--realtime`; composed: every node but the "
+                 "recorder in one process, intra-process delivery; processes: every node its own process; latency = "
+                 "state published to command in):", ""] + rt + [""]
+    sw = report.sweep_table(runs)
+    if sw:
+        body += ["Against the control period (lockstep and real time, both deployments):", ""] + sw
     body += [f"![{n}]({rel}/{n})" for n in shown] + ["", "Full report with every figure: `report/README.md` "
              "(regenerate from bags: `python -m umm_bringup.report bags/paper_*/`)."]
     i, j = text.index(begin) + len(begin), text.index(end)

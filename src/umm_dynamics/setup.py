@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer="umm maintainers",
     maintainer_email="maintainers@umm-robotics.org",
-    description="Hydrodynamic inverse dynamics (recursive Newton-Euler with added mass, buoyancy, strip-theory drag) and the DC drive model of an underwater manipulator",
+    description="Hydrodynamic inverse dynamics (recursive Newton-Euler with added mass, buoyancy, strip-theory drag) "
+                "and the DC drive model of an underwater manipulator",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

@@ -110,7 +110,8 @@ def test_mcap_records_match_metadata(recorded):
         for topic, ch in by_topic.items():
             assert ch.message_encoding == "cdr"
             assert set(ch.metadata) == {"offered_qos_profiles", "topic_type_hash"}
-            assert yaml.safe_load(ch.metadata["offered_qos_profiles"]) == meta[topic]["topic_metadata"]["offered_qos_profiles"]
+            assert (yaml.safe_load(ch.metadata["offered_qos_profiles"])
+                    == meta[topic]["topic_metadata"]["offered_qos_profiles"])
             assert ch.metadata["topic_type_hash"] == meta[topic]["topic_metadata"]["type_description_hash"]
             assert s.statistics.channel_message_counts.get(ch.id, 0) == meta[topic]["message_count"]
             sch = s.schemas[ch.schema_id]

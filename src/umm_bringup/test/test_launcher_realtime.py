@@ -14,14 +14,21 @@ from umm_bringup.inprocess import short_scenario
 ROOT = Path(__file__).resolve().parents[3]
 
 
-@pytest.mark.parametrize("composed", [False, True], ids=["processes", "composed"])
-def test_realtime_run_through_the_launcher(tmp_path, composed):
+@pytest.mark.parametrize("composed,period", [(False, 0.004), (True, 0.001)], ids=["processes", "composed"])
+def test_realtime_run_through_the_launcher(tmp_path, composed, period):
+    """Separate processes at 250 Hz, composed at 1 kHz: the rates where each closes the loop on
+    a 2-core machine (README, Performance)."""
+    import yaml
     sc = short_scenario(str(ROOT / "config/scenarios/paper_circle.yaml"), 1.0, str(tmp_path / "sc"))
+    data = yaml.safe_load(open(sc))
+    data["control_period"] = period
+    with open(sc, "w") as f:
+        yaml.safe_dump(data, f)
     res = launcher.run(sc, "acd_observer_ff", run_name="rt", bags_dir=str(tmp_path / "bags"), domain_id=63,
                        progress=False, realtime=True, composed=composed)
     assert " done: " in res.sim_summary and "missed_periods=" in res.sim_summary
     missed = int(res.sim_summary.split("missed_periods=")[1].split()[0])
-    states = 1001 - missed
+    states = int(round(1.0 / period)) + 1 - missed
     rows, labels, cmds = [], None, 0
     for f in sorted(Path(res.bag).glob("*.mcap")):
         for m in read_ros2_messages(str(f), topics=["/sim/ground_truth", "/drive_commands", "/clock"]):

@@ -192,11 +192,13 @@ def test_cross_file_errors_are_found_before_anything_starts(tmp_path, no_start, 
         file, fld, text = sc, "events[1].joints", "unknown joint 'joint7'"
     elif case == "internal_step_scenario":
         sc = scenario_with(tmp_path, control_period=0.00105)          # 4.2 s = 4000 periods; 1e-4 s does not divide it
-        file, fld, text = ROOT / "config/nodes/sim_node.yaml", "sim_node.ros__parameters.internal_step", "does not divide"
+        file, fld, text = (ROOT / "config/nodes/sim_node.yaml", "sim_node.ros__parameters.internal_step",
+                           "does not divide")
     else:
         sc = CIRCLE
         extra = ["sim_node:internal_step:=0.0003"]
-        file, fld, text = ROOT / "config/nodes/sim_node.yaml", "sim_node.ros__parameters.internal_step", "does not divide"
+        file, fld, text = (ROOT / "config/nodes/sim_node.yaml", "sim_node.ros__parameters.internal_step",
+                           "does not divide")
     bags = tmp_path / "bags"
     with pytest.raises(ConfigError) as e:
         launcher.run(str(sc), "acd_observer", run_name="x", bags_dir=str(bags), extra=extra, progress=False)
@@ -209,7 +211,8 @@ def test_plant_arm_of_sim_node_must_have_the_arms_joints(tmp_path, no_start):
     urdf = _renamed_joint_urdf(tmp_path)
     with pytest.raises(ConfigError) as e:
         launcher.plan(str(CIRCLE), "pid", str(tmp_path / "r"),
-                      extra=[f"sim_node:arm_urdf:={urdf}", f"sim_node:arm_hydro:={ROOT / 'config/paper_arm_hydro.yaml'}"])
+                      extra=[f"sim_node:arm_urdf:={urdf}",
+                             f"sim_node:arm_hydro:={ROOT / 'config/paper_arm_hydro.yaml'}"])
     assert str(e.value).startswith(f"{ROOT / 'config/nodes/sim_node.yaml'}: sim_node.ros__parameters.arm_urdf: ")
     assert "must be the same" in str(e.value)
 
@@ -236,7 +239,8 @@ def test_missing_urdf_of_a_node_parameter_names_file_and_parameter(tmp_path, no_
     missing = tmp_path / "nope.urdf"
     with pytest.raises(ConfigError) as e:
         launcher.run(str(CIRCLE), "pid", bags_dir=str(tmp_path / "bags"), progress=False,
-                     extra=[f"sim_node:arm_urdf:={missing}", f"sim_node:arm_hydro:={ROOT / 'config/paper_arm_hydro.yaml'}"])
+                     extra=[f"sim_node:arm_urdf:={missing}",
+                            f"sim_node:arm_hydro:={ROOT / 'config/paper_arm_hydro.yaml'}"])
     assert str(e.value) == (f"{ROOT / 'config/nodes/sim_node.yaml'}: sim_node.ros__parameters.arm_urdf: "
                             f"file not found: {missing}")
     assert not (tmp_path / "bags").exists()

@@ -59,7 +59,8 @@ def test_first_prefix_with_the_marker_wins(prefixes):
 
 def test_walk_skips_dot_directories_and_non_executables(prefixes):
     env = {"AMENT_PREFIX_PATH": prefixes["AMENT_PREFIX_PATH"]}
-    names = [os.path.relpath(p, os.path.join(prefixes["a"], "lib", "pkg_a")) for p in ros2run.executable_paths("pkg_a", env)]
+    names = [os.path.relpath(p, os.path.join(prefixes["a"], "lib", "pkg_a"))
+             for p in ros2run.executable_paths("pkg_a", env)]
     assert names == ["killer", "tool", os.path.join("sub", "dup"), os.path.join("sub2", "dup")]
 
 

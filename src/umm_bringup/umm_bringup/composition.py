@@ -14,8 +14,9 @@ middleware altogether. Latched topics (the reference) and best-effort ones (/clo
 Delivery runs the callbacks on the publishing thread, depth first (what a callback publishes is
 delivered before the remaining subscribers of the message that triggered it): in real time the
 simulator's loop thread publishes a state and the whole chain (idp -> P -> observer -> D^ ->
-controller -> command) runs before it returns, so P and D^ carry the state's own stamp. A chain longer than ``max_chain`` deliveries
-(a lockstep run is one long chain) yields to the executor through a timer, so the nodes'
+controller -> command) runs before it returns, so P and D^ carry the state's own stamp. A
+chain longer than ``max_chain`` deliveries (a lockstep run is one long chain) yields to the
+executor through a timer, so the nodes'
 timers (diagnostics, timeouts) still run. Messages are passed by reference: a callback must
 not keep the message object (umm's nodes convert it to arrays at once), and a publisher must
 not change a message after publishing it (umm's nodes build a new one per publish).

@@ -389,7 +389,8 @@ def main(argv=None) -> int:
     parser.add_argument("--param", "-p", action="append", default=[], metavar="NODE:KEY:=VALUE",
                         help="override a node parameter, e.g. -p observer_node:g_star:=5000.0")
     parser.add_argument("--overwrite", action="store_true",
-                        help="replace an existing <bags>/<run> that holds a previous run (metadata.yaml, *.mcap or logs/)")
+                        help="replace an existing <bags>/<run> that holds a previous run "
+                             "(metadata.yaml, *.mcap or logs/)")
     parser.add_argument("--domain", type=int, help=f"ROS_DOMAIN_ID 0-{DOMAIN_MAX} (default: a free one of "
                                                     f"{DOMAIN_RANGE[0]}-{DOMAIN_RANGE[1]})")
     parser.add_argument("--startup-timeout", type=float, default=90.0, help="s for every node to come up")

@@ -75,7 +75,8 @@ def ros_value(value) -> str:
         return "[" + ", ".join(ros_value(v) for v in value) + "]"
     if isinstance(value, str):
         # quote when YAML would read it as something else than this string
-        return value if value and yaml.safe_load(value) == value and "," not in value else "'" + value.replace("'", "''") + "'"
+        return (value if value and yaml.safe_load(value) == value and "," not in value
+                else "'" + value.replace("'", "''") + "'")
     return str(value)
 
 
@@ -147,7 +148,8 @@ def check_run_dir(run_dir: str, overwrite: bool) -> bool:
     if not overwrite:
         raise LaunchError(f"{run_dir} exists (use --overwrite or another --run name)", code=EXIT_CONFIG)
     if os.path.islink(run_dir) or not os.path.isdir(run_dir):
-        raise LaunchError(f"{run_dir} exists and is not a run folder ({'a symbolic link' if os.path.islink(run_dir) else 'not a directory'}): "
+        raise LaunchError(f"{run_dir} exists and is not a run folder "
+                          f"({'a symbolic link' if os.path.islink(run_dir) else 'not a directory'}): "
                           "--overwrite only replaces a previous run's folder; nothing deleted", code=EXIT_CONFIG)
     if not looks_like_run(run_dir):
         raise LaunchError(f"{run_dir} exists but does not look like a previous run (no metadata.yaml, *.mcap "
@@ -235,7 +237,8 @@ def validate(spec: NodeSpec) -> dict:
     try:
         module = importlib.import_module(f"{spec.package}.{spec.executable}")
     except ImportError as exc:
-        raise ConfigError(spec.params_file, spec.name, f"cannot import {spec.package}.{spec.executable}: {exc}") from None
+        raise ConfigError(spec.params_file, spec.name,
+                          f"cannot import {spec.package}.{spec.executable}: {exc}") from None
     validator = getattr(module, "validate_parameters", None)
     if validator is None:
         raise ConfigError(spec.params_file, spec.name, f"{spec.package}.{spec.executable} has no validate_parameters")

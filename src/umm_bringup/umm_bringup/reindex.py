@@ -182,7 +182,8 @@ def reindex(directory: str) -> dict:
                          + (f", {c.bad_chunks} corrupt chunks skipped" if c.bad_chunks else ""))
     custom = OrderedDict(custom or {})
     if notes:
-        custom["umm.reindexed"] = "; ".join(notes) + " (the recorder did not finish: messages after the last complete chunk are lost)"
+        custom["umm.reindexed"] = ("; ".join(notes)
+                                   + " (the recorder did not finish: messages after the last complete chunk are lost)")
     info = information([tuple(t) for t in topics.values()], start or 0, (end - start) if start is not None else 0,
                        total, None, files=files, custom_data=custom or None)
     for c in contents:

@@ -1,6 +1,8 @@
-"""Lint as tests, as ROS packages do with ament_flake8: ruff's pyflakes rules (F: undefined
-names, unused imports and variables, redefinitions) and syntax errors (E9), one test per package
-(its tests included) plus the scripts and benchmarks. Configuration: ruff.toml."""
+"""Lint as tests, as ROS packages do with ament_flake8: ruff's pyflakes and pycodestyle rules
+(F: undefined names, unused imports and variables, redefinitions; E, W: pycodestyle's errors and
+warnings, syntax errors and lines over 120 characters included; E741 ignored, since ``l`` and
+``I`` are the paper's notation), one test per package (its tests included) plus the scripts and
+benchmarks. Configuration: ruff.toml."""
 import os
 import shutil
 import subprocess

@@ -64,7 +64,8 @@ def declare_parameters(node: Node, table, validator: Callable | None = None,
     """Declare every parameter of ``table`` on ``node`` with its descriptor (parameter files
     and -p overrides win over the defaults) and return the validated values
     (``validator(section)``, default ``table.validate``; a node's ``validate_parameters`` adds
-    its cross-field checks, the same function the launcher calls before anything starts): a bad value, or a key of the node's parameter file or overrides that
+    its cross-field checks, the same function the launcher calls before anything starts): a bad
+    value, or a key of the node's parameter file or overrides that
     the table does not know, is a ConfigError naming the file (the ``--params-file`` this
     process was started with) and the field. The parameters with ``read_only=False`` can then
     be changed with ``ros2 param set``: each new value goes through the same validation (a bad

@@ -47,11 +47,21 @@ def test_eq22_simulated_drive_follows_eq20(drives):
     against eq. 20 integrated on its own (same u^(t)): the speeds agree."""
     d = drives
     comp = AdaptiveCompensator(d, full=True)
-    P = lambda t: 20 * np.sin(3 * t) + 5
-    Pd = lambda t: 60 * np.cos(3 * t)
-    D = lambda t: 0.02 * np.cos(5 * t)
-    Dd = lambda t: -0.1 * np.sin(5 * t)
-    uh = lambda t: 0.5 + 0.3 * np.sin(2 * t)
+
+    def P(t):
+        return 20 * np.sin(3 * t) + 5
+
+    def Pd(t):
+        return 60 * np.cos(3 * t)
+
+    def D(t):
+        return 0.02 * np.cos(5 * t)
+
+    def Dd(t):
+        return -0.1 * np.sin(5 * t)
+
+    def uh(t):
+        return 0.5 + 0.3 * np.sin(2 * t)
 
     def plant(t, x):
         a, I = x[:3], x[3:]
@@ -73,7 +83,10 @@ def test_eq22_simulated_drive_follows_eq20(drives):
         t = k * h
         for f, s in ((plant, "x"), (nominal, "y")):
             z = x if s == "x" else y
-            k1 = f(t, z); k2 = f(t + h / 2, z + h / 2 * k1); k3 = f(t + h / 2, z + h / 2 * k2); k4 = f(t + h, z + h * k3)
+            k1 = f(t, z)
+            k2 = f(t + h / 2, z + h / 2 * k1)
+            k3 = f(t + h / 2, z + h / 2 * k2)
+            k4 = f(t + h, z + h * k3)
             z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
             if s == "x":
                 x = z

@@ -154,7 +154,9 @@ def test_pid_is_finite_and_within_its_limits(gains, limited, samples, flip):
 
 
 # ---------------------------------------------------------------- found by the properties
-# regression (issue 12): found by the properties (issue 12): a denormal dt (with tau = 0 / the backward difference) overflows the derivative to inf; the PID then returns NaN, the eq. 22 compensator +-inf; fixed by
+# regression (issue 12): found by the properties (issue 12): a denormal dt (with tau = 0 / the
+# backward difference) overflows the derivative to inf; the PID then returns NaN, the eq. 22
+# compensator +-inf; fixed by
 # umm_common.timing.MIN_SAMPLE_INTERVAL (a dt below 1 ns is treated like dt = 0)
 def test_denormal_sample_interval_gives_finite_commands():
     """Outside the bounds above (dt >= 1e-5 s): dt = 5e-324 s. Regression test of the fix."""

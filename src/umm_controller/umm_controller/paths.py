@@ -45,7 +45,10 @@ class SinePath(ToolPath):
         f = self._xdot
         for k in range(m):
             x = xs[k]
-            k1 = f(x); k2 = f(x + 0.5 * h * k1); k3 = f(x + 0.5 * h * k2); k4 = f(x + h * k3)
+            k1 = f(x)
+            k2 = f(x + 0.5 * h * k1)
+            k3 = f(x + 0.5 * h * k2)
+            k4 = f(x + h * k3)
             xs[k + 1] = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
         ts = self._t[-1] + h * np.arange(m + 1)
         self._t = np.concatenate([self._t, ts[1:]])

@@ -84,7 +84,8 @@ def test_rigid_inertia_not_positive_definite(tmp_path):
 
 
 def test_added_inertia_not_positive_semidefinite(tmp_path):
-    path = hydro_with(tmp_path, "inertia: [1.4e-3, 0.026, 0.026]", "inertia: [[1.4e-3, 0.1, 0], [0.1, 0.026, 0], [0, 0, 0.026]]")
+    path = hydro_with(tmp_path, "inertia: [1.4e-3, 0.026, 0.026]",
+                      "inertia: [[1.4e-3, 0.1, 0], [0.1, 0.026, 0], [0, 0, 0.026]]")
     with pytest.raises(ConfigError) as e:
         load_arm(URDF, path)
     expect(e, path, "links.link2.added_mass.inertia", "positive semi-definite")
@@ -187,7 +188,8 @@ def test_massless_link_carrying_a_fixed_massive_link_is_accepted(tmp_path):
     text = open(URDF).read()
     link3 = re.search(r'<link name="link3">.*?</link>', text, flags=re.S).group(0)
     text = text.replace(link3, '<link name="link3"/>').replace(
-        '<link name="tool"/>', link3.replace('name="link3"', 'name="tool"').replace('xyz="0.25 0 0"', 'xyz="-0.25 0 0"'))
+        '<link name="tool"/>',
+        link3.replace('name="link3"', 'name="tool"').replace('xyz="0.25 0 0"', 'xyz="-0.25 0 0"'))
     path = write(tmp_path, "arm.urdf", text)
     hydro = hydro_with(tmp_path, "  link3:", "  tool:")     # the tool link is now the wet, massive one
     arm = load_arm(path, hydro)

@@ -245,7 +245,8 @@ def test_mass_matrix_is_symmetric_positive_definite(name, data):
 @given(data=st.data())
 def test_forward_dynamics_inverts_inverse_dynamics(name, data):
     """qdd = forward_dynamics(q, q', tau) is finite and inverse_dynamics(q, q', qdd) = tau to
-    1e-9 relative (plus 1e-12 N m absolute), for |q| <= pi, |q'| <= 10 rad/s (tiny and denormal included) and |tau| <= 100 N m."""
+    1e-9 relative (plus 1e-12 N m absolute), for |q| <= pi, |q'| <= 10 rad/s (tiny and denormal
+    included) and |tau| <= 100 N m."""
     a = arm(name)
     q = data.draw(vectors(a.n, st.floats(-math.pi, math.pi)))
     qd = data.draw(vectors(a.n, scalars(10.0)))

@@ -143,7 +143,9 @@ def test_fault_detector_is_finite_and_levels_valid(data):
 
 
 # ---------------------------------------------------------------- found by the properties
-# regression (issue 12): found by the properties (issue 12): dt <= ~2e-323 s makes h = dt / substeps round to 0, the default boundary layer phi = 2 g* h = 0 and e / phi = 0 / 0 = nan, which then stays in x and the filter for good; fixed by
+# regression (issue 12): found by the properties (issue 12): dt <= ~2e-323 s makes h = dt /
+# substeps round to 0, the default boundary layer phi = 2 g* h = 0 and e / phi = 0 / 0 = nan,
+# which then stays in x and the filter for good; fixed by
 # umm_common.timing.MIN_SAMPLE_INTERVAL (a dt below 1 ns is treated like dt = 0)
 def test_denormal_sample_interval_keeps_the_observer_finite():
     """Outside the bounds above (dt >= 1e-5 s): one update with dt = 5e-324 s (a repeated

@@ -29,7 +29,8 @@ def write_scenario(tmp_path, name="short", duration=0.2, initial_q=Q0, sensors=N
     data["name"] = name
     data["duration"] = duration
     data["plant"]["initial_q"] = initial_q
-    data["events"] = events if events is not None else [{"time": 0.1, "joints": "all", "scale": {"kv": 1.2, "Mfr": 1.2}}]
+    data["events"] = (events if events is not None
+                      else [{"time": 0.1, "joints": "all", "scale": {"kv": 1.2, "Mfr": 1.2}}])
     if sensors is not None:
         data["sensors"] = sensors
     for k in ("urdf", "hydro"):

@@ -16,7 +16,8 @@ control period.
 Method: classic fourth-order Runge-Kutta on (q, q', I) plus four energy integrals; b_h and
 the drive terms at every stage, M_h once per internal step at the predicted midpoint
 q + h/2 q' (M_h changes on the arm's time scale; freezing it at the midpoint keeps the method
-second order in that term, measured indistinguishable from M_h per stage: docs/sim.md). Coulomb friction: Mfr tanh(alpha'/w) with the documented width
+second order in that term, measured indistinguishable from M_h per stage: docs/sim.md).
+Coulomb friction: Mfr tanh(alpha'/w) with the documented width
 w (rad/s, rotor side; docs/sim.md). Limits per joint: |u| <= u_max (the command is clipped,
 counted as voltage saturation), |I| <= i_max (a current-limiting amplifier: at the limit the
 armature voltage folds back to the value that holds I' = 0, and a step that crosses the limit

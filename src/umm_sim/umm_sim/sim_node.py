@@ -387,7 +387,8 @@ class SimNode(Node):
 
     def counters(self) -> dict:
         s = self.sim.summary()
-        c = {"steps": s["steps"], "published": self.published, "rejected": self.rejected, "timeouts": self.timeouts, "ignored": self.ignored,
+        c = {"steps": s["steps"], "published": self.published, "rejected": self.rejected, "timeouts": self.timeouts,
+             "ignored": self.ignored,
              "voltage_saturations": s["voltage_saturations"], "current_saturations": s["current_saturations"],
              "max_abs_u": round(s["max_abs_u"], 6)}
         if self.realtime:
