@@ -304,8 +304,9 @@ def realtime_table(runs: list) -> list:
     if not rt:
         return []
     lines = ["| path | mode | deployment, period | tool error max / RMS, mm | latency p50 / p99 / max, ms "
-             "(bag) | latency p50 / p99 / max, ms (sim) | missed periods | P, D^ age p99, ms | lost in the bag |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "(bag) | latency p50 / p99 / max, ms (sim) | missed periods | P, D^ age p99, ms | states with a P, D^ "
+             "| lost in the bag |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in sorted(rt, key=lambda r: (r.path, _mode_key(r))):
         s = error_stats(r)
         lat = 1e3 * bag_latency(r)
@@ -316,14 +317,18 @@ def realtime_table(runs: list) -> list:
         steps = int(sim.get("steps", 0) or 0)
         missed = int(sim.get("missed_periods", 0) or 0)
         states = steps + 1 - missed
-        lost = [f"{t} {states - r.counts.get(t, 0)}" for t in ("/joint_states", "/idp/torques",
-                                                               "/observer/disturbance", "/sim/ground_truth")
+        # the simulator's own topics must hold every published state; idp and observer answer the
+        # freshest state only (keep-last-1), so fewer P and D^ than states is by design
+        lost = [f"{t} {states - r.counts.get(t, 0)}" for t in ("/joint_states", "/sim/ground_truth")
                 if r.counts.get(t, 0) < states]
+        answered = ", ".join(f"{100.0 * r.counts.get(t, 0) / max(states, 1):.0f} %"
+                             for t in ("/idp/torques", "/observer/disturbance"))
         lines.append(
             f"| {r.path} | {r.mode} | {r.deployment}, {1e3 * r.period:g} ms | {s['max_mm']:.1f} / {s['rms_mm']:.1f} | "
             f"{bag} | {sim.get('latency_p50_ms', '-')} / {sim.get('latency_p99_ms', '-')} / "
             f"{sim.get('latency_max_ms', '-')} | {missed} of {steps} ({100.0 * missed / max(steps, 1):.1f} %) | "
-            f"{ctl.get('P_age_p99_ms', '-')}, {ctl.get('D_age_p99_ms', '-')} | {', '.join(lost) or 'none'} |")
+            f"{ctl.get('P_age_p99_ms', '-')}, {ctl.get('D_age_p99_ms', '-')} | {answered} | "
+            f"{', '.join(lost) or 'none'} |")
     return lines
 
 
