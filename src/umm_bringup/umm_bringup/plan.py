@@ -204,7 +204,7 @@ def graph(realtime: bool = False, composed=()) -> dict:
     composed = set(composed)
     out = {}
     for topic, (pub, subs) in GRAPH.items():
-        if realtime and topic == "/clock":
+        if realtime and topic in ("/clock", "/observer/residual"):   # REALTIME_OVERRIDES: neither is published
             continue
         subs = tuple(s for s in subs if not (pub in composed and s in composed))
         if subs:

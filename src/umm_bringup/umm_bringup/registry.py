@@ -22,9 +22,10 @@ def node_class(name: str):
 
 #: ``NODE:KEY:=VALUE`` overrides of a real-time run (launcher ``--realtime``, the experiment's
 #: real-time runs, benchmarks/bench_realtime.py): the plant on the wall clock, nobody waits for
-#: a slow input, no /clock, every node on ROS (wall) time.
+#: a slow input, no /clock, every node on ROS (wall) time, the observer's analysis residual off
+#: the per-step path (one message per step per producer).
 REALTIME_OVERRIDES = (
     "sim_node:mode:=realtime", "controller_node:timing:=realtime", "observer_node:timing:=realtime",
-    "idp_node:timing:=realtime",
+    "idp_node:timing:=realtime", "observer_node:publish_residual:=false",
 ) + tuple(f"{n}:use_sim_time:=false" for n in ("idp_node", "observer_node", "controller_node", "reference_node",
                                                 "recorder_node"))
