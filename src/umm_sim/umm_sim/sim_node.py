@@ -23,8 +23,6 @@ the last second's periods missed).
 from __future__ import annotations
 
 import gc
-import os
-import sys
 import threading
 import time
 from dataclasses import replace
@@ -48,8 +46,6 @@ from .plant import COULOMB_WIDTH, INTERNAL_STEP
 from .simulation import Simulation
 
 MODES = ("lockstep", "realtime")
-#: realtime: the GIL switch interval of the process (s); None keeps Python's 5 ms
-SWITCH_INTERVAL = float(os.environ.get("UMM_SWITCH_INTERVAL", "0")) or None
 PARAMETERS = ParameterTable(
     "sim_node",
     Param("scenario", "the scenario file (docs/scenarios.md)", "config/scenarios/paper_sine.yaml", kind="path"),
@@ -320,8 +316,6 @@ class SimNode(Node):
     def _realtime_loop(self) -> None:
         """The plant against the wall clock: absolute deadlines t0 + k dt (no drift); late
         wake-ups integrate every elapsed period and count the extra ones as missed."""
-        if SWITCH_INTERVAL:
-            sys.setswitchinterval(SWITCH_INTERVAL)
         # what exists after start-up (models, kernels, messages types) is never garbage: keep
         # the collector from walking it at every generation-2 pass (pauses of ms in a 1 ms loop)
         gc.freeze()
