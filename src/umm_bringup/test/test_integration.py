@@ -17,6 +17,8 @@ from rosbags.highlevel import AnyReader
 from umm_bringup import launcher
 from umm_bringup.inprocess import run_in_process, short_scenario
 
+from launch_helpers import processes_in_domain  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[3]
 CIRCLE = str(ROOT / "config/scenarios/paper_circle.yaml")
 DT = 0.001
@@ -116,23 +118,9 @@ def test_launcher_end_to_end(tmp_path):
     record = yaml.safe_load((bag / "launch.yaml").read_text())
     assert record["graph"]["/drive_commands"]["publishers"] == ["controller_node"]
     assert "mode:=acd_observer" in record["commands"]["controller_node"]
-    assert not _processes_in_domain(42)
+    assert not processes_in_domain(42)
 
 
-def _processes_in_domain(domain):
-    """PIDs of live processes whose environment has ROS_DOMAIN_ID=<domain> (orphans of a run)."""
-    found = []
-    for e in os.listdir("/proc"):
-        if not e.isdigit() or int(e) == os.getpid():
-            continue
-        try:
-            env = open(f"/proc/{e}/environ", "rb").read().split(b"\0")
-            state = open(f"/proc/{e}/stat", "rb").read().rsplit(b")", 1)[1].split()[0]
-        except OSError:
-            continue
-        if f"ROS_DOMAIN_ID={domain}".encode() in env and state != b"Z":
-            found.append(int(e))
-    return found
 
 
 def test_node_killed_mid_run(tmp_path):
@@ -150,7 +138,7 @@ def test_node_killed_mid_run(tmp_path):
                 break
             time.sleep(0.05)
         time.sleep(0.5)
-        for pid in _processes_in_domain(43):
+        for pid in processes_in_domain(43):
             try:
                 cmd = open(f"/proc/{pid}/cmdline", "rb").read()
             except OSError:
@@ -174,7 +162,7 @@ def test_node_killed_mid_run(tmp_path):
         assert r.message_count == info["message_count"] > 0
     record = yaml.safe_load((bag / "launch.yaml").read_text())
     assert record["failed_node"] == "observer_node"
-    assert not _processes_in_domain(43)
+    assert not processes_in_domain(43)
 
 
 def test_six_joint_arm_in_process(tmp_path):

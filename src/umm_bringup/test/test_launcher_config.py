@@ -16,12 +16,6 @@ ROOT = Path(__file__).resolve().parents[3]
 CIRCLE = ROOT / "config/scenarios/paper_circle.yaml"
 
 
-@pytest.fixture
-def no_start(monkeypatch):
-    def refuse(*a, **k):
-        raise AssertionError("a process was started")
-    monkeypatch.setattr(launcher, "NodeProcess", refuse)
-    monkeypatch.setattr(launcher, "GraphWatcher", refuse)
 
 
 def scenario_with(tmp_path, **changes):

@@ -17,16 +17,12 @@ import yaml
 from umm_bringup import launcher, plan as planmod
 from umm_common.config import ConfigError
 
+from launch_helpers import processes_in_domain  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[3]
 CIRCLE = ROOT / "config/scenarios/paper_circle.yaml"
 
 
-@pytest.fixture
-def no_start(monkeypatch):
-    def refuse(*a, **k):
-        raise AssertionError("a process was started")
-    monkeypatch.setattr(launcher, "NodeProcess", refuse)
-    monkeypatch.setattr(launcher, "GraphWatcher", refuse)
 
 
 def cli(*args, cwd=ROOT):
@@ -298,19 +294,6 @@ def test_launcher_warns_about_messages_the_recorder_lost(tmp_path):
 
 
 # ------------------------------------------------------------------ 14: killed recorder: say how to recover
-def _processes_in_domain(domain):
-    found = []
-    for e in os.listdir("/proc"):
-        if not e.isdigit() or int(e) == os.getpid():
-            continue
-        try:
-            env = open(f"/proc/{e}/environ", "rb").read().split(b"\0")
-            state = open(f"/proc/{e}/stat", "rb").read().rsplit(b")", 1)[1].split()[0]
-        except OSError:
-            continue
-        if f"ROS_DOMAIN_ID={domain}".encode() in env and state != b"Z":
-            found.append(int(e))
-    return found
 
 
 def test_recorder_killed_mid_run_is_reported_with_the_recovery(tmp_path):
@@ -331,7 +314,7 @@ def test_recorder_killed_mid_run_is_reported_with_the_recovery(tmp_path):
             if mcap.exists() and mcap.stat().st_size > 900_000:
                 break
             time.sleep(0.05)
-        for pid in _processes_in_domain(domain):
+        for pid in processes_in_domain(domain):
             try:
                 cmd = open(f"/proc/{pid}/cmdline", "rb").read()
             except OSError:
@@ -350,7 +333,7 @@ def test_recorder_killed_mid_run_is_reported_with_the_recovery(tmp_path):
     assert e.value.node == "recorder_node" and "killed by SIGKILL" in msg
     assert f"reindex_bag {bags / 'rk'}" in msg and "python -m umm_bringup.reindex" in msg
     assert not (bags / "rk" / "metadata.yaml").exists()
-    assert not _processes_in_domain(domain)
+    assert not processes_in_domain(domain)
     info = reindex(str(bags / "rk"))
     with AnyReader([bags / "rk"]) as r:
         assert r.message_count == info["message_count"] > 0
