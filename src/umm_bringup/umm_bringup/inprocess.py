@@ -137,14 +137,7 @@ def run_in_process(scenario: str, mode: str, run_dir: str | None = None, executo
         return InProcessResult(nodes=nodes, wall_time=wall, sim_time=sim.sim.steps * sim.sim.dt,
                                bag=run_dir if record else None, counts=counts, cpu_time=cpu)
     finally:
-        if ex is not None:
-            ex.shutdown()
-        for n in nodes.values():
-            try:
-                n.destroy_node()
-            except Exception:
-                pass
-        rclpy.try_shutdown(context=ctx)
+        _teardown(ex, nodes.values(), ctx)
 
 
 def run_stacks(scenario: str, mode: str, namespaces, domain_id: int = 49, config_dir: str = "config/nodes",
@@ -184,12 +177,17 @@ def run_stacks(scenario: str, mode: str, namespaces, domain_id: int = 49, config
             keep(stacks)
         return {ns: s["sim_node"].summary_line for ns, s in stacks.items()}
     finally:
-        if ex is not None:
-            ex.shutdown()
-        for nodes in stacks.values():
-            for n in nodes.values():
-                try:
-                    n.destroy_node()
-                except Exception:
-                    pass
-        rclpy.try_shutdown(context=ctx)
+        _teardown(ex, [n for nodes in stacks.values() for n in nodes.values()], ctx)
+
+
+def _teardown(ex, nodes, ctx) -> None:
+    """Executor down, every node destroyed (whatever state it is in), the context shut down."""
+    import rclpy
+    if ex is not None:
+        ex.shutdown()
+    for n in nodes:
+        try:
+            n.destroy_node()
+        except Exception:   # shutting down: nothing left to report to
+            pass
+    rclpy.try_shutdown(context=ctx)

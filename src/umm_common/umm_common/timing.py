@@ -12,20 +12,29 @@ import numpy as np
 
 
 class LatencyStats:
-    """A ring of the last ``window`` samples plus totals over the whole run."""
+    """A ring of the last ``window`` samples plus totals over the whole run. The whole-run
+    sample is bounded (``keep`` values): past it, every other kept value is dropped and only
+    every 2nd, 4th, ... new one kept, so a run of hours on real drives does not grow memory
+    (runs shorter than ``keep`` samples keep all of them: percentiles exact)."""
 
-    def __init__(self, window: int = 1000):
+    def __init__(self, window: int = 1000, keep: int = 1_000_000):
         self._ring = np.zeros(int(window))
         self._n = 0
         self.count = 0
         self.max = 0.0
-        self.all = []            # every sample of the run (for the end-of-run summary)
+        self.all = []            # the whole run's sample, thinned past ``keep`` (end-of-run summary)
+        self._keep = int(keep)
+        self._stride = 1
 
     def add(self, value: float) -> None:
         self._ring[self._n % self._ring.shape[0]] = value
         self._n += 1
         self.count += 1
-        self.all.append(value)
+        if self.count % self._stride == 0:
+            self.all.append(value)
+            if len(self.all) >= self._keep:
+                del self.all[1::2]
+                self._stride *= 2
         if value > self.max:
             self.max = value
 

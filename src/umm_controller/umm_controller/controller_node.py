@@ -170,20 +170,20 @@ class ControllerNode(Node):
         self._try(stamp)
 
     def _on_drive_states(self, msg: JointState) -> None:
-        self._input("ds", topics.DRIVE_STATES, msg, "velocity", 1.0)
+        self._input("ds", topics.DRIVE_STATES, msg, "velocity")
 
     def _on_torques(self, msg: JointState) -> None:
-        self._input("P", topics.IDP_TORQUES, msg, "effort", 1.0)
+        self._input("P", topics.IDP_TORQUES, msg, "effort")
 
     def _on_disturbance(self, msg: JointState) -> None:
-        self._input("D", topics.DISTURBANCE, msg, "effort", 1.0 / self.drives.ip)    # rotor side
+        self._input("D", topics.DISTURBANCE, msg, "effort", self.drives.ip)    # ip D^ -> D^, rotor side
 
-    def _input(self, key, topic, msg, field, scale) -> None:
+    def _input(self, key, topic, msg, field, divide_by=None) -> None:
         stamp, a = self._parse(topic, msg, (field,))
         if stamp is None:
             return
         self._arrived(key)           # the source is alive, even if this message is too late
-        value = a[field] * scale if not np.isscalar(scale) or scale != 1.0 else a[field]
+        value = a[field] if divide_by is None else a[field] / divide_by
         if self.realtime:
             old = self._latest.get(key)
             if old is None or stamp > old[0] or stamp == 0:

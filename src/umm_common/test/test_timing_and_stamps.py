@@ -1,0 +1,58 @@
+"""umm_common.timing and umm_common.stamps against their documented rules."""
+import numpy as np
+import pytest
+
+from umm_common.stamps import DuplicateStamp, FutureStamp, StaleStamp, StampPolicy
+from umm_common.timing import LatencyStats, MissRate
+
+MS = 1_000_000
+
+
+def test_latency_percentiles_exact_below_the_bound_and_memory_bounded_past_it():
+    rng = np.random.default_rng(0)
+    x = rng.exponential(1e-3, 5000)
+    s = LatencyStats(window=1000, keep=10_000)
+    for v in x:
+        s.add(float(v))
+    whole = s.percentiles((50.0, 99.0), whole_run=True)
+    assert whole["p50"] == pytest.approx(np.percentile(x, 50), rel=0, abs=0)
+    assert s.percentiles((50.0,))["p50"] == pytest.approx(np.percentile(x[-1000:], 50), rel=0, abs=0)
+    assert s.max == x.max() and s.count == 5000
+    big = LatencyStats(keep=1000)
+    for k in range(100_000):
+        big.add(k * 1e-6)
+    assert len(big.all) < 1000 and big.count == 100_000          # bounded
+    assert big.percentiles((50.0,), whole_run=True)["p50"] == pytest.approx(0.05, rel=0.02)  # still representative
+
+
+def test_miss_rate_over_the_last_window():
+    m = MissRate(window=100)
+    m.add(10, 3)
+    m.add(50, 2)
+    assert m.fraction == pytest.approx(0.05)
+    m.add(120, 0)                       # periods 21..120: the first event left the window
+    assert m.fraction == pytest.approx(0.02) and m.total == 5
+
+
+def test_stamp_policy_table():
+    p = StampPolicy()
+    assert p.check(5 * MS) == StampPolicy.ACCEPT
+    assert p.check(6 * MS) == StampPolicy.ACCEPT
+    with pytest.raises(DuplicateStamp):
+        p.check(6 * MS)
+    with pytest.raises(StaleStamp):
+        p.check(2 * MS)
+    with pytest.raises(FutureStamp):
+        p.check(6 * MS + 10 ** 18)
+    assert p.check(7 * MS) == StampPolicy.ACCEPT        # the next valid one after a bad one
+    assert p.check(0) == StampPolicy.NEW_RUN            # a simulator restarted
+    # a new time base: three consistent stamps far from the last one
+    q = StampPolicy()
+    q.check(10 ** 18)
+    for k, verdict in ((1, None), (2, None), (3, StampPolicy.NEW_RUN)):
+        if verdict is None:
+            with pytest.raises(StaleStamp):
+                q.check(k * MS)
+        else:
+            assert q.check(k * MS) == verdict
+    assert q.counts["resyncs"] == 1 and q.last == 3 * MS
