@@ -12,6 +12,17 @@ controller_node:
     full_compensator: false     # true: eq. 22 (L terms) instead of eq. 23
     estimate_derivative: false  # eq. 22 only: also L D^' (destabilises with the observer; docs)
     derivative_tau: 0.002       # s, filtered derivatives of eq. 22
+    arm_urdf: config/paper_arm.urdf          # acd_observer_ff: P* along the reference (launcher: the scenario's)
+    arm_hydro: config/paper_arm_hydro.yaml
+    inversion: true             # acd_observer_ff: the whole drive inverted along the reference
+    inversion_feedback: false   # true: + measured eq. 23 minus its reference value
+    coulomb_width: 0.0          # rad/s rotor, inversion's Coulomb flip: 0 = sign, > 0 = tanh(a*'/width)
+    identification: true        # acd_observer_ff: friction and hydrodynamic scale identified online (RLS)
+    id_forgetting: 0.998        # per sample (memory 0.5 s at 1 kHz)
+    id_filter_tau: 0.001        # s, = observer_node filter_tau (the regressors lag like D^)
+    id_min_speed: 5.0           # rad/s rotor, no update below (reversals)
+    id_bound: 1.0               # projection: each factor within 0 .. 2 x nominal
+    id_start: 0.5               # s, no update during the start transient
     control_period: 0.001       # s, dt of the very first step
     timing: lockstep            # lockstep: wait for P and D^ of each state | realtime: never wait
     use_drive_states: false     # true: alpha' from drive_states instead of ip q'

@@ -4,8 +4,13 @@ Modes (the paper's three curves plus one):
   pid              u = PID(q* - q)                                  (black curve)
   acd              u = eq. 23 with the computed P, D^ = 0, + PID    (green)
   acd_observer     u = eq. 23 with P and the observers' D^, + PID   (red)
-  acd_observer_ff  u = eq. 23 (or 22) with P and D^ + PID + u^_ff, u^_ff = eq. 20 evaluated on the
-                   reference (alpha* = ip q*: L J alpha*''' + J R alpha*'' + kw km alpha*') / (kg km)
+  acd_observer_ff  the whole drive inverted along the reference (inversion.py: eq. 1 solved for the
+                   current on q*, q*', q*'' with P* of the arm, the inductance of eq. 22 through the
+                   held command) with the identified defect (identification.py), + the measured
+                   eq. 23 minus its reference value (feedback on what the reference does not
+                   predict: a' - a*', P - P*, the observers' residual D^ - phi . th), + PID.
+                   With ``inversion: false`` (or no arm): eq. 23 (or 22) with P and D^ + PID + u^_ff,
+                   u^_ff = eq. 20 on the reference (L J a*(3) + J R a*'' + kw km a*') / (kg km).
 The total command is clamped to +-u_max of the drives; the PID's anti-windup sees the total.
 """
 from __future__ import annotations
@@ -17,6 +22,8 @@ import numpy as np
 from umm_common.modes import MODES
 
 from .compensator import AdaptiveCompensator
+from .identification import DefectIdentifier, IdentificationParams
+from .inversion import ReferenceInversion
 from .pid import PID
 
 @dataclass(frozen=True)
@@ -29,6 +36,15 @@ class ControllerParams:
     derivative_tau: float = 0.002    # s, filtered derivatives of eq. 22
     estimate_derivative: bool = False  # eq. 22: include L D^' (off: L P'/ip only)
     i_clamp: float = 1.0             # V, |integral term| limit
+    inversion: bool = True           # acd_observer_ff: the whole drive inverted along the reference
+    inversion_feedback: bool = False  # + measured eq. 23 minus its reference value (false: + R r only)
+    coulomb_width: float = 0.0       # rad/s rotor, inversion: Mfr tanh(a*'/width); 0 = sign
+    identification: bool = True      # acd_observer_ff: identify the degree of defect online (RLS)
+    id_forgetting: float = 0.998     # RLS forgetting factor per sample
+    id_filter_tau: float = 0.001     # s, the observer's LPF applied to the regressors
+    id_min_speed: float = 5.0        # rad/s rotor, no update below (reversals)
+    id_bound: float = 1.0            # |scale factor - 1| <= id_bound
+    id_start: float = 0.5            # s of reference time before the identification's first update
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -38,15 +54,33 @@ class ControllerParams:
 class TACDController:
     """PID (TACD) + adaptive compensator for the nominal ``drives``; ``step`` -> u (V)."""
 
-    def __init__(self, drives, params: ControllerParams = ControllerParams()):
+    def __init__(self, drives, params: ControllerParams = ControllerParams(), arm=None):
         self.drives = drives
         self.params = params
+        self.arm = arm          # for the inversion along the reference (acd_observer_ff)
+        self.inversion = None
+        self.identifier = None
+        self.theta = None       # identified degree of defect (n, 2), inversion.REGRESSORS
+        self._h = None
         self.pid = PID(drives.n, params.kp, params.ki, params.kd, u_max=drives.u_max,
                        i_max=np.minimum(params.i_clamp, drives.u_max))
         full = params.full_compensator
         self.compensator = AdaptiveCompensator(drives, full=full, derivative_tau=params.derivative_tau,
                                                estimate_derivative=params.estimate_derivative)
         self.last_mode = params.mode
+
+    def set_reference(self, reference) -> None:
+        """A new joint reference (trajectory.JointReference, the drives' joint order): P* and
+        its hydrodynamic part along it, once, for acd_observer_ff's inversion (needs the arm)."""
+        p = self.params
+        if self.arm is None or not p.inversion or not p.mode.endswith("_ff"):
+            return
+        self.inversion = ReferenceInversion(self.arm, self.drives, reference, p.coulomb_width)
+        self.identifier = None
+        if p.identification:
+            self.identifier = DefectIdentifier(self.inversion.scales, IdentificationParams(
+                forgetting=p.id_forgetting, filter_tau=p.id_filter_tau, min_speed=p.id_min_speed,
+                bound=p.id_bound, start=p.id_start))
 
     def set_gains(self, params: ControllerParams) -> None:
         """New PID gains and integral clamp (``ros2 param set``); the integral is kept."""
@@ -57,22 +91,50 @@ class TACDController:
         self.pid.i_min = -self.pid.i_max
 
     def step(self, dt, q, qd, alpha_dot, q_ref, qd_ref, qdd_ref=None, qddd_ref=None, P=None, D_hat=None,
-             mode=None) -> np.ndarray:
+             mode=None, t_ref=None) -> np.ndarray:
         """Command for one state. ``mode`` (default: the configured one) may be a degraded
-        mode from :func:`degraded_mode`; inputs it does not need may be None."""
+        mode from :func:`degraded_mode`; inputs it does not need may be None. ``t_ref``: the
+        reference time of the state (the inversion samples the reference itself)."""
         d = self.drives
         mode = self.params.mode if mode is None else mode
         self.last_mode = mode
         n = d.n
         ff = np.zeros(n)
-        if mode.startswith("acd"):
-            Dh = np.zeros(n) if (D_hat is None or "observer" not in mode) else D_hat
-            ff = ff + self.compensator.voltage(alpha_dot, P, Dh, dt)
-        if mode.endswith("_ff"):
-            a1 = d.ip * np.asarray(qd_ref, float)
-            a2 = d.ip * (np.zeros(n) if qdd_ref is None else np.asarray(qdd_ref, float))
-            a3 = d.ip * (np.zeros(n) if qddd_ref is None else np.asarray(qddd_ref, float))
-            ff = ff + d.nominal_voltage(a1, a2, a3)
+        if mode.endswith("_ff") and self.inversion is not None and t_ref is not None:
+            ff = self._inverted(dt, mode, alpha_dot, qd_ref, t_ref, P, D_hat)
+        else:
+            if mode.startswith("acd"):
+                Dh = np.zeros(n) if (D_hat is None or "observer" not in mode) else D_hat
+                ff = ff + self.compensator.voltage(alpha_dot, P, Dh, dt)
+            if mode.endswith("_ff"):
+                a1 = d.ip * np.asarray(qd_ref, float)
+                a2 = d.ip * (np.zeros(n) if qdd_ref is None else np.asarray(qdd_ref, float))
+                a3 = d.ip * (np.zeros(n) if qddd_ref is None else np.asarray(qddd_ref, float))
+                ff = ff + d.nominal_voltage(a1, a2, a3)
         e = np.asarray(q_ref, float) - np.asarray(q, float)
         ed = np.asarray(qd_ref, float) - np.asarray(qd, float)
         return self.pid.compute(e, dt, ed, feedforward=ff)
+
+    def _inverted(self, dt, mode, alpha_dot, qd_ref, t_ref, P, D_hat) -> np.ndarray:
+        """acd_observer_ff (and its degraded acd_ff, pid_ff) with the inversion: module docstring."""
+        d, inv, p = self.drives, self.inversion, self.params
+        if dt > 0:
+            self._h = dt
+        h = self._h if self._h is not None else 1e-3
+        phi = inv.regressors(t_ref)
+        have_D = D_hat is not None and "observer" in mode
+        if self.identifier is not None:
+            if have_D:
+                self.identifier.update(dt, phi, D_hat, d.ip * np.asarray(qd_ref, float), t_ref)
+            self.theta = self.identifier.theta
+            modelled = self.identifier.model(phi)
+            D_comp = modelled + (self.identifier.residual if have_D else 0.0)
+        else:
+            modelled = np.zeros(d.n)
+            D_comp = np.asarray(D_hat, float) if have_D else modelled
+        u = inv.voltage(t_ref, h, self.theta)
+        if mode.startswith("acd") and P is not None and p.inversion_feedback:
+            u = u + self.compensator.voltage(alpha_dot, P, D_comp, dt) - inv.static_voltage(t_ref, self.theta)
+        elif have_D:
+            u = u + d.R * (D_comp - modelled) / (d.kg * d.km)
+        return u

@@ -38,7 +38,7 @@ from umm_common.parameters import Param, ParameterTable
 from umm_common.runtime import declare_parameters, run_node, warn_throttled
 from umm_common.stamps import StampPolicy
 from umm_common.timing import LatencyStats
-from umm_dynamics import load_drives
+from umm_dynamics import load_arm, load_drives
 from umm_dynamics.trajectory import AnchoredReference, JointReference
 
 from .control import ControllerParams, TACDController
@@ -61,6 +61,27 @@ PARAMETERS = ParameterTable(
           target=(ControllerParams, "estimate_derivative")),
     Param("derivative_tau", "s, filtered derivatives of eq. 22", target=(ControllerParams, "derivative_tau"),
           min=0.0),
+    Param("arm_urdf", "the arm's URDF (acd_observer_ff: P* along the reference)", "config/paper_arm.urdf",
+          kind="path"),
+    Param("arm_hydro", "the arm's hydrodynamics YAML (acd_observer_ff)", "config/paper_arm_hydro.yaml", kind="path"),
+    Param("inversion", "acd_observer_ff: invert the whole drive along the reference (false: eq. 20 only)",
+          target=(ControllerParams, "inversion")),
+    Param("inversion_feedback", "inversion: + measured eq. 23 minus its reference value (false: + R (D^ - model))",
+          target=(ControllerParams, "inversion_feedback")),
+    Param("coulomb_width", "rad/s rotor, inversion: Mfr tanh(a*'/width), 0 = sign",
+          target=(ControllerParams, "coulomb_width"), min=0.0),
+    Param("identification", "acd_observer_ff: identify friction and hydrodynamic scale online (RLS on D^)",
+          target=(ControllerParams, "identification")),
+    Param("id_forgetting", "RLS forgetting factor per sample", target=(ControllerParams, "id_forgetting"),
+          min=0.0, max=1.0, above=True),
+    Param("id_filter_tau", "s, the observer's LPF applied to the regressors",
+          target=(ControllerParams, "id_filter_tau"), min=0.0),
+    Param("id_min_speed", "rad/s rotor, no identification below", target=(ControllerParams, "id_min_speed"),
+          min=0.0),
+    Param("id_bound", "projection: |scale factor - 1| <= id_bound", target=(ControllerParams, "id_bound"),
+          min=0.0, above=True),
+    Param("id_start", "s of reference time before the first identification update",
+          target=(ControllerParams, "id_start"), min=0.0),
     Param("control_period", "s, dt of the very first step", 0.001, min=0.0, above=True),
     Param("timing", "lockstep: wait for the inputs of each state; realtime: never wait", "lockstep",
           choices=TIMINGS),
@@ -86,7 +107,8 @@ class ControllerNode(Node):
         self.params = p = declare_parameters(self, PARAMETERS, validate_parameters, self._on_change)
         self.drives = load_drives(p["drives"], p["joint_names"] or None)
         self.joint_names = list(self.drives.joint_names)
-        self.core = TACDController(self.drives, PARAMETERS.build(ControllerParams, p))
+        self.arm = load_arm(p["arm_urdf"], p["arm_hydro"]) if p["mode"].endswith("_ff") and p["inversion"] else None
+        self.core = TACDController(self.drives, PARAMETERS.build(ControllerParams, p), self.arm)
         self.drives.coulomb(np.zeros(self.drives.n))   # load the compiled eq. 1 helpers before the first state
         self.mode = p["mode"]
         self.realtime = p["timing"] == "realtime"
@@ -144,6 +166,7 @@ class ControllerNode(Node):
             return self._drop(topics.REFERENCE_TRAJECTORY, exc)
         ref = JointReference(self.joint_names, *arrays)
         self.reference.set(ref, relative=messages.stamp_to_ns(msg.header.stamp) == 0)
+        self.core.set_reference(ref)      # acd_observer_ff: P* along it, once
 
     def _on_joint_states(self, msg: JointState) -> None:
         t_in = time.monotonic()
@@ -237,7 +260,9 @@ class ControllerNode(Node):
         self._last_stamp = None
         self._hold = None
         self.reference.new_run()
-        self.core = TACDController(self.drives, PARAMETERS.build(ControllerParams, self.params))
+        self.core = TACDController(self.drives, PARAMETERS.build(ControllerParams, self.params), self.arm)
+        if self.reference.ready:
+            self.core.set_reference(self.reference.reference)
 
     # ------------------------------------------------------------------ core
     def _compute_realtime(self, stamp: int, q, qd, t_in: float) -> None:
@@ -274,12 +299,14 @@ class ControllerNode(Node):
                 self._hold = q.copy()
             z = np.zeros_like(q)
             qs, qds, qdds, qddds = self._hold, z, z, z
+            t = None
         else:
             t = self.reference.time(stamp)
             qs, qds, qdds = self.reference.reference.sample(t)
             qddds = self.reference.reference.sample_jerk(t)
         dt = self.params["control_period"] if self._last_stamp is None else (stamp - self._last_stamp) * 1e-9
-        u = self.core.step(dt, q, qd, alpha_dot, qs, qds, qdds, qddds, b.get("P"), b.get("D"), mode=mode)
+        u = self.core.step(dt, q, qd, alpha_dot, qs, qds, qdds, qddds, b.get("P"), b.get("D"), mode=mode,
+                           t_ref=t)
         if not np.isfinite(u).all():
             self.nonfinite += 1
             u = np.zeros_like(u)

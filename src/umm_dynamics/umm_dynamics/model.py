@@ -214,6 +214,16 @@ class Arm:
             parts[name] = hd.rnea(self.K, q, qd, qdd, w)
         return parts
 
+    def hydrodynamic_torques(self, q, qd, qdd) -> np.ndarray:
+        """The part of P the water adds (eq. 3): added mass and added inertia, lateral drag and
+        roll drag, i.e. what ``scaled(drag, added_mass, added_inertia)`` multiplies (the regressor
+        of the online identification of the hydrodynamic scale, docs/observer.md)."""
+        q, qd, qdd = self._args(q, qd, qdd)
+        w = np.zeros(hd.N_WEIGHTS)
+        for idx in (hd.W_ADDED, hd.W_DRAG, hd.W_ROLL):
+            w[idx] = self.weights[idx]
+        return hd.rnea(self.K, q, qd, qdd, w)
+
     # ------------------------------------------------------------------ kinematics
     def tool_position(self, q) -> np.ndarray:
         """Tool point in the base frame (m)."""

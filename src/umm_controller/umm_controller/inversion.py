@@ -1,0 +1,130 @@
+"""The whole drive inverted along the reference (paper eq. 22 on q*, q*', q*''; eq. 1). No rclpy.
+
+Along the reference every load of eq. 1 is known in advance, hence the current the drive
+needs (eq. 1 solved for I, a* = ip q*):
+
+    I*(t) = [J a*'' + (1 + th_f) (kv a*' + Mc(a*')) + (P* + th_h P*_h) / ip] / km
+
+P* = arm.inverse_dynamics(q*, q*', q*'') and P*_h its hydrodynamic part (added mass, added
+inertia, drag), evaluated once on every sample of the reference (the controller gets the
+whole reference at once); th = the identified degree of defect (identification.py, 0 = the
+nominal model). The armature circuit L I' = kg u - kw a' - R I under a command held over one
+control period h (zero-order hold, what the drive gets) goes from I*(t) to I*(t + h) when
+
+    kg u_inv(t) = R [I*(t + h) - e^{-h/T} I*(t)] / (1 - e^{-h/T}) + kw [(1 - w) a*'(t) + w a*'(t + h)]
+
+(T = L/R; w = 1 - (T/h) (1 - e^{-h/T} (1 + h/T)) / (1 - e^{-h/T}), 0.508 at h/T = 0.1, weighs the
+back-EMF as the circuit does, exact for a*' linear within the period, as the reference
+interpolates it). For h -> 0 this is eq. 22 on the reference,
+kg km u = L J a*''' + J R a*'' + kw km a*' (eq. 20) + kv L a*'' + kv R a*' + L (P*'/ip + Mc')
++ R (P*/ip + Mc): the L P*'/ip term comes from the exact difference of P* at t and t + h on
+the reference, nothing is differentiated from measurements. A Coulomb flip at a reversal of a*
+is a step of I* between two samples: the held command makes it within the period that ends at
+the first sample past the reversal, i.e. the flip is anticipated by the electrical lag (one
+extra 0.34 V for one period with the paper's drives: 2 Mfr L / (km kg h)). ``coulomb_width``
+> 0 (rad/s, rotor side) smooths the flip to Mfr tanh(a*'/width) instead.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+#: columns of the identification's regressor (rotor side, N m): kv a*' + Mc(a*'), P*_h / ip
+REGRESSORS = ("friction", "hydrodynamic")
+
+
+def _interp(ts: np.ndarray, Y: np.ndarray, t: float) -> np.ndarray:
+    """Y (m, n) sampled at ts, linearly interpolated at t, the end rows held outside."""
+    if t <= ts[0]:
+        return Y[0].copy()
+    if t >= ts[-1]:
+        return Y[-1].copy()
+    k = int(np.searchsorted(ts, t, side="right")) - 1
+    w = (t - ts[k]) / (ts[k + 1] - ts[k])
+    return (1 - w) * Y[k] + w * Y[k + 1]
+
+
+class ReferenceInversion:
+    """The drive command that makes the nominal (or identified) drives and arm follow the
+    reference exactly; see the module docstring. ``joint_names`` is the reference's (and
+    the drives') joint order, the arm's may differ."""
+
+    def __init__(self, arm, drives, reference, coulomb_width: float = 0.0):
+        if coulomb_width < 0:
+            raise ValueError(f"coulomb_width must be >= 0, got {coulomb_width}")
+        self.drives = drives
+        self.coulomb_width = float(coulomb_width)
+        names = list(reference.joint_names)
+        if sorted(names) != sorted(arm.joint_names):
+            raise ValueError(f"reference joints {names} are not the arm's {list(arm.joint_names)}")
+        to_arm = [names.index(j) for j in arm.joint_names]       # arm order <- reference order
+        from_arm = [list(arm.joint_names).index(j) for j in names]
+        self.t = reference.t
+        m = len(self.t)
+        P = np.empty((m, len(names)))
+        Ph = np.empty((m, len(names)))
+        for k in range(m):
+            q, qd, qdd = (np.ascontiguousarray(a[k][to_arm]) for a in (reference.q, reference.qd, reference.qdd))
+            P[k] = arm.inverse_dynamics(q, qd, qdd)[from_arm]
+            Ph[k] = arm.hydrodynamic_torques(q, qd, qdd)[from_arm]
+        self.P, self.Ph = P, Ph
+        z = np.zeros(len(names))
+        self._P_rest = arm.inverse_dynamics(np.ascontiguousarray(reference.q[-1][to_arm]), z, z)[from_arm]
+        self.reference = reference
+        d = drives
+        a1 = d.ip * reference.qd
+        #: per joint, the RMS of each regressor column along the reference (scales of the identification)
+        friction = d.kv * a1 + d.coulomb(a1, coulomb_width)
+        self.scales = np.stack([np.sqrt(np.mean(friction ** 2, axis=0)),
+                                np.sqrt(np.mean((Ph / d.ip) ** 2, axis=0))], axis=1)
+
+    # ------------------------------------------------------------------ along the reference
+    def loads(self, t: float):
+        """(P*, P*_h) at reference time t (output shaft, N m); past the end the arm rests at the
+        last point (q' = q'' = 0, what the reference's own sample() holds there)."""
+        if t > self.t[-1]:
+            return self._P_rest.copy(), np.zeros_like(self._P_rest)
+        return _interp(self.t, self.P, t), _interp(self.t, self.Ph, t)
+
+    def regressors(self, t: float) -> np.ndarray:
+        """(n, 2) columns REGRESSORS at reference time t (rotor side, N m, nominal values)."""
+        d = self.drives
+        _q, qd, _qdd = self.reference.sample(t)
+        a1 = d.ip * qd
+        _P, Ph = self.loads(t)
+        return np.stack([d.kv * a1 + d.coulomb(a1, self.coulomb_width), Ph / d.ip], axis=1)
+
+    def current(self, t: float, theta=None) -> np.ndarray:
+        """I*(t) (A): eq. 1 solved for the current along the reference, model scaled by 1 + theta."""
+        d = self.drives
+        _q, qd, qdd = self.reference.sample(t)
+        a1, a2 = d.ip * qd, d.ip * qdd
+        P, _Ph = self.loads(t)
+        load = d.J * a2 + d.kv * a1 + d.coulomb(a1, self.coulomb_width) + P / d.ip
+        if theta is not None:
+            load = load + np.sum(np.asarray(theta, float) * self.regressors(t), axis=1)
+        return load / d.km
+
+    def voltage(self, t: float, h: float, theta=None) -> np.ndarray:
+        """u_inv(t) (V): the command held over [t, t + h] that takes the current from I*(t) to
+        I*(t + h) (module docstring). h <= 0: the continuous limit is not defined; raises."""
+        if not h > 0:
+            raise ValueError(f"control period must be > 0, got {h}")
+        d = self.drives
+        i0, i1 = self.current(t, theta), self.current(t + h, theta)
+        x = h * d.R / d.L
+        decay = np.exp(-x)
+        w = 1.0 - (1.0 - decay * (1.0 + x)) / (x * (1.0 - decay))
+        a_eff = d.ip * ((1.0 - w) * self.reference.sample(t)[1] + w * self.reference.sample(t + h)[1])
+        return (d.R * (i1 - decay * i0) / (1.0 - decay) + d.kw * a_eff) / d.kg
+
+    def static_voltage(self, t: float, theta=None) -> np.ndarray:
+        """The R terms of eq. 23 on the reference: [kv R a*' + R (P*/ip + Mc(a*') + th . phi)] / (kg km)
+        (V), what the measured eq. 23 replaces in the feedback form (control.py)."""
+        d = self.drives
+        _q, qd, _qdd = self.reference.sample(t)
+        a1 = d.ip * qd
+        P, _Ph = self.loads(t)
+        load = d.kv * a1 + d.coulomb(a1, self.coulomb_width) + P / d.ip
+        if theta is not None:
+            load = load + np.sum(np.asarray(theta, float) * self.regressors(t), axis=1)
+        return d.R * load / (d.kg * d.km)
