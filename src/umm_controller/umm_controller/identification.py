@@ -22,7 +22,8 @@ columns normalised by their RMS along the reference (``scales``):
 kept stable and bounded: no update before ``start`` (the first 0.5 s: a reference that starts
 at speed from rest leaves a transient whose D is tracking error, not a defect), nor while
 |a*'| < ``min_speed`` (the Coulomb column jumps at a reversal, where D^ lags most), th
-projected onto the box |th| <= ``bound`` after every update, trace(P) held <= ``p_max`` (no covariance wind-up when the motion does not excite a column).
+projected onto the box |th| <= ``bound`` after every update, trace(P) held <= ``p_max`` (no
+covariance wind-up when the motion does not excite a column).
 """
 from __future__ import annotations
 
