@@ -18,7 +18,7 @@ controller_node:
     inversion_feedback: false   # true: + measured eq. 23 minus its reference value
     coulomb_width: 0.0          # rad/s rotor, inversion's Coulomb flip: 0 = sign, > 0 = tanh(a*'/width)
     identification: true        # acd_observer_ff: friction and hydrodynamic scale identified online (RLS)
-    id_forgetting: 0.998        # per sample (memory 0.5 s at 1 kHz)
+    id_forgetting: 0.995        # per sample (memory 0.2 s at 1 kHz)
     id_filter_tau: 0.001        # s, = observer_node filter_tau (the regressors lag like D^)
     id_min_speed: 5.0           # rad/s rotor, no update below (reversals)
     id_bound: 1.0               # projection: each factor within 0 .. 2 x nominal

@@ -41,8 +41,8 @@ def test_known_scale_factors_are_recovered():
 
 def test_a_step_of_the_friction_is_tracked_and_noise_averaged():
     """th_f 0 -> 0.2 at t = 1.5 s (the paper's fault), D^ with noise: exponential forgetting
-    tracks with its memory h / (1 - lambda) = 0.5 s as time constant, so 1 s after the step
-    the error is below 0.2 e^-1.5 = 0.045."""
+    tracks with its memory h / (1 - lambda) (0.2 s) as time constant: 1 s after the step the
+    error is below 0.045 (0.2 e^-1.5, what a memory of up to 0.67 s would leave)."""
     t, a, phi = synthetic()
 
     def truth(tt):

@@ -40,7 +40,7 @@ class ControllerParams:
     inversion_feedback: bool = False  # + measured eq. 23 minus its reference value (false: + R r only)
     coulomb_width: float = 0.0       # rad/s rotor, inversion: Mfr tanh(a*'/width); 0 = sign
     identification: bool = True      # acd_observer_ff: identify the degree of defect online (RLS)
-    id_forgetting: float = 0.998     # RLS forgetting factor per sample
+    id_forgetting: float = 0.995     # RLS forgetting factor per sample (memory 0.2 s at 1 kHz)
     id_filter_tau: float = 0.001     # s, the observer's LPF applied to the regressors
     id_min_speed: float = 5.0        # rad/s rotor, no update below (reversals)
     id_bound: float = 1.0            # |scale factor - 1| <= id_bound

@@ -34,7 +34,7 @@ import numpy as np
 
 @dataclass(frozen=True)
 class IdentificationParams:
-    forgetting: float = 0.998      # lambda per sample: memory h / (1 - lambda) = 0.5 s at 1 kHz
+    forgetting: float = 0.995      # lambda per sample: memory h / (1 - lambda) = 0.2 s at 1 kHz
     filter_tau: float = 0.001      # s, the observer's LPF (observer_node filter_tau) applied to phi
     min_speed: float = 5.0         # rad/s rotor side (0.05 rad/s at the paper's output shafts)
     bound: float = 1.0             # |th| <= bound (each factor within 0 .. 2 x nominal)
