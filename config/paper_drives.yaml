@@ -14,6 +14,7 @@ defaults:
   Mfr: 0.06      # N m, rotor side
   u_max: 10.0    # V at the amplifier input (350 V at the armature)
   i_max: 200.0   # A
+  current_bandwidth: 3000.0   # rad/s (~480 Hz), the amplifier's current loop in current/effort mode; not in the paper
 joints:
   joint1: {}
   joint2: {}

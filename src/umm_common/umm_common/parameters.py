@@ -128,6 +128,8 @@ class ParameterTable:
 
     #: rclpy's own parameter, present on every node; accepted and passed through
     BUILTIN = ("use_sim_time",)
+    #: the lifecycle's own parameter on the managed nodes (umm_common.lifecycle), not validated here
+    LIFECYCLE = ("autostart",)
 
     def __init__(self, node: str, *params: Param):
         self.node = node

@@ -77,7 +77,7 @@ def declare_parameters(node: Node, table, validator: Callable | None = None,
         values[p.name] = node.get_parameter(p.name).value
     overrides = getattr(node, "_parameter_overrides", {}) or {}
     for key, param in overrides.items():
-        if key not in table and key not in table.BUILTIN:
+        if key not in table and key not in table.BUILTIN and key not in table.LIFECYCLE:
             values.setdefault(key, param.value)      # reported as "unknown key" by validate()
     section = Section(values, parameters_label(node), f"{node.get_name()}.ros__parameters")
     checked = (validator or table.validate)(section)
@@ -100,6 +100,8 @@ def declare_parameters(node: Node, table, validator: Callable | None = None,
 
     node.add_on_set_parameters_callback(validate_set)
     node.add_post_set_parameters_callback(apply_set)
+    if hasattr(node, "keep_parameter_callbacks"):    # a managed node: cleanup removes them
+        node.keep_parameter_callbacks(("on_set", validate_set), ("post_set", apply_set))
     return checked
 
 

@@ -7,6 +7,11 @@ Modes (the paper's three curves plus one):
   acd_observer_ff  u = eq. 23 (or 22) with P and D^ + PID + u^_ff, u^_ff = eq. 20 evaluated on the
                    reference (alpha* = ip q*: L J alpha*''' + J R alpha*'' + kw km alpha*') / (kg km)
 The total command is clamped to +-u_max of the drives; the PID's anti-windup sees the total.
+
+Command interfaces (docs/controller.md): ``voltage`` publishes u (V, the paper's); ``current``
+and ``effort`` (an amplifier in current mode) publish the current the voltage-commanded drive
+would carry under u with L neglected, I* = (kg u - kw alpha') / R (A), or ip km I* (N m):
+:meth:`umm_dynamics.drive.Drives.command_from_voltage`, the one conversion.
 """
 from __future__ import annotations
 
@@ -15,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from umm_common.modes import MODES
+from umm_dynamics.drive import COMMAND_INTERFACES
 
 from .compensator import AdaptiveCompensator
 from .pid import PID
@@ -29,18 +35,24 @@ class ControllerParams:
     derivative_tau: float = 0.002    # s, filtered derivatives of eq. 22
     estimate_derivative: bool = False  # eq. 22: include L D^' (off: L P'/ip only)
     i_clamp: float = 1.0             # V, |integral term| limit
+    command_interface: str = "voltage"   # what step() returns: V, A or N m (COMMAND_INTERFACES)
 
     def __post_init__(self):
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.command_interface not in COMMAND_INTERFACES:
+            raise ValueError(f"command_interface must be one of {COMMAND_INTERFACES}, got {self.command_interface!r}")
 
 
 class TACDController:
-    """PID (TACD) + adaptive compensator for the nominal ``drives``; ``step`` -> u (V)."""
+    """PID (TACD) + adaptive compensator for the nominal ``drives``; ``step`` -> the command in
+    the units of ``params.command_interface`` (u in V by default)."""
 
     def __init__(self, drives, params: ControllerParams = ControllerParams()):
         self.drives = drives
         self.params = params
+        if params.command_interface != "voltage":
+            drives.check_interface(params.command_interface, "TACDController", "command_interface")
         self.pid = PID(drives.n, params.kp, params.ki, params.kd, u_max=drives.u_max,
                        i_max=np.minimum(params.i_clamp, drives.u_max))
         full = params.full_compensator
@@ -75,4 +87,6 @@ class TACDController:
             ff = ff + d.nominal_voltage(a1, a2, a3)
         e = np.asarray(q_ref, float) - np.asarray(q, float)
         ed = np.asarray(qd_ref, float) - np.asarray(qd, float)
-        return self.pid.compute(e, dt, ed, feedforward=ff)
+        u = self.pid.compute(e, dt, ed, feedforward=ff)
+        interface = self.params.command_interface
+        return u if interface == "voltage" else d.command_from_voltage(interface, u, alpha_dot)

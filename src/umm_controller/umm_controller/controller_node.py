@@ -27,18 +27,20 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from umm_common import diagnostics, messages, topics
+from umm_common.config import ConfigError, as_section
 from umm_common.modes import MODES, NEEDS, degraded_mode
+from umm_common.lifecycle import ManagedNode
 from umm_common.parameters import Param, ParameterTable
 from umm_common.runtime import declare_parameters, run_node, warn_throttled
 from umm_common.stamps import StampPolicy
 from umm_common.timing import LatencyStats
 from umm_dynamics import load_drives
+from umm_dynamics.drive import COMMAND_INTERFACES, COMMAND_UNITS
 from umm_dynamics.trajectory import AnchoredReference, JointReference
 
 from .control import ControllerParams, TACDController
@@ -61,6 +63,9 @@ PARAMETERS = ParameterTable(
           target=(ControllerParams, "estimate_derivative")),
     Param("derivative_tau", "s, filtered derivatives of eq. 22", target=(ControllerParams, "derivative_tau"),
           min=0.0),
+    Param("command_interface", "what drive_commands carries: voltage (V, the paper's) | current (A) | effort "
+          "(N m, output shaft), for amplifiers in current mode (docs/controller.md)",
+          target=(ControllerParams, "command_interface"), choices=COMMAND_INTERFACES),
     Param("control_period", "s, dt of the very first step", 0.001, min=0.0, above=True),
     Param("timing", "lockstep: wait for the inputs of each state; realtime: never wait", "lockstep",
           choices=TIMINGS),
@@ -74,15 +79,30 @@ PARAMETERS = ParameterTable(
 
 
 def validate_parameters(s) -> dict:
-    """controller_node's parameters (Section or dict), validated; ConfigError naming the field."""
-    return PARAMETERS.validate(s)
+    """controller_node's parameters (Section or dict), validated with the drives file they
+    name (a current or effort command_interface needs its current loop); ConfigError naming
+    file and field."""
+    s = as_section(s, "controller_node parameters")
+    p = PARAMETERS.validate(s)
+    if p["command_interface"] != "voltage":
+        drives = load_drives(p["drives"], p["joint_names"] or None)
+        try:
+            drives.check_interface(p["command_interface"], s.file, s.field("command_interface"))
+        except ConfigError as exc:
+            raise ConfigError(exc.file, exc.field, f"{exc.message}: {p['drives']}") from None
+    return p
 
 
-class ControllerNode(Node):
-    """The TACD of every joint plus its adaptive compensator."""
+class ControllerNode(ManagedNode):
+    """The TACD of every joint plus its adaptive compensator; a managed node
+    (umm_common.lifecycle): configure loads the drives; active, it answers every state with
+    the control law; inactive (deactivated), with the safe output 0 (0 V, 0 A or 0 N m), one
+    command per state as ever, so a lockstep plant steps on and an amplifier holds zero."""
 
     def __init__(self, **kwargs):
         super().__init__("controller_node", **kwargs)
+
+    def configure(self) -> None:
         self.params = p = declare_parameters(self, PARAMETERS, validate_parameters, self._on_change)
         self.drives = load_drives(p["drives"], p["joint_names"] or None)
         self.joint_names = list(self.drives.joint_names)
@@ -90,7 +110,7 @@ class ControllerNode(Node):
         self.drives.coulomb(np.zeros(self.drives.n))   # load the compiled eq. 1 helpers before the first state
         self.mode = p["mode"]
         self.realtime = p["timing"] == "realtime"
-        self.exit_code = None
+        self.safe_commands = 0      # states answered with the safe output (inactive)
         self.reference = AnchoredReference()
         self._hold = None
         self.dropped = 0
@@ -160,6 +180,8 @@ class ControllerNode(Node):
             if early is not None:
                 self._inputs[stamp] = early
         q, qd = a["position"], a["velocity"]
+        if not self.active:
+            return self._publish_safe(stamp)
         if self.realtime:
             return self._compute_realtime(stamp, q, qd, t_in)
         # a newer state: older states still waiting will not get their inputs in time
@@ -239,6 +261,23 @@ class ControllerNode(Node):
         self.reference.new_run()
         self.core = TACDController(self.drives, PARAMETERS.build(ControllerParams, self.params))
 
+    # ------------------------------------------------------------------ lifecycle
+    def deactivate(self) -> None:
+        """Safe output from now on: the states still waiting for their inputs (lockstep) are
+        answered with 0 at once; in real time 0 is published at once (the amplifier holds it)."""
+        pending = sorted(s for s, b in self._inputs.items() if "js" in b)
+        for s in pending:
+            self._inputs.pop(s)
+            self._publish_safe(s)
+        if self.realtime and not pending:
+            self._publish_safe(self._last_stamp or 0)
+
+    def _publish_safe(self, stamp: int) -> None:
+        self._last_stamp = stamp if self._last_stamp is None else max(stamp, self._last_stamp)
+        self.pub.publish(messages.float_array(np.zeros(self.drives.n), messages.command_label(stamp)))
+        self.safe_commands += 1
+        self.published += 1
+
     # ------------------------------------------------------------------ core
     def _compute_realtime(self, stamp: int, q, qd, t_in: float) -> None:
         inputs = {}
@@ -300,7 +339,10 @@ class ControllerNode(Node):
         if self.nonfinite:
             problems.append(f"{self.nonfinite} non-finite commands replaced by 0 V")
         level = diagnostics.WARN if problems else diagnostics.OK
+        if not self.active:
+            problems.insert(0, f"inactive: answering every state with 0 {COMMAND_UNITS[self.params['command_interface']]}")
         values = {"mode": self.mode, "last_mode": self.last_mode, "published": self.published,
+                  "command_interface": self.params["command_interface"], "safe_commands": self.safe_commands,
                   "degraded": self.degraded, "dropped": self.dropped, "nonfinite": self.nonfinite,
                   **self.stamps.counters()}
         if self.realtime:

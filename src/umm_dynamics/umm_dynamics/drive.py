@@ -37,6 +37,21 @@ PARAMETERS = {
     "i_max": "armature current limit, A (|I| <= i_max)",
 }
 _POSITIVE = ("J", "R", "L", "kg", "ip", "kw", "km", "u_max", "i_max")
+#: Optional parameters: the amplifier's current loop, needed only by a drive commanded in
+#: current or torque (docs/controller.md, "Command interfaces"); 0 = not given.
+OPTIONAL = {
+    "current_bandwidth": "closed-loop bandwidth of the amplifier's current loop, rad/s "
+                         "(current/effort command interfaces)",
+}
+#: What a command means at the amplifier input (controller_node and sim_node ``command_interface``):
+#: the paper's voltage u (V), an armature current I* (A), or an output-shaft torque ip km I* (N m).
+COMMAND_INTERFACES = ("voltage", "current", "effort")
+COMMAND_UNITS = {"voltage": "V", "current": "A", "effort": "N m"}
+#: What the effort of ``joint_states`` carries, per drive (drives file key ``joint_state_effort``):
+#: the output-shaft torque of the measured current, ip km I (N m; umm's simulator, and
+#: ros2_control hardware that reports torque), or the measured current I itself (A; many
+#: current-mode amplifiers).
+EFFORT_MEANINGS = ("torque", "current")
 
 
 # -- eq. 1, one drive, compiled: the single definition shared by :class:`Drives` (NumPy,
@@ -110,10 +125,52 @@ class Drives:
     Mfr: np.ndarray
     u_max: np.ndarray
     i_max: np.ndarray
+    current_bandwidth: np.ndarray | None = None   # rad/s per drive (OPTIONAL); None = not given
+    joint_state_effort: tuple | None = None       # EFFORT_MEANINGS per drive; None = all "torque"
 
     @property
     def n(self) -> int:
         return len(self.joint_names)
+
+    # -- command interfaces (docs/controller.md): the one conversion ---------------------
+    def check_interface(self, interface: str, source: str, field: str = "command_interface") -> None:
+        """ConfigError (naming ``source`` and ``field``) unless these drives can be commanded
+        through ``interface``: current and effort need every drive's current-loop bandwidth."""
+        if interface not in COMMAND_INTERFACES:
+            raise ConfigError(source, field, f"must be one of {', '.join(COMMAND_INTERFACES)}, got {interface!r}")
+        if interface != "voltage":
+            bw = self.current_bandwidth
+            missing = [j for j, b in zip(self.joint_names, bw if bw is not None else [0.0] * self.n) if not b > 0]
+            if missing:
+                raise ConfigError(source, field, f"{interface} needs the amplifiers' current loop, but the drives "
+                                                 f"file gives no current_bandwidth for {', '.join(missing)} "
+                                                 f"(docs/arm_format.md)")
+
+    def command_from_voltage(self, interface: str, u, alpha_dot) -> np.ndarray:
+        """The command of ``interface`` that makes a current-controlled drive behave as the
+        voltage-commanded drive under u, with L neglected (eq. 23's model): the current the
+        armature would carry, I* = (kg u - kw alpha') / R (eq. 1 with L I' = 0), limited to
+        +-i_max; ``effort`` = ip km I* (output shaft). ``voltage``: u itself."""
+        u = np.asarray(u, dtype=float)
+        if interface == "voltage":
+            return u
+        current = np.clip((self.kg * u - self.kw * np.asarray(alpha_dot, dtype=float)) / self.R,
+                          -self.i_max, self.i_max)
+        return current if interface == "current" else self.ip * self.km * current
+
+    def current_from_command(self, interface: str, command) -> np.ndarray:
+        """The current set-point I* (A) of a current or effort command (effort / (ip km))."""
+        c = np.asarray(command, dtype=float)
+        if interface == "current":
+            return c
+        if interface == "effort":
+            return c / (self.ip * self.km)
+        raise ValueError(f"a {interface} command has no current set-point")
+
+    def command_limit(self, interface: str) -> np.ndarray:
+        """|command| limit of ``interface``: u_max (V), i_max (A) or ip km i_max (N m)."""
+        return {"voltage": self.u_max, "current": self.i_max,
+                "effort": self.ip * self.km * self.i_max}[interface]
 
     # -- paper eq. 1 -------------------------------------------------------
     def coulomb(self, alpha_dot, width: float = 0.0) -> np.ndarray:
@@ -132,11 +189,26 @@ class Drives:
             acc = acc - D
         return acc / self.J
 
+    def _effort_per_current(self) -> np.ndarray:
+        """effort / I of ``joint_states`` per drive: ip km (torque) or 1 (current)."""
+        cached = self.__dict__.get("_epc")
+        if cached is None:
+            meaning = self.joint_state_effort or ("torque",) * self.n
+            cached = np.array([ip * km if m == "torque" else 1.0 for m, ip, km in zip(meaning, self.ip, self.km)])
+            object.__setattr__(self, "_epc", cached)
+        return cached
+
     def rotor_state(self, qd, effort):
-        """(alpha', km I) from what ``joint_states`` carries (q' rad/s, effort = ip km I, the
-        output-shaft torque of the measured current): alpha' = ip q', km I = effort / ip.
-        The one place the joint-side measurement is turned into the drive's rotor side."""
-        return self.ip * np.asarray(qd, dtype=float), np.asarray(effort, dtype=float) / self.ip
+        """(alpha', km I) from what ``joint_states`` carries (q' rad/s; effort = ip km I, the
+        output-shaft torque of the measured current, or I itself, per ``joint_state_effort``):
+        alpha' = ip q', km I = km effort / (effort per ampere). The one place the joint-side
+        measurement is turned into the drive's rotor side (its inverse: :meth:`joint_effort`)."""
+        return self.ip * np.asarray(qd, dtype=float), self.km * np.asarray(effort, dtype=float) / self._effort_per_current()
+
+    def joint_effort(self, current) -> np.ndarray:
+        """The effort ``joint_states`` carries for armature current I: ip km I or I
+        (``joint_state_effort``)."""
+        return self._effort_per_current() * np.asarray(current, dtype=float)
 
     def steady_speed(self, u) -> np.ndarray:
         """Steady rotor speed at constant command u, no load, moving forward:
@@ -169,6 +241,11 @@ def load_drives(path: str, joint_names=None) -> Drives:
           joint1: {}
           joint2: {Mfr: 0.07}
 
+    Optional keys (OPTIONAL, in ``defaults`` or per joint): ``current_bandwidth`` (rad/s), the
+    amplifier's current loop, needed by the current and effort command interfaces;
+    ``joint_state_effort`` (torque | current, default torque): what the effort of
+    ``joint_states`` carries (EFFORT_MEANINGS).
+
     If ``joint_names`` is given (normally ``arm.joint_names``), the file must list exactly
     those joints, and the result is in that order.
     """
@@ -179,6 +256,8 @@ def load_drives(path: str, joint_names=None) -> Drives:
     for key in PARAMETERS:
         if defaults.has(key):
             default_values[key] = _param(defaults, key)
+    default_optional = {k: defaults.float(k, min=0.0, strict=True) for k in OPTIONAL if defaults.has(k)}
+    default_effort = defaults.str("joint_state_effort", "torque", choices=EFFORT_MEANINGS)
     defaults.done()
     joints = top.section("joints", required=True)
     names = sequence_of_names(joints.keys(), path, "joints")
@@ -193,6 +272,8 @@ def load_drives(path: str, joint_names=None) -> Drives:
             raise ConfigError(path, f"joints.{extra[0]}", "the arm has no joint of this name")
         names = list(joint_names)
     values = {key: [] for key in PARAMETERS}
+    optional = {key: [] for key in OPTIONAL}
+    effort = []
     for name in names:
         js = joints.section(name)
         for key in PARAMETERS:
@@ -202,9 +283,17 @@ def load_drives(path: str, joint_names=None) -> Drives:
                 values[key].append(default_values[key])
             else:
                 raise ConfigError(path, f"joints.{name}.{key}", f"missing (and no defaults.{key}): {PARAMETERS[key]}")
+        for key in OPTIONAL:
+            if js.has(key):
+                optional[key].append(js.float(key, min=0.0, strict=True))
+            else:
+                optional[key].append(default_optional.get(key, 0.0))
+        effort.append(js.str("joint_state_effort", default_effort, choices=EFFORT_MEANINGS))
         js.done()
     top.done()
-    return Drives(joint_names=tuple(names), **{k: np.array(v, dtype=float) for k, v in values.items()})
+    return Drives(joint_names=tuple(names), **{k: np.array(v, dtype=float) for k, v in values.items()},
+                  **{k: (np.array(v, dtype=float) if any(x > 0 for x in v) else None) for k, v in optional.items()},
+                  joint_state_effort=tuple(effort))
 
 
 def _param(s: Section, key: str) -> float:

@@ -13,11 +13,11 @@ from __future__ import annotations
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from umm_common import diagnostics, messages, topics
+from umm_common.lifecycle import ManagedNode
 from umm_common.parameters import Param, ParameterTable
 from umm_common.runtime import declare_parameters, run_node, warn_throttled
 from umm_common.stamps import StampPolicy
@@ -44,11 +44,14 @@ def validate_parameters(s) -> dict:
     return PARAMETERS.validate(s)
 
 
-class IdpNode(Node):
-    """Hydrodynamic inverse dynamics calculator (the paper's BPC block of Fig. 2)."""
+class IdpNode(ManagedNode):
+    """Hydrodynamic inverse dynamics calculator (the paper's BPC block of Fig. 2), a managed
+    node (umm_common.lifecycle): configure loads the arm; only an active node answers states."""
 
     def __init__(self, **kwargs):
         super().__init__("idp_node", **kwargs)
+
+    def configure(self) -> None:
         self.params = p = declare_parameters(self, PARAMETERS)
         self.arm = load_arm(p["arm_urdf"], p["arm_hydro"])
         self.joint_names = list(self.arm.joint_names)
@@ -57,7 +60,7 @@ class IdpNode(Node):
         self.dropped = 0
         self.nonfinite = 0
         self.published = 0
-        self.exit_code = None
+        self.inactive_dropped = 0
         self._zero = np.zeros(self.arm.n)
         self.arm.inverse_dynamics(self._zero, self._zero, self._zero)   # load the compiled kernel now,
         # not in the first callback (that would delay the first state past the others' timeouts)
@@ -87,6 +90,9 @@ class IdpNode(Node):
         return self.arm.inverse_dynamics(q, qd, qdds)
 
     def _on_state(self, msg: JointState) -> None:
+        if not self.active:
+            self.inactive_dropped += 1
+            return
         try:
             stamp, a = messages.joint_state_to_arrays(msg, self.joint_names, ("position", "velocity"))
             verdict = self.stamps.check(stamp)

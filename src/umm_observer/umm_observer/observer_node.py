@@ -24,10 +24,10 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from umm_common import diagnostics, messages, topics
+from umm_common.lifecycle import ManagedNode
 from umm_common.parameters import Param, ParameterTable
 from umm_common.runtime import declare_parameters, run_node, warn_throttled
 from umm_common.stamps import StampPolicy
@@ -76,11 +76,15 @@ def validate_parameters(s) -> dict:
     return PARAMETERS.validate(s)
 
 
-class ObserverNode(Node):
-    """n sliding-mode observers + fault detector, one estimate per drive state."""
+class ObserverNode(ManagedNode):
+    """n sliding-mode observers + fault detector, one estimate per drive state; a managed node
+    (umm_common.lifecycle): configure loads the drives, only an active node estimates, and
+    activate starts a new run (the observers restart from the next state)."""
 
     def __init__(self, **kwargs):
         super().__init__("observer_node", **kwargs)
+
+    def configure(self) -> None:
         self.params = p = declare_parameters(self, PARAMETERS, validate_parameters, self._on_change)
         self.drives = load_drives(p["drives"], p["joint_names"] or None)
         self.joint_names = list(self.drives.joint_names)
@@ -88,7 +92,7 @@ class ObserverNode(Node):
         self.detector = FaultDetector(self.drives, PARAMETERS.build(DetectorParams, p))
         self.drives.coulomb(np.zeros(self.drives.n))   # load the compiled eq. 1 helpers before the first state
         self.realtime = p["timing"] == "realtime"
-        self.exit_code = None
+        self.inactive_dropped = 0
         self.dropped = 0
         self.published = 0
         self.p_fallbacks = 0
@@ -139,7 +143,15 @@ class ObserverNode(Node):
             return self._drop(topics.DRIVE_STATES, exc)
         self._state(topics.DRIVE_STATES, stamp, a["velocity"], a["effort"])
 
+    def activate(self) -> None:
+        if self.stamps.last is not None:
+            self._new_run()          # re-activated mid-run: what it missed breaks the estimate
+            self.stamps.reset()
+
     def _state(self, topic: str, stamp: int, alpha_dot, motor_torque) -> None:
+        if not self.active:
+            self.inactive_dropped += 1
+            return
         try:
             verdict = self.stamps.check(stamp)
         except messages.BadMessage as exc:

@@ -49,21 +49,46 @@ INTERNAL_STEP = 1e-4
 _COL = {k: i for i, k in enumerate(PARAMETERS)}
 P_J, P_R, P_L, P_KG, P_IP, P_KW, P_KM, P_KV, P_MFR, P_UMAX, P_IMAX = (
     _COL[k] for k in ("J", "R", "L", "kg", "ip", "kw", "km", "kv", "Mfr", "u_max", "i_max"))
+P_WC = len(PARAMETERS)          # the current loop's bandwidth (0: not given), appended
+#: the amplifier's input: 0 = voltage u (V, the paper's), 1 = current set-point I* (A)
+AMP_VOLTAGE, AMP_CURRENT = 0, 1
 #: energy integrals appended to the state: electrical input, copper loss, friction loss, drag
 E_IN, E_COPPER, E_FRICTION, E_DRAG = range(4)
 N_ENERGY = 4
 
 
 def pack_drives(drives: Drives) -> np.ndarray:
-    """(n, 11) array of the drive parameters, columns in PARAMETERS order (for the kernel)."""
-    return np.ascontiguousarray(np.stack([getattr(drives, k) for k in PARAMETERS], axis=1), dtype=float)
+    """(n, 12) array of the drive parameters, columns in PARAMETERS order, then the current
+    loop's bandwidth (0 when the drives file gives none), for the kernel."""
+    wc = drives.current_bandwidth if drives.current_bandwidth is not None else np.zeros(drives.n)
+    return np.ascontiguousarray(np.stack([getattr(drives, k) for k in PARAMETERS] + [wc], axis=1), dtype=float)
 
 
 @njit(cache=True)
-def rates(K, w_all, w_drag, energy, dp, width, u, y, dy, limited, Mh):
-    """dy/dt of the state y = [q, q', I, energies] under the held command u (already clipped
-    to u_max), with the arm mass matrix ``Mh`` = M_h(q) (evaluated by the caller, see
-    :func:`advance`). Sets ``limited[i]`` when drive i runs at its current limit."""
+def amplifier_voltage(amp, command, kg, u_max, wc, L, R, kw, alpha_dot, current):
+    """Armature voltage V of the amplifier. Voltage input: V = kg u (u already clipped to
+    u_max). Current input (set-point I*, A): an ideal current loop of bandwidth wc, i.e. a
+    proportional loop with back-EMF and resistive feed-forward, V = L wc (I* - I) + kw alpha' + R I,
+    so that L I' = L wc (I* - I): I/I* = wc / (s + wc); limited to the armature's +-kg u_max
+    (then I' follows eq. 1 with the limited voltage). Returns (V, voltage-limited)."""
+    if amp == AMP_VOLTAGE:
+        return kg * command, False
+    V = L * wc * (command - current) + kw * alpha_dot + R * current
+    vmax = kg * u_max
+    if V > vmax:
+        return vmax, True
+    if V < -vmax:
+        return -vmax, True
+    return V, False
+
+
+@njit(cache=True)
+def rates(K, w_all, w_drag, energy, dp, width, amp, u, y, dy, limited, vlimited, Mh):
+    """dy/dt of the state y = [q, q', I, energies] under the held command u (the amplifier
+    input ``amp``: voltage already clipped to u_max, or a current set-point already clipped
+    to i_max; :func:`amplifier_voltage`), with the arm mass matrix ``Mh`` = M_h(q) (evaluated
+    by the caller, see :func:`advance`). Sets ``limited[i]`` when drive i runs at its current
+    limit, ``vlimited[i]`` when its current loop asks for more than the armature voltage limit."""
     n = dp.shape[0]
     q = y[0:n]
     qd = y[n:2 * n]
@@ -81,7 +106,9 @@ def rates(K, w_all, w_drag, energy, dp, width, u, y, dy, limited, Mh):
         mc = coulomb_torque(dp[i, P_MFR], a, width)
         M[i, i] += J * ip * ip
         f[i] += ip * rotor_drive_torque(km, cur, kv, a, mc)
-        V = dp[i, P_KG] * u[i]
+        V, vlim = amplifier_voltage(amp, u[i], dp[i, P_KG], dp[i, P_UMAX], dp[i, P_WC], L, R, kw, a, cur)
+        if vlim:
+            vlimited[i] = True
         dI = armature_current_rate(V, kw, a, R, cur, L)
         if (cur >= imax and dI > 0.0) or (cur <= -imax and dI < 0.0):
             V = kw * a + R * cur
@@ -108,7 +135,7 @@ def rates(K, w_all, w_drag, energy, dp, width, u, y, dy, limited, Mh):
 
 
 @njit(cache=True)
-def advance(K, w_all, w_drag, energy, dp, width, u, y, h, nsteps, limited):
+def advance(K, w_all, w_drag, energy, dp, width, amp, u, y, h, nsteps, limited, vlimited):
     """RK4 over ``nsteps`` internal steps of ``h`` with ``u`` held (M_h at the step's predicted
     midpoint); y is updated in place."""
     m = y.shape[0]
@@ -123,16 +150,16 @@ def advance(K, w_all, w_drag, energy, dp, width, u, y, h, nsteps, limited):
         for j in range(n):
             qm[j] = y[j] + 0.5 * h * y[n + j]
         M = hd.mass_matrix(K, qm, w_all)
-        rates(K, w_all, w_drag, energy, dp, width, u, y, k1, limited, M)
+        rates(K, w_all, w_drag, energy, dp, width, amp, u, y, k1, limited, vlimited, M)
         for j in range(m):
             ys[j] = y[j] + 0.5 * h * k1[j]
-        rates(K, w_all, w_drag, energy, dp, width, u, ys, k2, limited, M)
+        rates(K, w_all, w_drag, energy, dp, width, amp, u, ys, k2, limited, vlimited, M)
         for j in range(m):
             ys[j] = y[j] + 0.5 * h * k2[j]
-        rates(K, w_all, w_drag, energy, dp, width, u, ys, k3, limited, M)
+        rates(K, w_all, w_drag, energy, dp, width, amp, u, ys, k3, limited, vlimited, M)
         for j in range(m):
             ys[j] = y[j] + h * k3[j]
-        rates(K, w_all, w_drag, energy, dp, width, u, ys, k4, limited, M)
+        rates(K, w_all, w_drag, energy, dp, width, amp, u, ys, k4, limited, vlimited, M)
         for j in range(m):
             y[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
         # current limit: a step that crossed i_max is projected back onto it; the amplifier
@@ -172,7 +199,7 @@ class Plant:
     """
 
     def __init__(self, arm, drives: Drives, *, internal_step: float = INTERNAL_STEP,
-                 coulomb_width: float = COULOMB_WIDTH, energy: bool = False):
+                 coulomb_width: float = COULOMB_WIDTH, energy: bool = False, command_interface: str = "voltage"):
         if list(drives.joint_names) != list(arm.joint_names):
             raise ValueError(f"drives {list(drives.joint_names)} do not match the arm's joints {arm.joint_names}")
         if not internal_step > 0.0:
@@ -184,6 +211,9 @@ class Plant:
         self.h = float(internal_step)
         self.width = float(coulomb_width)
         self.energy = bool(energy)
+        drives.check_interface(command_interface, "Plant", "command_interface")
+        self.command_interface = command_interface
+        self._amp = AMP_VOLTAGE if command_interface == "voltage" else AMP_CURRENT
         self._w_drag = np.zeros(hd.N_WEIGHTS)
         self._w_drag[hd.W_DRAG] = arm.weights[hd.W_DRAG]
         self._w_drag[hd.W_ROLL] = arm.weights[hd.W_ROLL]
@@ -234,26 +264,35 @@ class Plant:
 
     # ------------------------------------------------------------------ stepping
     def advance(self, u, duration: float):
-        """Advance by ``duration`` (a whole number of internal steps) with command u held.
-        Returns (u_applied, voltage_saturated, current_saturated), arrays per joint."""
+        """Advance by ``duration`` (a whole number of internal steps) with command u held, in
+        the units of the command interface (V, A or N m at the output shaft).
+        Returns (u_applied, voltage_saturated, current_saturated), arrays per joint: the command
+        after its limit (u_max, i_max, ip km i_max), and where a limit bound (the command's, or
+        in current mode the armature voltage the current loop asked for)."""
         nsteps = int(round(duration / self.h))
         if nsteps < 1 or abs(nsteps * self.h - duration) > 1e-9 * max(duration, 1.0):
             raise ValueError(f"duration {duration} s is not a whole number of internal steps of {self.h} s")
         u = np.asarray(u, dtype=float)
-        u_max = self.drives.u_max
+        d = self.drives
+        u_max = d.command_limit(self.command_interface)
         u_applied = np.clip(u, -u_max, u_max)
         v_sat = np.abs(u) > u_max
+        setpoint = u_applied if self._amp == AMP_VOLTAGE else d.current_from_command(self.command_interface, u_applied)
         limited = np.zeros(self.n, dtype=np.bool_)
-        advance(self.arm.K, self.arm.weights, self._w_drag, self.energy, self._dp, self.width,
-                u_applied, self.y, self.h, nsteps, limited)
+        vlimited = np.zeros(self.n, dtype=np.bool_)
+        advance(self.arm.K, self.arm.weights, self._w_drag, self.energy, self._dp, self.width, self._amp,
+                np.ascontiguousarray(setpoint), self.y, self.h, nsteps, limited, vlimited)
+        if self._amp == AMP_CURRENT:
+            v_sat = v_sat | vlimited
         return u_applied, v_sat, limited
 
     # ------------------------------------------------------------------ outputs
     def acceleration(self) -> np.ndarray:
         """q'' of the present state."""
         dy = np.empty_like(self.y)
-        rates(self.arm.K, self.arm.weights, self._w_drag, False, self._dp, self.width,
-              np.zeros(self.n), self.y, dy, np.zeros(self.n, dtype=np.bool_), self.arm.mass_matrix(self.q))
+        rates(self.arm.K, self.arm.weights, self._w_drag, False, self._dp, self.width, AMP_VOLTAGE,
+              np.zeros(self.n), self.y, dy, np.zeros(self.n, dtype=np.bool_), np.zeros(self.n, dtype=np.bool_),
+              self.arm.mass_matrix(self.q))
         return dy[self.n:2 * self.n]
 
     def loads(self) -> dict:

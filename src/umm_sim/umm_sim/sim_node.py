@@ -29,7 +29,6 @@ from dataclasses import replace
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -37,9 +36,11 @@ from trajectory_msgs.msg import JointTrajectory
 
 from umm_common import diagnostics, messages, topics
 from umm_common.config import ConfigError, as_section
+from umm_common.lifecycle import ManagedNode
 from umm_common.parameters import Param, ParameterTable
 from umm_common.runtime import declare_parameters, parameters_label, run_node, warn_throttled
 from umm_common.timing import LatencyStats, MissRate
+from umm_dynamics.drive import COMMAND_INTERFACES, COMMAND_UNITS, load_drives
 from umm_scenario.scenario import load_scenario
 
 from .plant import COULOMB_WIDTH, INTERNAL_STEP
@@ -64,6 +65,9 @@ PARAMETERS = ParameterTable(
     Param("joint_names", "order of the drive_commands entries; [] = the arm's (URDF) order", [], kind="strings"),
     Param("publish_drive_states", "also publish drive_states (rotor side); joint_states carries the same",
           False),
+    Param("command_interface", "what drive_commands carries: voltage (V, the paper's) | current (A) | effort "
+          "(N m, output shaft): the amplifiers in current mode, a current loop of the drives file's "
+          "current_bandwidth (docs/sim.md)", "voltage", choices=COMMAND_INTERFACES),
     Param("publish_clock", "publish /clock in lockstep (the other nodes run on sim time)", True),
 )
 
@@ -78,6 +82,12 @@ def validate_parameters(s) -> dict:
     if bool(p["arm_urdf"]) != bool(p["arm_hydro"]):
         raise s.error("arm_urdf", "give both arm_urdf and arm_hydro, or neither (the scenario's)")
     sc = load_scenario(p["scenario"])
+    if p["command_interface"] != "voltage":
+        drives_file = p["drives"] or sc.drives
+        try:
+            load_drives(drives_file).check_interface(p["command_interface"], s.file, s.field("command_interface"))
+        except ConfigError as exc:
+            raise ConfigError(exc.file, exc.field, f"{exc.message}: {drives_file}") from None
     ratio = sc.control_period / p["internal_step"]
     if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
         raise s.error("internal_step", f"{p['internal_step']} s does not divide the control period "
@@ -85,17 +95,24 @@ def validate_parameters(s) -> dict:
     return p
 
 
-class SimNode(Node):
-    """The drives plus the arm in water, behind the drive-stack topics."""
+class SimNode(ManagedNode):
+    """The drives plus the arm in water, behind the drive-stack topics; a managed node
+    (umm_common.lifecycle), as a ros2_control hardware interface is: configure loads and
+    checks the scenario and builds the plant; activate starts the run (or resumes it);
+    deactivate turns the amplifiers' output to zero: in lockstep the plant pauses, in real time
+    it runs on with zero command and publishes nothing until activated again."""
 
     def __init__(self, **kwargs):
         super().__init__("sim_node", **kwargs)
+
+    def configure(self) -> None:
         self.params = p = declare_parameters(self, PARAMETERS, validate_parameters)
         scenario = load_scenario(p["scenario"])
         if p["arm_urdf"]:
             scenario = replace(scenario, arm_urdf=p["arm_urdf"], arm_hydro=p["arm_hydro"])
         self.sim = Simulation(scenario, internal_step=p["internal_step"], coulomb_width=p["coulomb_width"],
-                              drives_file=p["drives"] or None)
+                              drives_file=p["drives"] or None, command_interface=p["command_interface"],
+                              source=parameters_label(self))
         self.scenario = scenario
         self.joint_names = list(p["joint_names"] or self.sim.joint_names)
         if sorted(self.joint_names) != sorted(self.sim.joint_names):
@@ -114,7 +131,6 @@ class SimNode(Node):
         self.unanswered = 0              # real time: states no command answered before the next one
         self.done = False
         self.done_event = threading.Event()
-        self.exit_code = None
         self.summary_line = ""
         self.wall_time = None            # s from the start of the run to its end
         self.started = False
@@ -167,8 +183,27 @@ class SimNode(Node):
             return
         self.initial_q = q[0].copy()
 
+    # ------------------------------------------------------------------ lifecycle
+    def cleanup_core(self) -> None:
+        self.done = True                 # a real-time loop thread ends at its next period
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+
+    def activate(self) -> None:
+        """Start (the start timer does, once the graph is there), or resume a paused lockstep
+        run: the step after the pause is taken with the zero the amplifiers held."""
+        if self.started and not self.realtime and not self.done and self._waiting_since is None:
+            self._last_valid = time.monotonic()
+            self._advance(np.zeros(self.n))
+
+    def deactivate(self) -> None:
+        """Amplifiers to zero: lockstep pauses (the state being answered is dropped)."""
+        self._u_hold = np.zeros(self.n)
+        if not self.realtime:
+            self._waiting_since = None
+
     def _try_start(self) -> None:
-        if self.started:
+        if self.started or not self.active:
             return
         if self.initial_q is None:
             self.get_logger().info(f"waiting for {topics.REFERENCE_TRAJECTORY} (the scenario gives no initial_q)",
@@ -204,7 +239,7 @@ class SimNode(Node):
     # ------------------------------------------------------------------ commands
     def _on_command(self, msg: Float64MultiArray) -> None:
         arrival = time.monotonic()
-        if not self.started or self.done:
+        if not self.started or self.done or not self.active:
             self.ignored += 1
             return
         try:
@@ -244,7 +279,7 @@ class SimNode(Node):
         return self._u_hold
 
     def _watch_lockstep(self) -> None:
-        if self.done or self._waiting_since is None:
+        if self.done or self._waiting_since is None or not self.active:
             return
         if time.monotonic() - self._waiting_since > self.params["command_timeout"]:
             self._timeout()
@@ -333,13 +368,17 @@ class SimNode(Node):
             now = time.monotonic()
             periods = max(1, min(int((now - t0) / dt) - k, self.sim.steps - k))
             self.missed += periods - 1
+            active = self.active
+            schedule = (self._schedule(t0 + k * dt, periods) if active
+                        else [(periods * self.sim.steps_per_period, np.zeros(self.n))])
             try:
-                self.sim.step_held(self._schedule(t0 + k * dt, periods), periods)
+                self.sim.step_held(schedule, periods)
             except FloatingPointError as exc:
                 return self._diverged(exc)
             k += periods
             self.miss_rate.add(k, periods - 1)
-            self._publish_state(deadline=t0 + k * dt)
+            if active:
+                self._publish_state(deadline=t0 + k * dt)
             if self.sim.finished:
                 self._finish()
 
@@ -384,7 +423,8 @@ class SimNode(Node):
         c = {"steps": s["steps"], "published": self.published, "rejected": self.rejected, "timeouts": self.timeouts,
              "ignored": self.ignored,
              "voltage_saturations": s["voltage_saturations"], "current_saturations": s["current_saturations"],
-             "max_abs_u": round(s["max_abs_u"], 6)}
+             "max_abs_u": round(s["max_abs_u"], 6), "command_interface": self.params["command_interface"],
+             "active": self.active}
         if self.realtime:
             lat = self.latency.percentiles()
             c.update({"missed_periods": self.missed, "missed_last_s": round(self.miss_rate.fraction, 6),
@@ -426,7 +466,8 @@ class SimNode(Node):
                      f"latency_max={1e3 * self.latency.max:.3f}ms")
         self.summary_line = (f"sim_node: {self.scenario.name} {status}: steps={c['steps']} rejected={c['rejected']} "
                              f"timeouts={c['timeouts']} voltage_saturations={c['voltage_saturations']} "
-                             f"current_saturations={c['current_saturations']} max|u|={c['max_abs_u']:.4g} V "
+                             f"current_saturations={c['current_saturations']} max|u|={c['max_abs_u']:.4g} "
+                             f"{COMMAND_UNITS[self.params['command_interface']]} "
                              f"wall={wall:.3f} s real_time_factor={sim_time / max(wall, 1e-9):.3g}{extra}")
         print(self.summary_line, flush=True)
         if exit_code == 0:

@@ -79,7 +79,8 @@ class Simulation:
     t_k = k * control_period, k = 0 .. steps."""
 
     def __init__(self, scenario, *, internal_step: float = INTERNAL_STEP,
-                 coulomb_width: float = COULOMB_WIDTH, energy: bool = False, arm=None, drives_file=None):
+                 coulomb_width: float = COULOMB_WIDTH, energy: bool = False, arm=None, drives_file=None,
+                 command_interface: str = "voltage", source: str | None = None):
         self.scenario = scenario
         nominal_arm = arm if arm is not None else load_arm(scenario.arm_urdf, scenario.arm_hydro)
         self.arm = plant_arm(scenario, nominal_arm)
@@ -102,8 +103,12 @@ class Simulation:
             if unknown:
                 raise ConfigError(scenario.file, f"events[{k}].joints",
                                   f"no joint {unknown[0]!r} in the arm (joints {self.joint_names})")
+        # the amplifiers' input (docs/controller.md "Command interfaces"); current and effort
+        # need the drives file's current loop: a ConfigError naming ``source`` otherwise
+        self.nominal.check_interface(command_interface, source or (drives_file or scenario.drives))
+        self.command_interface = command_interface
         self.plant = Plant(self.arm, self.nominal, internal_step=internal_step,
-                           coulomb_width=coulomb_width, energy=energy)
+                           coulomb_width=coulomb_width, energy=energy, command_interface=command_interface)
         self.sensors = SensorModel(scenario.sensors, self.n)
         # event i takes effect at the first step boundary at or after its time
         self._event_steps = [int(math.ceil(ev.time / self.dt - 1e-9)) for ev in scenario.events]
@@ -193,7 +198,7 @@ class Simulation:
         joint q, q', effort ip km I (output shaft) and rotor alpha, alpha', km I."""
         d = self.plant.drives
         q, a_dot, cur = self.sensors.measure(self.plant.q, d.ip * self.plant.qd, self.plant.current)
-        return {"q": q, "qd": a_dot / d.ip, "joint_effort": d.ip * d.km * cur,
+        return {"q": q, "qd": a_dot / d.ip, "joint_effort": d.joint_effort(cur),
                 "alpha": d.ip * q, "alpha_dot": a_dot, "rotor_effort": d.km * cur}
 
     def ground_truth_labels(self) -> list:
