@@ -134,7 +134,7 @@ def test_node_killed_mid_run(tmp_path):
         log = bags / "fault" / "logs" / "sim_node.log"
         t_end = time.monotonic() + 120
         while time.monotonic() < t_end:
-            if log.exists() and "start:" in log.read_text(errors="replace"):
+            if log.exists() and "start: scenario" in log.read_text(errors="replace"):
                 break
             time.sleep(0.05)
         time.sleep(0.5)

@@ -7,9 +7,13 @@ Each node is started as launch_ros does it: ``ros2 run PKG EXE --ros-args -r __n
 lookup done by :mod:`umm_bringup.ros2run`), each in its own process group, with
 stdout/stderr in ``bags/<run>/logs/<node>.log``. Before anything starts, the command line, the
 scenario, every parameter file (with the run's overrides) and the files against each other are
-validated (:mod:`umm_bringup.plan`). The recorder comes up first, then the reference, idp,
-observer and controller; when their endpoints are in the graph the simulator starts (its
-autostart waits for the expected subscribers of /joint_states). Progress is shown in sim time
+validated (:mod:`umm_bringup.plan`). Every process is started (the recorder first); the managed
+nodes (registry.MANAGED: idp, observer, controller, simulator; umm_common.lifecycle) come up
+unconfigured (``autostart: false``) and the launcher drives their transitions through their
+lifecycle services, waiting on each node's state: configure every one (a node that fails
+configure stops the launch with its error), check that every contract edge is in the graph,
+then activate them, the simulator last (it starts once the expected subscribers of
+/joint_states are matched). Progress is shown in sim time
 (from /clock). When the simulator is done the launcher waits for the recorder to report on
 /diagnostics that it is idle (nothing arrived for its idle_time), then stops every node:
 SIGINT, SIGTERM after 5 s, SIGKILL after 5 s more, the recorder last (it drains its queues and
@@ -48,7 +52,7 @@ from .composition import write_parameters
 from .plan import (DOMAIN_MAX, GRAPH, NODES, NodeSpec, check_domain, check_run_dir, check_run_name,  # noqa: F401
                    graph as contract_graph, looks_like_run, parse_override, plan, ros_value, validate,
                    without_recorder)
-from .registry import REALTIME_OVERRIDES
+from .registry import MANAGED, REALTIME_OVERRIDES
 from .progress import GraphWatcher, Progress
 from .supervise import (DOMAIN_RANGE, EXIT_CONFIG, EXIT_FAILED, EXIT_INTERRUPTED, STOP_TIMEOUT,  # noqa: F401
                         DomainLock, LaunchError, NodeProcess, child_env, describe_exit, stop)
@@ -100,6 +104,11 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
     if not record:
         specs = without_recorder(specs)
     group = [s.name for s in specs if s.name != "recorder_node"] if composed else []
+    for s in specs:
+        # managed nodes: the launcher drives their transitions; composed ones configure and
+        # activate themselves (the container wires their intra-process delivery after that)
+        if s.name in MANAGED:
+            s.overrides["autostart"] = s.name in group
     if composed:
         # the composed nodes' joint_states subscriptions become calls: only the recorder counts
         next(s for s in specs if s.name == "sim_node").overrides["expected_subscribers"] = int(record)
@@ -169,6 +178,32 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
             if interrupted["flag"]:
                 raise LaunchError("interrupted", code=EXIT_INTERRUPTED)
 
+        def owner(name):
+            return procs.get(name) or procs.get("composed")
+
+        def wait_state(name, want):
+            t_end = time.monotonic() + startup_timeout
+            got = None
+            while time.monotonic() < t_end:
+                check_alive()
+                got = watcher.lifecycle_state(name, timeout=1.0)
+                if got == want:
+                    return
+                time.sleep(0.05)
+            raise LaunchError(f"{name}: lifecycle state {got or 'unknown (no get_state service)'} after "
+                              f"{startup_timeout:.0f} s, expected {want}", node=name, tail=owner(name).tail())
+
+        def transition(name, what, want):
+            ok = watcher.change_state(name, what, timeout=startup_timeout)
+            check_alive()
+            state = watcher.lifecycle_state(name, timeout=5.0)
+            if not ok or state != want:
+                tail = owner(name).tail()
+                why = next((ln.split("configure failed: ", 1)[1] for ln in reversed(tail.splitlines())
+                            if "configure failed: " in ln), None)
+                raise LaunchError(f"{name}: {what} failed" + (f": {why}" if why else f" (state {state})"),
+                                  node=name, tail=tail, code=EXIT_CONFIG if why else EXIT_FAILED)
+
         def wait_graph(nodes, what):
             t_end = time.monotonic() + startup_timeout
             while True:
@@ -182,19 +217,29 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
                                       node=culprit, tail=procs[culprit].tail() if culprit in procs else "")
                 time.sleep(0.1)
 
-        # 1. everything but the simulator (composed: but the composed process), recorder first
+        # 1. every process, the recorder first
         status["phase"] = "starting up"
-        for spec in launched[:-1]:
+        for spec in launched:
             start(spec)
-        wait_graph({s.name for s in launched[:-1]}, "start-up")
-        printer.line(f"{len(launched) - 1} nodes up ({time.monotonic() - t0:.1f} s); starting {launched[-1].name}"
-                     + (f" ({', '.join(group)})" if composed else ""))
-        # 2. the simulator; connected graph checked before its autostart delay ends
-        start(launched[-1])
-        wait_graph({s.name for s in specs}, "connecting sim_node")
+        managed = [n for n in MANAGED if n in {s.name for s in specs}]
+        driven = [n for n in managed if n not in group]
+        # 2. the managed nodes in their first state: unconfigured (driven by the launcher), or
+        # active (composed: they configure and activate themselves)
+        for name in managed:
+            wait_state(name, "unconfigured" if name in driven else "active")
+        # 3. configure: each node loads and checks its files; a failure stops the launch with its error
+        status["phase"] = "configuring"
+        for name in driven:
+            transition(name, "configure", "inactive")
+        wait_graph({s.name for s in specs}, "start-up")
         graph = watcher.snapshot()
-        printer.line(f"graph connected ({time.monotonic() - t0:.1f} s)")
-        # 3. run: progress in sim time until sim_node is done
+        printer.line(f"{len(managed)} managed nodes {'configured' if driven else 'active'}, graph connected "
+                     f"({time.monotonic() - t0:.1f} s)" + (f" ({', '.join(group)} composed)" if composed else ""))
+        # 4. activate, the simulator last (it starts once its subscribers are there)
+        status["phase"] = "activating"
+        for name in driven:
+            transition(name, "activate", "active")
+        # 5. run: progress in sim time until sim_node is done
         status["phase"] = "running"
         t_run = time.monotonic()
         sim_key = "composed" if composed else "sim_node"
@@ -218,7 +263,7 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         printer.update(int(round(sc.duration * 1e9)), time.monotonic() - t_run, force=True)
         printer.done()
         summary = next((ln for ln in sim.tail(50).splitlines() if ln.startswith("sim_node:")), "")
-        # 4. stop: once the recorder says it is idle (every node published its answers to the
+        # 6. stop: once the recorder says it is idle (every node published its answers to the
         # last state, and the recorder took them), the nodes, then the recorder (it drains its
         # queues and finishes the bag)
         status["phase"] = "stopping"

@@ -80,6 +80,46 @@ class GraphWatcher:
             time.sleep(0.02)
         return False
 
+    # -- lifecycle (umm_common.lifecycle): the standard services of a managed node ----------
+    def _call(self, node: str, service: str, srv_type, request, timeout: float):
+        key = (node, service)
+        clients = self.__dict__.setdefault("_clients", {})
+        if key not in clients:
+            clients[key] = self.node.create_client(srv_type, f"/{node}/{service}")
+        client = clients[key]
+        t_end = time.monotonic() + timeout
+        while not client.service_is_ready():
+            if time.monotonic() > t_end:
+                return None
+            self.spin_some()
+            time.sleep(0.02)
+        future = client.call_async(request)
+        while not future.done():
+            if time.monotonic() > t_end:
+                return None
+            self.executor.spin_once(timeout_sec=0.05)
+        return future.result()
+
+    def lifecycle_state(self, node: str, timeout: float = 5.0) -> str | None:
+        """The label of ``node``'s lifecycle state ("unconfigured", "inactive", "active", ...),
+        None when its get_state service did not answer within ``timeout``."""
+        from lifecycle_msgs.srv import GetState
+        res = self._call(node, "get_state", GetState, GetState.Request(), timeout)
+        return None if res is None else res.current_state.label
+
+    def change_state(self, node: str, transition: str, timeout: float = 30.0) -> bool | None:
+        """Trigger ``transition`` ("configure", "activate", "deactivate", "cleanup", "shutdown")
+        on ``node``; True/False as the node answered, None when it did not answer in time."""
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+        ids = {"configure": Transition.TRANSITION_CONFIGURE, "activate": Transition.TRANSITION_ACTIVATE,
+               "deactivate": Transition.TRANSITION_DEACTIVATE, "cleanup": Transition.TRANSITION_CLEANUP,
+               "shutdown": Transition.TRANSITION_UNCONFIGURED_SHUTDOWN}
+        req = ChangeState.Request()
+        req.transition.id = ids[transition]
+        res = self._call(node, "change_state", ChangeState, req, timeout)
+        return None if res is None else bool(res.success)
+
     def snapshot(self) -> dict:
         """{topic: {"publishers": [node...], "subscribers": [node...]}} for the contract's topics."""
         out = {}

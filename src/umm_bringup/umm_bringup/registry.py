@@ -14,6 +14,10 @@ NODES = {
     "sim_node": ("umm_sim", "umm_sim.sim_node", "SimNode"),
 }
 
+#: The managed (lifecycle) nodes, umm_common.lifecycle, in activation order (the simulator last):
+#: the launcher starts them with ``autostart: false`` and drives their transitions.
+MANAGED = ("idp_node", "observer_node", "controller_node", "sim_node")
+
 
 def node_class(name: str):
     """The rclpy Node class of a node of the registry."""

@@ -151,7 +151,9 @@ class ParameterTable:
         file and field for a bad value or an unknown key."""
         s = as_section(values, label or f"{self.node} parameters")
         out = {p.name: p.check(s) for p in self}
-        for b in self.BUILTIN:
+        for b in self.BUILTIN + self.LIFECYCLE:
+            if b in self.LIFECYCLE and not s.has(b):
+                continue
             out[b] = s.raw(b, False)
             if not isinstance(out[b], bool):
                 raise s.error(b, f"must be true or false, got {out[b]!r}")

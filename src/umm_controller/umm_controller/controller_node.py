@@ -338,9 +338,10 @@ class ControllerNode(ManagedNode):
             problems.append(f"{self.dropped} bad messages dropped")
         if self.nonfinite:
             problems.append(f"{self.nonfinite} non-finite commands replaced by 0 V")
-        level = diagnostics.WARN if problems else diagnostics.OK
         if not self.active:
-            problems.insert(0, f"inactive: answering every state with 0 {COMMAND_UNITS[self.params['command_interface']]}")
+            unit = COMMAND_UNITS[self.params["command_interface"]]
+            problems.insert(0, f"inactive: answering every state with 0 {unit}")
+        level = diagnostics.WARN if problems else diagnostics.OK
         values = {"mode": self.mode, "last_mode": self.last_mode, "published": self.published,
                   "command_interface": self.params["command_interface"], "safe_commands": self.safe_commands,
                   "degraded": self.degraded, "dropped": self.dropped, "nonfinite": self.nonfinite,

@@ -203,7 +203,8 @@ class Drives:
         output-shaft torque of the measured current, or I itself, per ``joint_state_effort``):
         alpha' = ip q', km I = km effort / (effort per ampere). The one place the joint-side
         measurement is turned into the drive's rotor side (its inverse: :meth:`joint_effort`)."""
-        return self.ip * np.asarray(qd, dtype=float), self.km * np.asarray(effort, dtype=float) / self._effort_per_current()
+        motor_torque = self.km * np.asarray(effort, dtype=float) / self._effort_per_current()
+        return self.ip * np.asarray(qd, dtype=float), motor_torque
 
     def joint_effort(self, current) -> np.ndarray:
         """The effort ``joint_states`` carries for armature current I: ip km I or I

@@ -1,0 +1,122 @@
+"""umm on a drive stack shaped like ros2_control (ros2_control_standin.py): only /joint_states
+(position, velocity, effort = the measured current in A), commands on
+/forward_command_controller/commands in current mode, no /drive_states, no /sim/ground_truth,
+no /clock, the plant on the wall clock. umm's nodes get there with parameters and remaps only
+(docs/ros2_control.md). The loop must close on the paper circle within 1.5x the tool error of
+the lockstep voltage-interface run of the same mode."""
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import rclpy
+import yaml
+
+from umm_bringup import analysis, launcher, report
+from umm_bringup.composition import IntraProcess
+from umm_bringup.inprocess import parameters, run_in_process
+from umm_bringup.registry import node_class
+from umm_common.runtime import make_executor
+from umm_dynamics import load_arm
+
+from ros2_control_standin import COMMANDS
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+CIRCLE = os.path.join(ROOT, "config/scenarios/paper_circle.yaml")
+MODE = "acd_observer"
+PERIOD = 0.002      # s: real time in one Python process on 2 shared cores (README "Performance")
+DOMAIN = 59
+STANDIN = os.path.join(os.path.dirname(os.path.abspath(__file__)), "ros2_control_standin.py")
+
+
+def _files(tmp_path):
+    """The drives file of this stack (effort = current, as the amplifier reports it) and the
+    circle at PERIOD, files absolute."""
+    drives = yaml.safe_load(open(os.path.join(ROOT, "config/paper_drives.yaml")))
+    drives["defaults"]["joint_state_effort"] = "current"
+    drives_file = tmp_path / "current_mode_drives.yaml"
+    drives_file.write_text(yaml.safe_dump(drives))
+    sc = yaml.safe_load(open(CIRCLE))
+    sc["arm"] = {k: os.path.join(ROOT, v) for k, v in sc["arm"].items()}
+    sc["drives"] = str(drives_file)
+    sc["control_period"] = PERIOD
+    scenario = tmp_path / "circle_2ms.yaml"
+    scenario.write_text(yaml.safe_dump(sc))
+    return str(scenario), str(drives_file)
+
+
+def test_ros2_control_stack_in_current_mode_closes_the_loop(tmp_path):
+    scenario, drives_file = _files(tmp_path)
+    # the reference: the lockstep voltage run of the same mode on the shipped circle (1 ms)
+    lock = run_in_process(CIRCLE, MODE, run_dir=str(tmp_path / "lockstep"), domain_id=58)
+    reference_max = analysis.error_stats(report.read_bag(lock.bag))["max_mm"]
+
+    # the stack: every umm node but the simulator and the recorder, re-pointed by parameters
+    # and remaps only
+    specs, sc = launcher.plan(scenario, MODE, "/tmp/umm_ros2_control_unused",
+                              extra=["controller_node:command_interface:=current",
+                                     "controller_node:timing:=realtime", "observer_node:timing:=realtime",
+                                     "idp_node:timing:=realtime"]
+                              + [f"{n}:use_sim_time:=false" for n in ("idp_node", "observer_node",
+                                                                     "controller_node", "reference_node")])
+    specs = [s for s in specs if s.name not in ("sim_node", "recorder_node")]
+    remaps = {"controller_node": ["-r", f"drive_commands:={COMMANDS}"]}
+    ctx = rclpy.Context()
+    rclpy.init(args=[], context=ctx, domain_id=DOMAIN)
+    nodes = {}
+    ex = None
+    try:
+        for s in specs:
+            nodes[s.name] = node_class(s.name)(context=ctx, parameter_overrides=parameters(s),
+                                               cli_args=["--ros-args"] + remaps.get(s.name, []))
+        arm = load_arm(sc.arm_urdf, sc.arm_hydro)
+        ctrl = nodes["controller_node"]
+        ex = make_executor("events", ctx)
+        for n in nodes.values():
+            ex.add_node(n)
+        end = time.monotonic() + 30
+        while ctrl.reference.reference is None and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        assert ctrl.reference.reference is not None, "no reference"
+        q0 = ctrl.reference.reference.q[0]      # the arm starts on the path's first point
+        # the control nodes among themselves by call, as the composed deployment runs them
+        IntraProcess([nodes[k] for k in ("idp_node", "observer_node", "controller_node")], host=ctrl).wire()
+        out = tmp_path / "standin.json"
+        proc = subprocess.Popen([sys.executable, STANDIN, "--scenario", scenario, "--drives", drives_file,
+                                 "--q0", ",".join(repr(float(x)) for x in q0), "--out", str(out)],
+                                env=dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN)))
+        try:
+            end = time.monotonic() + 150
+            while proc.poll() is None and time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.05)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        assert proc.wait() == 0
+        res = json.loads(out.read_text())
+        assert res["done"]
+        states = [(s, np.array(q)) for s, q in zip(res["stamps"], res["q"])]
+        print(f"stand-in: {len(states)} states, {res['missed']} periods missed, {res['commands']} commands")
+        assert res["bad"] == 0 and res["commands"] > 0.5 * len(states)
+        # tool error from the measured joints alone: forward kinematics against the reference
+        stamps = np.array([s for s, _ in states])
+        t = (stamps - stamps[0]) * 1e-9
+        err = []
+        for stamp, q in states:
+            qs = ctrl.reference.reference.sample(ctrl.reference.time(stamp))[0]
+            err.append(np.linalg.norm(arm.tool_position(q) - arm.tool_position(qs)))
+        err = np.array(err)[t >= analysis.SKIP]
+        got_max = 1e3 * err.max()
+        assert got_max <= 1.5 * reference_max, (got_max, reference_max)
+        # the observers worked from /joint_states' effort in amperes (joint_state_effort: current)
+        assert nodes["observer_node"].published > 0.5 * len(states)
+        print(f"ros2_control stand-in, current mode, {PERIOD * 1e3:g} ms real time: max {got_max:.2f} mm; "
+              f"lockstep voltage {reference_max:.2f} mm")
+    finally:
+        if ex is not None:
+            ex.shutdown()
+        for n in list(nodes.values()):
+            n.destroy_node()
+        rclpy.try_shutdown(context=ctx)
