@@ -12,6 +12,11 @@ Modes (the paper's three curves plus one):
                    With ``inversion: false`` (or no arm): eq. 23 (or 22) with P and D^ + PID + u^_ff,
                    u^_ff = eq. 20 on the reference (L J a*(3) + J R a*'' + kw km a*') / (kg km).
 The total command is clamped to +-u_max of the drives; the PID's anti-windup sees the total.
+
+Command interfaces (docs/controller.md): ``voltage`` publishes u (V, the paper's); ``current``
+and ``effort`` (an amplifier in current mode) publish the current the voltage-commanded drive
+would carry under u with L neglected, I* = (kg u - kw alpha') / R (A), or ip km I* (N m):
+:meth:`umm_dynamics.drive.Drives.command_from_voltage`, the one conversion.
 """
 from __future__ import annotations
 
@@ -20,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from umm_common.modes import MODES
+from umm_dynamics.drive import COMMAND_INTERFACES
 
 from .compensator import AdaptiveCompensator
 from .identification import DefectIdentifier, IdentificationParams
@@ -45,14 +51,18 @@ class ControllerParams:
     id_min_speed: float = 5.0        # rad/s rotor, no update below (reversals)
     id_bound: float = 1.0            # |scale factor - 1| <= id_bound
     id_start: float = 0.5            # s of reference time before the identification's first update
+    command_interface: str = "voltage"   # what step() returns: V, A or N m (COMMAND_INTERFACES)
 
     def __post_init__(self):
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.command_interface not in COMMAND_INTERFACES:
+            raise ValueError(f"command_interface must be one of {COMMAND_INTERFACES}, got {self.command_interface!r}")
 
 
 class TACDController:
-    """PID (TACD) + adaptive compensator for the nominal ``drives``; ``step`` -> u (V)."""
+    """PID (TACD) + adaptive compensator for the nominal ``drives``; ``step`` -> the command in
+    the units of ``params.command_interface`` (u in V by default)."""
 
     def __init__(self, drives, params: ControllerParams = ControllerParams(), arm=None):
         self.drives = drives
@@ -62,6 +72,8 @@ class TACDController:
         self.identifier = None
         self.theta = None       # identified degree of defect (n, 2), inversion.REGRESSORS
         self._h = None
+        if params.command_interface != "voltage":
+            drives.check_interface(params.command_interface, "TACDController", "command_interface")
         self.pid = PID(drives.n, params.kp, params.ki, params.kd, u_max=drives.u_max,
                        i_max=np.minimum(params.i_clamp, drives.u_max))
         full = params.full_compensator
@@ -113,7 +125,9 @@ class TACDController:
                 ff = ff + d.nominal_voltage(a1, a2, a3)
         e = np.asarray(q_ref, float) - np.asarray(q, float)
         ed = np.asarray(qd_ref, float) - np.asarray(qd, float)
-        return self.pid.compute(e, dt, ed, feedforward=ff)
+        u = self.pid.compute(e, dt, ed, feedforward=ff)
+        interface = self.params.command_interface
+        return u if interface == "voltage" else d.command_from_voltage(interface, u, alpha_dot)
 
     def _inverted(self, dt, mode, alpha_dot, qd_ref, t_ref, P, D_hat) -> np.ndarray:
         """acd_observer_ff (and its degraded acd_ff, pid_ff) with the inversion: module docstring."""
