@@ -93,22 +93,20 @@ class DefectIdentifier:
         z_all = np.where(self.active, pf / self.scales, 0.0)
         self.residual = y - np.sum(z_all * self.theta_n, axis=1)
         go = (np.abs(np.asarray(speed, float)) >= p.min_speed) & np.isfinite(y) & (t >= p.start)
-        for j in np.flatnonzero(go):
-            z = z_all[j]
-            Pj = self.P[j]
-            Pz = Pj @ z
-            gain = Pz / (p.forgetting + z @ Pz)
-            err = y[j] - z @ self.theta_n[j]
-            th = self.theta_n[j] + gain * err
-            lim = p.bound * self.scales[j]
-            self.theta_n[j] = np.where(self.active[j], np.clip(th, -lim, lim), 0.0)
-            Pj = (Pj - np.outer(gain, Pz)) / p.forgetting
-            Pj = 0.5 * (Pj + Pj.T)
-            tr = np.trace(Pj)
-            if tr > p.p_max:
-                Pj = Pj * (p.p_max / tr)
-            self.P[j] = Pj
-            self.updates[j] += 1
+        if not go.any():
+            return self.theta
+        z, Pj, th_n = z_all[go], self.P[go], self.theta_n[go]          # all joints at once
+        Pz = np.einsum("nij,nj->ni", Pj, z)
+        gain = Pz / (p.forgetting + np.sum(z * Pz, axis=1))[:, None]
+        err = y[go] - np.sum(z * th_n, axis=1)
+        lim = p.bound * self.scales[go]
+        self.theta_n[go] = np.where(self.active[go], np.clip(th_n + gain * err[:, None], -lim, lim), 0.0)
+        Pj = (Pj - gain[:, :, None] * Pz[:, None, :]) / p.forgetting
+        Pj = 0.5 * (Pj + np.swapaxes(Pj, 1, 2))
+        tr = np.trace(Pj, axis1=1, axis2=2)
+        Pj = Pj * np.minimum(1.0, p.p_max / tr)[:, None, None]
+        self.P[go] = Pj
+        self.updates[go] += 1
         return self.theta
 
     def model(self, phi) -> np.ndarray:

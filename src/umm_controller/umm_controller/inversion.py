@@ -32,77 +32,86 @@ import numpy as np
 REGRESSORS = ("friction", "hydrodynamic")
 
 
-def _interp(ts: np.ndarray, Y: np.ndarray, t: float) -> np.ndarray:
-    """Y (m, n) sampled at ts, linearly interpolated at t, the end rows held outside."""
-    if t <= ts[0]:
-        return Y[0].copy()
-    if t >= ts[-1]:
-        return Y[-1].copy()
-    k = int(np.searchsorted(ts, t, side="right")) - 1
-    w = (t - ts[k]) / (ts[k + 1] - ts[k])
-    return (1 - w) * Y[k] + w * Y[k + 1]
-
-
 class ReferenceInversion:
     """The drive command that makes the nominal (or identified) drives and arm follow the
     reference exactly; see the module docstring. ``joint_names`` is the reference's (and
-    the drives') joint order, the arm's may differ."""
+    the drives') joint order, the arm's may differ. Everything that depends on the reference
+    only is computed once on its samples (``rows``); a step interpolates linearly between two
+    rows (exact at the samples, the lockstep case)."""
 
     def __init__(self, arm, drives, reference, coulomb_width: float = 0.0):
         if coulomb_width < 0:
             raise ValueError(f"coulomb_width must be >= 0, got {coulomb_width}")
-        self.drives = drives
+        self.drives = d = drives
         self.coulomb_width = float(coulomb_width)
         names = list(reference.joint_names)
         if sorted(names) != sorted(arm.joint_names):
             raise ValueError(f"reference joints {names} are not the arm's {list(arm.joint_names)}")
         to_arm = [names.index(j) for j in arm.joint_names]       # arm order <- reference order
         from_arm = [list(arm.joint_names).index(j) for j in names]
-        self.t = reference.t
-        m = len(self.t)
-        P = np.empty((m, len(names)))
-        Ph = np.empty((m, len(names)))
+        self.t = np.asarray(reference.t, dtype=float)
+        m, n = len(self.t), len(names)
+        P = np.empty((m, n))
+        Ph = np.empty((m, n))
         for k in range(m):
             q, qd, qdd = (np.ascontiguousarray(a[k][to_arm]) for a in (reference.q, reference.qd, reference.qdd))
             P[k] = arm.inverse_dynamics(q, qd, qdd)[from_arm]
             Ph[k] = arm.hydrodynamic_torques(q, qd, qdd)[from_arm]
+        z = np.zeros(n)
+        P_rest = arm.inverse_dynamics(np.ascontiguousarray(reference.q[-1][to_arm]), z, z)[from_arm]
         self.P, self.Ph = P, Ph
-        z = np.zeros(len(names))
-        self._P_rest = arm.inverse_dynamics(np.ascontiguousarray(reference.q[-1][to_arm]), z, z)[from_arm]
-        self.reference = reference
-        d = drives
-        a1 = d.ip * reference.qd
-        #: per joint, the RMS of each regressor column along the reference (scales of the identification)
+        a1, a2 = d.ip * reference.qd, d.ip * reference.qdd
         friction = d.kv * a1 + d.coulomb(a1, coulomb_width)
-        self.scales = np.stack([np.sqrt(np.mean(friction ** 2, axis=0)),
-                                np.sqrt(np.mean((Ph / d.ip) ** 2, axis=0))], axis=1)
+        # rows: rotor speed a*', nominal I*, the R-terms' load kv a*' + Mc + P*/ip, regressors;
+        # one more row for after the end (the arm at rest at the last point, P* = P(q_end, 0, 0))
+        self._a1 = np.vstack([a1, z])
+        self._current = np.vstack([(d.J * a2 + friction + P / d.ip) / d.km, P_rest / d.ip / d.km])
+        self._static = np.vstack([friction + P / d.ip, P_rest / d.ip])
+        self._phi = np.concatenate([np.stack([friction, Ph / d.ip], axis=2), np.zeros((1, n, 2))])
+        #: per joint, the RMS of each regressor column along the reference (scales of the identification)
+        self.scales = np.sqrt(np.mean(self._phi[:-1] ** 2, axis=0))
+        self._x = drives.R / drives.L      # 1/T, the armature's rate
+        self._cache = {}
+
+    def _row(self, t: float):
+        """(k0, k1, w): rows and weight of t; before the start the first row, after the end the rest
+        row. The last two times are remembered (a step asks for t and t + h several times)."""
+        cache = self._cache
+        if t in cache:
+            return cache[t]
+        if len(cache) > 3:
+            cache.clear()
+        cache[t] = found = self._find(t)
+        return found
+
+    def _find(self, t: float):
+        ts = self.t
+        if t <= ts[0]:
+            return 0, 0, 0.0
+        if t > ts[-1]:
+            return len(ts), len(ts), 0.0
+        if t == ts[-1]:
+            return len(ts) - 1, len(ts) - 1, 0.0
+        k = int(np.searchsorted(ts, t, side="right")) - 1
+        return k, k + 1, (t - ts[k]) / (ts[k + 1] - ts[k])
+
+    def _at(self, rows, t: float):
+        k0, k1, w = self._row(t)
+        if w == 0.0:
+            return rows[k0]
+        return (1.0 - w) * rows[k0] + w * rows[k1]
 
     # ------------------------------------------------------------------ along the reference
-    def loads(self, t: float):
-        """(P*, P*_h) at reference time t (output shaft, N m); past the end the arm rests at the
-        last point (q' = q'' = 0, what the reference's own sample() holds there)."""
-        if t > self.t[-1]:
-            return self._P_rest.copy(), np.zeros_like(self._P_rest)
-        return _interp(self.t, self.P, t), _interp(self.t, self.Ph, t)
-
     def regressors(self, t: float) -> np.ndarray:
         """(n, 2) columns REGRESSORS at reference time t (rotor side, N m, nominal values)."""
-        d = self.drives
-        _q, qd, _qdd = self.reference.sample(t)
-        a1 = d.ip * qd
-        _P, Ph = self.loads(t)
-        return np.stack([d.kv * a1 + d.coulomb(a1, self.coulomb_width), Ph / d.ip], axis=1)
+        return self._at(self._phi, t).copy()
 
     def current(self, t: float, theta=None) -> np.ndarray:
         """I*(t) (A): eq. 1 solved for the current along the reference, model scaled by 1 + theta."""
-        d = self.drives
-        _q, qd, qdd = self.reference.sample(t)
-        a1, a2 = d.ip * qd, d.ip * qdd
-        P, _Ph = self.loads(t)
-        load = d.J * a2 + d.kv * a1 + d.coulomb(a1, self.coulomb_width) + P / d.ip
+        i = self._at(self._current, t)
         if theta is not None:
-            load = load + np.sum(np.asarray(theta, float) * self.regressors(t), axis=1)
-        return load / d.km
+            i = i + np.sum(np.asarray(theta, float) * self._at(self._phi, t), axis=1) / self.drives.km
+        return i.copy() if theta is None else i
 
     def voltage(self, t: float, h: float, theta=None) -> np.ndarray:
         """u_inv(t) (V): the command held over [t, t + h] that takes the current from I*(t) to
@@ -111,20 +120,17 @@ class ReferenceInversion:
             raise ValueError(f"control period must be > 0, got {h}")
         d = self.drives
         i0, i1 = self.current(t, theta), self.current(t + h, theta)
-        x = h * d.R / d.L
+        x = h * self._x
         decay = np.exp(-x)
         w = 1.0 - (1.0 - decay * (1.0 + x)) / (x * (1.0 - decay))
-        a_eff = d.ip * ((1.0 - w) * self.reference.sample(t)[1] + w * self.reference.sample(t + h)[1])
+        a_eff = (1.0 - w) * self._at(self._a1, t) + w * self._at(self._a1, t + h)
         return (d.R * (i1 - decay * i0) / (1.0 - decay) + d.kw * a_eff) / d.kg
 
     def static_voltage(self, t: float, theta=None) -> np.ndarray:
         """The R terms of eq. 23 on the reference: [kv R a*' + R (P*/ip + Mc(a*') + th . phi)] / (kg km)
         (V), what the measured eq. 23 replaces in the feedback form (control.py)."""
         d = self.drives
-        _q, qd, _qdd = self.reference.sample(t)
-        a1 = d.ip * qd
-        P, _Ph = self.loads(t)
-        load = d.kv * a1 + d.coulomb(a1, self.coulomb_width) + P / d.ip
+        load = self._at(self._static, t)
         if theta is not None:
-            load = load + np.sum(np.asarray(theta, float) * self.regressors(t), axis=1)
+            load = load + np.sum(np.asarray(theta, float) * self._at(self._phi, t), axis=1)
         return d.R * load / (d.kg * d.km)
