@@ -23,6 +23,9 @@ controller_node:
     id_min_speed: 5.0           # rad/s rotor, no update below (reversals)
     id_bound: 1.0               # projection: each factor within 0 .. 2 x nominal
     id_start: 0.5               # s, no update during the start transient
+    id_shared: true             # one hydrodynamic (and payload) factor for the arm, from all joints
+    id_payload: true            # also identify a point payload at the tool (kg)
+    id_payload_max: 5.0         # kg, projection bound
     control_period: 0.001       # s, dt of the very first step
     timing: lockstep            # lockstep: wait for P and D^ of each state | realtime: never wait
     use_drive_states: false     # true: alpha' from drive_states instead of ip q'

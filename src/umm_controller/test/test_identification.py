@@ -64,7 +64,7 @@ def test_estimate_stays_in_the_box_and_covariance_bounded():
     assert np.all(np.abs(th) <= 0.5 + 1e-12)
     for _ in range(2000):
         ident.update(H, np.zeros((2, 2)), np.zeros(2), np.full(2, 100.0))
-    assert np.all(np.trace(ident.P, axis1=1, axis2=2) <= p.p_max * (1 + 1e-9))
+    assert np.trace(ident.P) <= p.p_max * ident.n * (1 + 1e-9)     # p_max per joint's factors
 
 
 def test_no_update_before_start_or_at_low_speed_or_nan():
@@ -81,3 +81,20 @@ def test_no_update_before_start_or_at_low_speed_or_nan():
 def test_bad_parameters_are_refused(bad):
     with pytest.raises(ValueError):
         IdentificationParams(**bad)
+
+
+def test_shared_factor_recovered_from_all_joints():
+    """A column shared by the joints (one hydrodynamic scale, one payload) is recovered from
+    three joints' D^ together, each joint keeping its own friction factor; a joint whose
+    hydrodynamic column is zero along the reference contributes only its friction."""
+    t, a, phi2 = synthetic()
+    a3 = np.concatenate([a, a[:, :1] * 0.7 + 20.0], axis=1)
+    phi = np.concatenate([phi2, phi2[:, :1] * np.array([1.0, 0.0])], axis=1)     # joint 3: no hydro column
+    truth = np.array([[0.1, 0.3], [0.25, 0.3], [-0.2, 0.3]])
+    scales = np.sqrt(np.mean(phi ** 2, axis=0))
+    ident = DefectIdentifier(scales, IdentificationParams(start=0.0), shared=(1,))
+    th = run(ident, t, a3, phi, lambda _t: truth)
+    assert ident.m == 3 + 1                      # three friction factors and one shared
+    np.testing.assert_allclose(th[-1], truth, atol=2e-3)
+    with pytest.raises(ValueError):
+        DefectIdentifier(scales, shared=(2,))

@@ -140,3 +140,15 @@ def test_reference_in_another_joint_order(arm, drives):
     np.testing.assert_allclose(b, a[order], rtol=1e-12)
     with pytest.raises(ValueError):
         ReferenceInversion(arm, drives, JointReference(["a", "b", "c"], ref.t, ref.q, ref.qd, ref.qdd))
+
+
+def test_payload_regressor_is_what_a_tool_mass_adds(arm, drives):
+    """payload=True: the third column is (P(arm with 1 kg at the tool) - P) / ip on the reference."""
+    ref = joint_sines(arm.joint_names)
+    inv = ReferenceInversion(arm, drives, ref, payload=True)
+    heavy = arm.with_payload(1.0)
+    k = 333
+    expected = (heavy.inverse_dynamics(ref.q[k], ref.qd[k], ref.qdd[k])
+                - arm.inverse_dynamics(ref.q[k], ref.qd[k], ref.qdd[k])) / drives.ip
+    np.testing.assert_allclose(inv.regressors(ref.t[k])[:, 2], expected, rtol=1e-9, atol=1e-12)
+    assert inv.regressors(ref.t[k]).shape == (3, 3)

@@ -51,6 +51,9 @@ class ControllerParams:
     id_min_speed: float = 5.0        # rad/s rotor, no update below (reversals)
     id_bound: float = 1.0            # |scale factor - 1| <= id_bound
     id_start: float = 0.5            # s of reference time before the identification's first update
+    id_shared: bool = True           # one hydrodynamic (and payload) factor for the arm, not per joint
+    id_payload: bool = True          # also identify a payload at the tool (kg), regressor on the reference
+    id_payload_max: float = 5.0      # kg, |payload| <= id_payload_max
     command_interface: str = "voltage"   # what step() returns: V, A or N m (COMMAND_INTERFACES)
 
     def __post_init__(self):
@@ -70,7 +73,7 @@ class TACDController:
         self.arm = arm          # for the inversion along the reference (acd_observer_ff)
         self.inversion = None
         self.identifier = None
-        self.theta = None       # identified degree of defect (n, 2), inversion.REGRESSORS
+        self.theta = None       # identified (n, 2 or 3): inversion.REGRESSORS
         self._h = None
         if params.command_interface != "voltage":
             drives.check_interface(params.command_interface, "TACDController", "command_interface")
@@ -87,12 +90,15 @@ class TACDController:
         p = self.params
         if self.arm is None or not p.inversion or not p.mode.endswith("_ff"):
             return
-        self.inversion = ReferenceInversion(self.arm, self.drives, reference, p.coulomb_width)
+        self.inversion = ReferenceInversion(self.arm, self.drives, reference, p.coulomb_width,
+                                            payload=p.identification and p.id_payload)
         self.identifier = None
         if p.identification:
             self.identifier = DefectIdentifier(self.inversion.scales, IdentificationParams(
                 forgetting=p.id_forgetting, filter_tau=p.id_filter_tau, min_speed=p.id_min_speed,
-                bound=p.id_bound, start=p.id_start))
+                bound=p.id_bound, start=p.id_start),
+                bounds=[p.id_bound, p.id_bound] + ([p.id_payload_max] if p.id_payload else []),
+                shared=(1, 2) if p.id_shared else ())
 
     def set_gains(self, params: ControllerParams) -> None:
         """New PID gains and integral clamp (``ros2 param set``); the integral is kept."""

@@ -84,6 +84,11 @@ PARAMETERS = ParameterTable(
           min=0.0, above=True),
     Param("id_start", "s of reference time before the first identification update",
           target=(ControllerParams, "id_start"), min=0.0),
+    Param("id_shared", "one hydrodynamic (and payload) factor for the whole arm, from every joint's D^",
+          target=(ControllerParams, "id_shared")),
+    Param("id_payload", "also identify a point payload at the tool (kg)", target=(ControllerParams, "id_payload")),
+    Param("id_payload_max", "kg, projection: |payload| <= id_payload_max",
+          target=(ControllerParams, "id_payload_max"), min=0.0, above=True),
     Param("command_interface", "what drive_commands carries: voltage (V, the paper's) | current (A) | effort "
           "(N m, output shaft), for amplifiers in current mode (docs/controller.md)",
           target=(ControllerParams, "command_interface"), choices=COMMAND_INTERFACES),

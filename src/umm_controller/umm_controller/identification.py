@@ -1,29 +1,32 @@
 """Online identification of the drives' degree of defect (the paper's measure of a defect) and of
 the hydrodynamic scale, from the observers' D^. No rclpy here. docs/observer.md.
 
-Per joint, the part of D (eq. 1, rotor side) that a model predicts is linear in two scale
-factors (relative to the nominal model, 0 = nominal):
+Per joint, the part of D (eq. 1, rotor side) that a model predicts is linear in scale factors
+(relative to the nominal model, 0 = nominal):
 
-    D = th_f (kv a' + Mc(a')) + th_h P_h / ip + r                       (phi . th + r)
+    D = th_f (kv a' + Mc(a')) + th_h P_h / ip [+ m P_m / ip] + r          (phi . th + r)
 
 th_f: the drive's friction above nominal, the paper's degree of defect (its fault: kv and Mfr
 +20 %, th_f = 0.2; one factor for both: separate viscous and Coulomb factors are nearly
 collinear whenever |a'| varies little within the memory, and their wrong split then shows at
 the next reversal, where Mc flips and kv a' does not);
 th_h: the arm's hydrodynamics above the model (the paper's plant: +0.2 on drag, added mass and
-added inertia); r: the rest (the error of P from the tracking error, the plant's smooth
-Coulomb law, noise). phi are evaluated on the reference (inversion.ReferenceInversion.regressors,
-known in advance and noise-free) and passed through the observer's own low-pass (``filter_tau``)
-so that they lag like D^ does. Recursive least squares with exponential forgetting on the
-columns normalised by their RMS along the reference (``scales``):
+added inertia); m: an unknown payload at the tool, kg (P_m: the torque of 1 kg there); th_h
+and m are properties of the arm, one value for all joints (``shared``); r: the rest (the error
+of P from the tracking error, the plant's smooth Coulomb law, noise). phi are evaluated on
+the reference (inversion.ReferenceInversion.regressors, known in advance and noise-free) and
+passed through the observer's own low-pass (``filter_tau``) so that they lag like D^ does.
+Recursive least squares with exponential forgetting on the columns normalised by their RMS
+along the reference (``scales``), all joints' equations of a sample in one update (Z: n rows,
+one column per factor):
 
-    z = F(phi) / s,  k = P z / (lambda + z' P z),  th_n += k (D^ - z' th_n),  P = (P - k z' P) / lambda
+    K = P Z' (lambda I + Z P Z')^-1,  th_n += K (D^ - Z th_n),  P = (P - K Z P) / lambda
 
 kept stable and bounded: no update before ``start`` (the first 0.5 s: a reference that starts
 at speed from rest leaves a transient whose D is tracking error, not a defect), nor while
 |a*'| < ``min_speed`` (the Coulomb column jumps at a reversal, where D^ lags most), th
-projected onto the box |th| <= ``bound`` after every update, trace(P) held <= ``p_max`` (no
-covariance wind-up when the motion does not excite a column).
+projected onto the box |th| <= ``bounds`` after every update, trace(P) held <= ``p_max`` per
+joint (no covariance wind-up when the motion does not excite a column).
 """
 from __future__ import annotations
 
@@ -51,26 +54,54 @@ class IdentificationParams:
 
 
 class DefectIdentifier:
-    """RLS of D^ on the regressors (module docstring), one 2-parameter estimate per joint.
-    ``theta`` (n, 2): th_f, th_h; ``residual``: D^ - F(phi) . th of the last update."""
+    """RLS of D^ on the regressors (module docstring). ``theta`` (n, k): the factors per joint
+    and column; ``residual``: D^ - F(phi) . th of the last update. A column listed in
+    ``shared`` has one factor for all joints (a property of the arm, not of a drive: the
+    hydrodynamic scale, a payload), identified from every joint's D^ at once (multi-output RLS:
+    all joints' equations of a sample in one update, so a joint that hardly sees a column is
+    covered by the others); the other columns have one factor per joint (the drives' friction)."""
 
-    def __init__(self, scales, params: IdentificationParams = IdentificationParams()):
+    def __init__(self, scales, params: IdentificationParams = IdentificationParams(), bounds=None, shared=()):
+        """``scales`` (n, k): the columns' RMS along the reference; ``bounds`` (k,): |th| limit
+        per column (default ``params.bound`` for every column); ``shared``: column indices."""
         s = np.asarray(scales, dtype=float)
         if s.ndim != 2 or not np.all(np.isfinite(s)) or np.any(s < 0):
             raise ValueError(f"scales must be a finite non-negative (n, k) array, got {s}")
         self.params = params
-        self.n, self.k = s.shape
-        self.active = s > 1e-12                      # a column that is zero along the reference stays at 0
-        self.scales = np.where(self.active, s, 1.0)
-        self.theta_n = np.zeros((self.n, self.k))   # normalised factors (th * s)
-        self.P = np.repeat(params.p0 * np.eye(self.k)[None], self.n, axis=0)
+        self.n, self.k = n, k = s.shape
+        b = np.full(k, params.bound) if bounds is None else np.asarray(bounds, dtype=float)
+        if b.shape != (k,) or not np.all(b > 0):
+            raise ValueError(f"bounds must be {k} values > 0, got {bounds}")
+        if any(not 0 <= c < k for c in shared):
+            raise ValueError(f"shared columns must be in 0..{k - 1}, got {shared}")
+        idx = np.empty((n, k), dtype=int)
+        sp, bp, m = [], [], 0
+        for c in range(k):
+            if c in shared:
+                idx[:, c] = m
+                sp.append(np.sqrt(np.mean(s[:, c] ** 2)))
+                bp.append(b[c])
+                m += 1
+            else:
+                idx[:, c] = m + np.arange(n)
+                sp.extend(s[:, c])
+                bp.extend([b[c]] * n)
+                m += n
+        self.idx, self.m = idx, m
+        sp = np.asarray(sp)
+        self.active = sp > 1e-12                # a parameter whose column is zero along the reference stays 0
+        self.scales = np.where(self.active, sp, 1.0)
+        self.limits = np.asarray(bp) * self.scales
+        self.theta_n = np.zeros(m)              # normalised factors (th * scale)
+        self.P = params.p0 * np.eye(m)
+        self._rows = np.repeat(np.arange(n), k)
         self.phi_f = None
-        self.residual = np.zeros(self.n)
-        self.updates = np.zeros(self.n, dtype=int)
+        self.residual = np.zeros(n)
+        self.updates = np.zeros(n, dtype=int)
 
     @property
     def theta(self) -> np.ndarray:
-        return self.theta_n / self.scales
+        return (self.theta_n / self.scales)[self.idx]
 
     def filtered(self, phi, dt: float) -> np.ndarray:
         """F(phi): the observer's first-order low-pass, initialised at the first sample."""
@@ -83,29 +114,31 @@ class DefectIdentifier:
         return self.phi_f
 
     def update(self, dt: float, phi, D_hat, speed, t: float = np.inf) -> np.ndarray:
-        """One sample: regressors ``phi`` (n, 2) on the reference, the observers' D^ (n,)
+        """One sample: regressors ``phi`` (n, k) on the reference, the observers' D^ (n,)
         (rotor side), the reference rotor speed (n,) for the dead zone, the reference time t
-        (no update before ``start``). Returns theta (n, 2).
+        (no update before ``start``). Returns theta (n, k).
         Non-finite D^ is ignored (no update, the filter still runs)."""
         p = self.params
         pf = self.filtered(phi, dt)
         y = np.asarray(D_hat, dtype=float)
-        z_all = np.where(self.active, pf / self.scales, 0.0)
-        self.residual = y - np.sum(z_all * self.theta_n, axis=1)
+        Z = np.zeros((self.n, self.m))
+        np.add.at(Z, (self._rows, self.idx.ravel()), (pf / self.scales[self.idx]).ravel())
+        Z[:, ~self.active] = 0.0
+        self.residual = y - Z @ self.theta_n
         go = (np.abs(np.asarray(speed, float)) >= p.min_speed) & np.isfinite(y) & (t >= p.start)
         if not go.any():
             return self.theta
-        z, Pj, th_n = z_all[go], self.P[go], self.theta_n[go]          # all joints at once
-        Pz = np.einsum("nij,nj->ni", Pj, z)
-        gain = Pz / (p.forgetting + np.sum(z * Pz, axis=1))[:, None]
-        err = y[go] - np.sum(z * th_n, axis=1)
-        lim = p.bound * self.scales[go]
-        self.theta_n[go] = np.where(self.active[go], np.clip(th_n + gain * err[:, None], -lim, lim), 0.0)
-        Pj = (Pj - gain[:, :, None] * Pz[:, None, :]) / p.forgetting
-        Pj = 0.5 * (Pj + np.swapaxes(Pj, 1, 2))
-        tr = np.trace(Pj, axis1=1, axis2=2)
-        Pj = Pj * np.minimum(1.0, p.p_max / tr)[:, None, None]
-        self.P[go] = Pj
+        Zg = Z[go]
+        ZP = Zg @ self.P
+        S = p.forgetting * np.eye(len(Zg)) + ZP @ Zg.T
+        K = np.linalg.solve(S, ZP).T                   # P Z' (lambda I + Z P Z')^-1
+        th = self.theta_n + K @ (y[go] - Zg @ self.theta_n)
+        self.theta_n = np.where(self.active, np.clip(th, -self.limits, self.limits), 0.0)
+        P = (self.P - K @ ZP) / p.forgetting
+        P = 0.5 * (P + P.T)
+        cap = p.p_max * self.m / self.k             # p_max per joint's set of k factors
+        tr = np.trace(P)
+        self.P = P * (cap / tr) if tr > cap else P
         self.updates[go] += 1
         return self.theta
 

@@ -28,8 +28,9 @@ from __future__ import annotations
 
 import numpy as np
 
-#: columns of the identification's regressor (rotor side, N m): kv a*' + Mc(a*'), P*_h / ip
-REGRESSORS = ("friction", "hydrodynamic")
+#: columns of the identification's regressor (rotor side, N m): kv a*' + Mc(a*'), P*_h / ip and,
+#: with ``payload``, P*_m / ip: the torque a 1 kg point mass at the tool adds along the reference
+REGRESSORS = ("friction", "hydrodynamic", "payload")
 
 
 class ReferenceInversion:
@@ -39,7 +40,7 @@ class ReferenceInversion:
     only is computed once on its samples (``rows``); a step interpolates linearly between two
     rows (exact at the samples, the lockstep case)."""
 
-    def __init__(self, arm, drives, reference, coulomb_width: float = 0.0):
+    def __init__(self, arm, drives, reference, coulomb_width: float = 0.0, payload: bool = False):
         if coulomb_width < 0:
             raise ValueError(f"coulomb_width must be >= 0, got {coulomb_width}")
         self.drives = d = drives
@@ -53,12 +54,18 @@ class ReferenceInversion:
         m, n = len(self.t), len(names)
         P = np.empty((m, n))
         Ph = np.empty((m, n))
+        Pm = np.empty((m, n))
+        loaded = arm.with_payload(1.0 + arm.payload[0], arm.payload[1], arm.payload[2]) if payload else None
         for k in range(m):
             q, qd, qdd = (np.ascontiguousarray(a[k][to_arm]) for a in (reference.q, reference.qd, reference.qdd))
             P[k] = arm.inverse_dynamics(q, qd, qdd)[from_arm]
             Ph[k] = arm.hydrodynamic_torques(q, qd, qdd)[from_arm]
+            if payload:
+                Pm[k] = loaded.inverse_dynamics(q, qd, qdd)[from_arm] - P[k]
         z = np.zeros(n)
-        P_rest = arm.inverse_dynamics(np.ascontiguousarray(reference.q[-1][to_arm]), z, z)[from_arm]
+        q_end = np.ascontiguousarray(reference.q[-1][to_arm])
+        P_rest = arm.inverse_dynamics(q_end, z, z)[from_arm]
+        Pm_rest = (loaded.inverse_dynamics(q_end, z, z)[from_arm] - P_rest) if payload else z
         self.P, self.Ph = P, Ph
         a1, a2 = d.ip * reference.qd, d.ip * reference.qdd
         friction = d.kv * a1 + d.coulomb(a1, coulomb_width)
@@ -67,7 +74,9 @@ class ReferenceInversion:
         self._a1 = np.vstack([a1, z])
         self._current = np.vstack([(d.J * a2 + friction + P / d.ip) / d.km, P_rest / d.ip / d.km])
         self._static = np.vstack([friction + P / d.ip, P_rest / d.ip])
-        self._phi = np.concatenate([np.stack([friction, Ph / d.ip], axis=2), np.zeros((1, n, 2))])
+        cols = [friction, Ph / d.ip] + ([Pm / d.ip] if payload else [])
+        rest = np.stack([z, z] + ([Pm_rest / d.ip] if payload else []), axis=1)[None]
+        self._phi = np.concatenate([np.stack(cols, axis=2), rest])
         #: per joint, the RMS of each regressor column along the reference (scales of the identification)
         self.scales = np.sqrt(np.mean(self._phi[:-1] ** 2, axis=0))
         self._x = drives.R / drives.L      # 1/T, the armature's rate
@@ -103,7 +112,8 @@ class ReferenceInversion:
 
     # ------------------------------------------------------------------ along the reference
     def regressors(self, t: float) -> np.ndarray:
-        """(n, 2) columns REGRESSORS at reference time t (rotor side, N m, nominal values)."""
+        """(n, 2) (with ``payload`` (n, 3)) columns REGRESSORS at reference time t (rotor side,
+        N m, nominal values)."""
         return self._at(self._phi, t).copy()
 
     def current(self, t: float, theta=None) -> np.ndarray:
