@@ -34,7 +34,7 @@ PAPER_MAX_MM = {"sine": {"pid": 32.0, "acd": 15.0, "acd_observer": 4.0},
 from umm_common.modes import MODES as MODE_ORDER  # noqa: E402  (the one list of modes)
 MODE_STYLE = {"pid": ("k", "pid (no compensator)"), "acd": ("g", "acd (computed P)"),
               "acd_observer": ("r", "acd_observer (P + observers)"),
-              "acd_observer_ff": ("b", "acd_observer_ff (+ feed-forward)")}
+              "acd_observer_ff": ("b", "acd_observer_ff (drive inverted along the reference)")}
 TOPICS = ("/sim/ground_truth", "/reference_path", "/joint_states", "/drive_states", "/idp/torques",
           "/observer/disturbance", "/diagnostics", "/drive_commands")
 
