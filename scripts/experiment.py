@@ -54,6 +54,8 @@ def main(argv=None) -> int:
     ap.add_argument("--realtime-period", type=float, default=0.002, help="control period of the real-time runs, s")
     ap.add_argument("--no-realtime", action="store_true", help="only the lockstep runs")
     ap.add_argument("--no-sweep", action="store_true", help="without the period sweep")
+    ap.add_argument("--no-interfaces", action="store_true",
+                    help="without the lockstep runs in the current and effort command interfaces")
     a = ap.parse_args(argv)
     paths = [p for p in a.paths.split(",") if p]
     modes = [m for m in a.modes.split(",") if m]
@@ -122,6 +124,8 @@ def main(argv=None) -> int:
             continue
         notes.append(f"| {p} | {m} ({how}, {1e3 * period:g} ms) | {res.wall_time:.1f} | "
                      f"{_rtf(res.sim_summary) or float('nan'):.2f} |")
+    if not a.no_interfaces:
+        bags += interface_runs(paths, modes, a, notes, t_all)
     print(f"[experiment] {len(bags)} bags; writing the report to {a.out}", flush=True)
     extra = []
     if notes:
@@ -133,6 +137,46 @@ def main(argv=None) -> int:
         update_readme(os.path.join(ROOT, "README.md"), runs, pics, os.path.join(ROOT, "docs", "figures"))
     print(f"[experiment] done in {time.monotonic() - t_all:.0f} s: {os.path.join(a.out, 'README.md')}")
     return 0
+
+
+#: the command interfaces besides the paper's voltage (docs/controller.md), run in lockstep
+INTERFACES = ("current", "effort")
+#: runs at a time: 1, since a composed lockstep run outpaces its recorder when two share 2 cores
+INTERFACE_WORKERS = 1
+
+
+def interface_runs(paths, modes, a, notes, t_all) -> list:
+    """Every (path, mode) in the current and effort command interfaces (an amplifier in current
+    mode: controller and simulator alike), lockstep, composed (deterministic like every lockstep
+    run; 3x faster than separate processes), INTERFACE_WORKERS at a time (each its own ROS domain). A run
+    that fails names itself; the rest go on. Returns the bags."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    todo = [(f"iface_{i}_{p}_{m}", p, m, i) for i in INTERFACES for p in paths for m in modes]
+    if a.report_only:
+        return [os.path.join(a.bags, name) for name, *_ in todo]
+    print(f"[experiment] {len(todo)} runs in the current and effort interfaces "
+          f"({time.monotonic() - t_all:.0f} s so far)", flush=True)
+
+    def one(item):
+        name, p, m, iface = item
+        scenario = os.path.join(ROOT, SCENARIOS[p])
+        if a.duration:
+            scenario = short_scenario(scenario, a.duration, os.path.join(a.bags, "scenarios"))
+        try:
+            res = launcher.run(scenario, m, run_name=name, bags_dir=a.bags, overwrite=True, progress=False,
+                               composed=True, extra=[f"controller_node:command_interface:={iface}",
+                                                     f"sim_node:command_interface:={iface}"])
+        except (launcher.LaunchError, ConfigError) as exc:
+            print(f"[experiment] {name} failed: " + (exc.report() if hasattr(exc, "report") else str(exc)),
+                  file=sys.stderr, flush=True)
+            return None
+        notes.append(f"| {p} | {m} (lockstep, composed, {iface}) | {res.wall_time:.1f} | "
+                     f"{_rtf(res.sim_summary) or float('nan'):.2f} |")
+        return os.path.join(a.bags, name)
+
+    with ThreadPoolExecutor(max_workers=INTERFACE_WORKERS) as pool:
+        return [b for b in pool.map(one, todo) if b is not None]
 
 
 def realtime_scenario(scenario: str, period: float, duration: float | None, out_dir: str) -> str:
@@ -183,6 +227,11 @@ def update_readme(readme: str, runs, pics, fig_dir: str) -> None:
         body += ["Real time (the plant on the wall clock, nobody waits; `--realtime`; composed: every node but the "
                  "recorder in one process, intra-process delivery; processes: every node its own process; latency = "
                  "state published to command in):", ""] + rt + [""]
+    it = report.interface_table(runs)
+    if it:
+        body += ["Command interfaces (lockstep; `command_interface` of controller_node and sim_node: the paper's "
+                 "armature voltage, or an amplifier in current mode commanded in A or in output-shaft N m, "
+                 "docs/controller.md):", ""] + it + [""]
     sw = report.sweep_table(runs)
     if sw:
         body += ["Against the control period (lockstep and real time, both deployments):", ""] + sw

@@ -41,6 +41,7 @@ class RunData:
     timing: str = "lockstep"            # lockstep | realtime (launch.yaml)
     deployment: str = ""                # separate processes | composed (launch.yaml)
     period: float = 0.001               # s, control period of the run
+    command_interface: str = "voltage"  # voltage | current | effort (launch.yaml)
     receive: dict = field(default_factory=dict)   # topic -> (log_time s array) of the bag
     counts: dict = field(default_factory=dict)    # topic -> messages in the bag
 

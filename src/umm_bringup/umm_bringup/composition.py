@@ -125,7 +125,9 @@ def main(args=None) -> int:
     the listed nodes of the registry, each its own rclpy Node, in this one process and one
     executor, the per-step topics between them delivered intra-process (``--no-intra-process``:
     through the middleware). Each node reads its own section of the parameter file (one file
-    holds them all, as a component container's launch file passes them). Exit code: the
+    holds them all, as a component container's launch file passes them). Managed nodes with
+    ``autostart: false`` are configured here, before the wiring, and left inactive for the
+    launcher to activate. Exit code: the
     simulator's, when it is one of the nodes; 2 for a bad parameter, nothing started."""
     import sys
 
@@ -149,6 +151,13 @@ def main(args=None) -> int:
         return EXIT_CONFIG
 
     def wire(nodes):
+        # managed nodes started with autostart false (the launcher's way): the container
+        # configures them (their entities must exist to be wired); the launcher activates them
+        for node in nodes:
+            if getattr(node, "configured", True) is False:
+                node.trigger_configure()
+                if node.config_error is not None:
+                    raise node.config_error
         if intra:
             IntraProcess(nodes, host=nodes[-1]).wire()
 

@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 
 import yaml
 
-from umm_common.config import ConfigError, resolve_path
+from umm_common.config import ConfigError, resolve_path, ros_parameters
 from umm_common.modes import MODES
 
 from . import ros2run
@@ -105,16 +105,20 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         specs = without_recorder(specs)
     group = [s.name for s in specs if s.name != "recorder_node"] if composed else []
     for s in specs:
-        # managed nodes: the launcher drives their transitions; composed ones configure and
-        # activate themselves (the container wires their intra-process delivery after that)
+        # managed nodes: the launcher drives their transitions (composed ones are configured by
+        # their container, which wires their intra-process delivery; the launcher activates them)
         if s.name in MANAGED:
-            s.overrides["autostart"] = s.name in group
+            s.overrides["autostart"] = False
     if composed:
         # the composed nodes' joint_states subscriptions become calls: only the recorder counts
         next(s for s in specs if s.name == "sim_node").overrides["expected_subscribers"] = int(record)
     edges = contract_graph(realtime, group)
+    ctrl = next(s for s in specs if s.name == "controller_node")
+    interface = ctrl.overrides.get("command_interface") or \
+        ros_parameters(ctrl.params_file, ctrl.name).data.get("command_interface") or "voltage"
     how = {"timing": "realtime" if realtime else "lockstep",
-           "deployment": "composed" if composed else "separate processes", "period": sc.control_period}
+           "deployment": "composed" if composed else "separate processes", "period": sc.control_period,
+           "command_interface": interface}
     launched = [s for s in specs if s.name not in group]
     if composed:
         composed_params = os.path.join(run_dir, "logs", "composed.yaml")
@@ -222,22 +226,22 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         for spec in launched:
             start(spec)
         managed = [n for n in MANAGED if n in {s.name for s in specs}]
-        driven = [n for n in managed if n not in group]
-        # 2. the managed nodes in their first state: unconfigured (driven by the launcher), or
-        # active (composed: they configure and activate themselves)
+        # 2. the managed nodes in their first state: unconfigured (composed: inactive, the
+        # container configured them)
         for name in managed:
-            wait_state(name, "unconfigured" if name in driven else "active")
+            wait_state(name, "inactive" if name in group else "unconfigured")
         # 3. configure: each node loads and checks its files; a failure stops the launch with its error
         status["phase"] = "configuring"
-        for name in driven:
-            transition(name, "configure", "inactive")
+        for name in managed:
+            if name not in group:
+                transition(name, "configure", "inactive")
         wait_graph({s.name for s in specs}, "start-up")
         graph = watcher.snapshot()
-        printer.line(f"{len(managed)} managed nodes {'configured' if driven else 'active'}, graph connected "
-                     f"({time.monotonic() - t0:.1f} s)" + (f" ({', '.join(group)} composed)" if composed else ""))
+        printer.line(f"{len(managed)} managed nodes configured, graph connected ({time.monotonic() - t0:.1f} s)"
+                     + (f" ({', '.join(group)} composed)" if composed else ""))
         # 4. activate, the simulator last (it starts once its subscribers are there)
         status["phase"] = "activating"
-        for name in driven:
+        for name in managed:
             transition(name, "activate", "active")
         # 5. run: progress in sim time until sim_node is done
         status["phase"] = "running"

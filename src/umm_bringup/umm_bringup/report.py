@@ -81,6 +81,7 @@ def read_bag(directory: str, label: str | None = None) -> RunData:
                   tool_source="", ref_t=ref_t, ref_p=ref_p, timing=launch.get("timing", "lockstep"),
                   deployment=launch.get("deployment", "separate processes"),
                   period=float(launch.get("period", 0.001)),
+                  command_interface=launch.get("command_interface", "voltage"),
                   receive={t: np.array(v) for t, v in log.items()}, counts={t: len(v) for t, v in rec.items()})
     if rec["/joint_states"]:
         run.joint_names = list(rec["/joint_states"][0].name)
@@ -337,11 +338,39 @@ def main_lockstep(runs: list) -> list:
     period (the scenario's own); the others belong to the period sweep."""
     best = {}
     for r in runs:
-        if r.timing != "realtime":
+        if r.timing != "realtime" and r.command_interface == "voltage":
             k = (r.path, r.mode)
             if k not in best or r.period < best[k].period:
                 best[k] = r
-    return [r for r in runs if r.timing != "realtime" and best[(r.path, r.mode)] is r]
+    return [r for r in runs if r.timing != "realtime" and best.get((r.path, r.mode)) is r]
+
+
+INTERFACES = ("voltage", "current", "effort")
+
+
+def interface_table(runs: list) -> list:
+    """Markdown lines: the lockstep runs at the scenario's period per command interface (the
+    paper's voltage, an amplifier in current mode commanded in A or N m): max / RMS tool error
+    per mode, and whether the paper's ordering pid > acd > acd_observer holds on RMS."""
+    lock = [r for r in runs if r.timing != "realtime"]
+    main = {(r.path, r.mode): r.period for r in main_lockstep(runs)}
+    lock = [r for r in lock if main.get((r.path, r.mode), r.period) == r.period]
+    if len({r.command_interface for r in lock}) < 2:
+        return []
+    paths, modes = _order(lock)
+    lines = ["| path | command interface | " + " | ".join(f"{m} max / RMS, mm" for m in modes)
+             + " | pid > acd > acd_observer (RMS) |", "|---|---|" + "---|" * (len(modes) + 1)]
+    for p in paths:
+        for iface in INTERFACES:
+            rs = {r.mode: r for r in lock if r.path == p and r.command_interface == iface}
+            if not rs:
+                continue
+            stats = {m: error_stats(r) for m, r in rs.items()}
+            cells = [f"{stats[m]['max_mm']:.1f} / {stats[m]['rms_mm']:.1f}" if m in stats else "-" for m in modes]
+            chain = [stats[m]["rms_mm"] for m in ("pid", "acd", "acd_observer") if m in stats]
+            order = ("yes" if all(a > b for a, b in zip(chain, chain[1:])) else "**no**") if len(chain) == 3 else "-"
+            lines.append(f"| {p} | {iface} | " + " | ".join(cells) + f" | {order} |")
+    return lines
 
 
 def sweep_table(runs: list) -> list:
@@ -349,7 +378,8 @@ def sweep_table(runs: list) -> list:
     timing and deployment, for every (path, mode) run at more than one period or timing."""
     groups = {}
     for r in runs:
-        groups.setdefault((r.path, r.mode), []).append(r)
+        if r.command_interface == "voltage":
+            groups.setdefault((r.path, r.mode), []).append(r)
     lines = []
     for (path, mode), rs in groups.items():
         periods = sorted({r.period for r in rs})
@@ -411,6 +441,12 @@ def markdown(runs: list, pictures: list, extra_lines: list | None = None) -> str
         lines += ["## Real time", "",
                   "The plant integrated against the wall clock (sim_node `mode: realtime`, the other nodes",
                   "`timing: realtime`, no /clock); latency = state published to the command in.", ""] + rt + [""]
+    it = interface_table(runs)
+    if it:
+        lines += ["## Command interfaces", "",
+                  "Lockstep, the scenario's period: the paper's armature voltage, or an amplifier in current mode",
+                  "commanded in A (`command_interface: current`) or output-shaft N m (`effort`), docs/controller.md.",
+                  ""] + it + [""]
     sw = sweep_table(runs)
     if sw:
         lines += ["## Against the control period", ""] + sw

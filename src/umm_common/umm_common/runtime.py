@@ -183,11 +183,11 @@ def run_nodes(factories, args=None, after_build: Callable | None = None) -> int:
         try:
             for factory in factories:
                 nodes.append(factory())
+            if after_build is not None:
+                after_build(nodes)
         except ConfigError as exc:
             print(f"[ERROR] {exc}", file=sys.stderr, flush=True)
             return EXIT_CONFIG
-        if after_build is not None:
-            after_build(nodes)
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)
