@@ -234,3 +234,27 @@ def bag_latency(run: RunData) -> np.ndarray:
     k = np.searchsorted(ts, tc, side="right") - 1
     ok = k >= 0
     return tc[ok] - ts[k[ok]]
+
+
+def run_summary(run: RunData) -> dict:
+    """One run in a few numbers (a row of the robustness study, umm_bringup.study): tool error max
+    and RMS over t >= SKIP (mm), the observers' NRMS per joint and the worst of them (over t >=
+    OBS_SKIP), the false alarms before the fault, the worst detection latency after it (s) and
+    how many joints never raised. Plain floats and ints (YAML-safe); observer fields None when
+    the run has no observer estimate or no ground truth."""
+    s = error_stats(run)
+    out = {"max_mm": s["max_mm"], "rms_mm": s["rms_mm"], "nrms": None, "nrms_worst": None,
+           "false_alarms": None, "latency_worst_s": None, "undetected": None, "fault_time": fault_time(run)}
+    obs = observer_stats(run)
+    if obs is None:
+        return out
+    nrms = [float(x) for x in obs["nrms"]]
+    finite = [x for x in nrms if math.isfinite(x)]
+    dets = [obs["detections"][name] for name in run.joint_names]
+    out.update(nrms=nrms, nrms_worst=max(finite) if finite else None,
+               false_alarms=int(sum(d["false_alarms"] or 0 for d in dets)))
+    if obs["fault_time"] is not None:
+        lat = [d["latency"] for d in dets if d["latency"] is not None]
+        out.update(latency_worst_s=float(max(lat)) if lat else None,
+                   undetected=int(sum(d["latency"] is None for d in dets)))
+    return out

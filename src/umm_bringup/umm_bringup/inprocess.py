@@ -34,18 +34,26 @@ class InProcessResult:
         return self.sim_time / max(self.wall_time, 1e-9)
 
 
-def short_scenario(scenario: str, duration: float, out_dir: str) -> str:
-    """A copy of a scenario with another duration (files made absolute), e.g. 0.5 s of the circle."""
+def scenario_data(scenario: str, duration: float | None = None) -> dict:
+    """A scenario's YAML mapping with its files made absolute (so a copy may live anywhere), with
+    another duration if given (events after the end dropped)."""
     data = load_yaml(scenario)
     root = os.environ.get("UMM_ROOT", os.getcwd())
 
     def absolute(p):
         return p if os.path.isabs(p) else os.path.normpath(os.path.join(root, p))
 
-    data["duration"] = float(duration)
     data["arm"] = {k: absolute(v) for k, v in data["arm"].items()}
     data["drives"] = absolute(data["drives"])
-    data["events"] = [e for e in data.get("events", []) or [] if float(e["time"]) <= duration]
+    if duration is not None:
+        data["duration"] = float(duration)
+        data["events"] = [e for e in data.get("events", []) or [] if float(e["time"]) <= duration]
+    return data
+
+
+def short_scenario(scenario: str, duration: float, out_dir: str) -> str:
+    """A copy of a scenario with another duration (files made absolute), e.g. 0.5 s of the circle."""
+    data = scenario_data(scenario, duration)
     os.makedirs(out_dir, exist_ok=True)
     out = os.path.join(out_dir, f"{data['name']}_{duration:g}s.yaml")
     with open(out, "w", encoding="utf-8") as f:
