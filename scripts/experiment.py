@@ -5,14 +5,19 @@ only (report/README.md + PNG figures). Run by ./run.sh (command one), after scri
 
     python scripts/experiment.py [--modes pid,acd,...] [--paths sine,circle] [--duration S]
                                  [--executor events|single] [--in-process] [--report-only]
-                                 [--realtime-period S] [--no-realtime]
+                                 [--realtime-period S] [--no-realtime] [--no-sweep]
+                                 [--no-study] [--study-workers N] [--dask | --scheduler tcp://HOST:PORT]
 
 After the lockstep runs, real-time runs of both paths in acd_observer and acd_observer_ff
 (REALTIME_MODES): the plant on the wall clock, composed (launcher --realtime --composed: every
 node but the recorder its own rclpy Node in one process, intra-process delivery; the recorder its
 own process), at --realtime-period (default 2 ms); then the period sweep of the circle in
 acd_observer_ff (SWEEP_PERIODS: lockstep, real time in separate processes, real time composed).
-The report puts them beside the lockstep runs.
+The report puts them beside the lockstep runs. Last, the robustness study (umm_bringup.study: the
+circle in both observer modes with one axis at a time off the paper's scenario, lockstep, each
+point in its own process with a private rclpy Context and ROS domain, through a local process
+pool or, --dask / --scheduler, Dask distributed): its table and figure go into the report and the
+README's "Robustness" section.
 
 Every node is started with its own entry point as `ros2 run <pkg> <exe> --ros-args ...` (or
 exactly as ros2run would, without ros2cli). --executor picks the executor the nodes spin
@@ -29,7 +34,7 @@ import time
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 os.environ.setdefault("UMM_ROOT", ROOT)
 
-from umm_bringup import launcher, report  # noqa: E402
+from umm_bringup import launcher, report, study  # noqa: E402
 from umm_bringup.inprocess import run_in_process, short_scenario  # noqa: E402
 from umm_common.config import ConfigError  # noqa: E402
 
@@ -54,6 +59,10 @@ def main(argv=None) -> int:
     ap.add_argument("--realtime-period", type=float, default=0.002, help="control period of the real-time runs, s")
     ap.add_argument("--no-realtime", action="store_true", help="only the lockstep runs")
     ap.add_argument("--no-sweep", action="store_true", help="without the period sweep")
+    ap.add_argument("--no-study", action="store_true", help="without the robustness study")
+    ap.add_argument("--study-workers", type=int, default=2, help="worker processes of the robustness study")
+    ap.add_argument("--dask", action="store_true", help="the study's points on a dask.distributed LocalCluster")
+    ap.add_argument("--scheduler", help="the study's points on the Dask cluster at this address (tcp://HOST:PORT)")
     a = ap.parse_args(argv)
     paths = [p for p in a.paths.split(",") if p]
     modes = [m for m in a.modes.split(",") if m]
@@ -122,17 +131,85 @@ def main(argv=None) -> int:
             continue
         notes.append(f"| {p} | {m} ({how}, {1e3 * period:g} ms) | {res.wall_time:.1f} | "
                      f"{_rtf(res.sim_summary) or float('nan'):.2f} |")
+    robustness = None
+    if not a.no_study:
+        robustness = run_study(a, paths, modes, notes)
+        if robustness is None:
+            return 2
     print(f"[experiment] {len(bags)} bags; writing the report to {a.out}", flush=True)
     extra = []
     if notes:
         layout = "one process" if a.in_process else f"separate processes ({a.executor} executor)"
         extra = ["## Run times", "", f"Layout: {layout}; whole experiment {time.monotonic() - t_all:.0f} s.", "",
                  "| path | mode | wall s (start to stop) | loop real-time factor |", "|---|---|---|---|"] + notes + [""]
+    if robustness and robustness[0]:
+        extra += ["## Robustness", ""] + robustness[0] + [""]
+        if robustness[1]:
+            extra += [f"![robustness.png]({os.path.relpath(robustness[1], a.out)})", ""]
     runs, pics = report.write_report(bags, a.out, extra)
-    if set(paths) == set(SCENARIOS) and set(modes) == set(MODES) and not a.duration:
+    full = set(paths) == set(SCENARIOS) and set(modes) == set(MODES) and not a.duration
+    if full:
         update_readme(os.path.join(ROOT, "README.md"), runs, pics, os.path.join(ROOT, "docs", "figures"))
+    if full and robustness and robustness[2]:
+        update_readme_robustness(os.path.join(ROOT, "README.md"), robustness[0], robustness[1],
+                                 os.path.join(ROOT, "docs", "figures"))
     print(f"[experiment] done in {time.monotonic() - t_all:.0f} s: {os.path.join(a.out, 'README.md')}")
     return 0
+
+
+def run_study(a, paths, modes, notes):
+    """The robustness study on the experiment's paths and modes that it covers (study.STUDY_PATHS,
+    STUDY_MODES), into <out>/robustness.*; returns (markdown lines, figure, whether it is the
+    default study, the one the README shows), ([], None, False) when no point is left, None on a
+    bad command line. Failed points are in the table; the rest is written."""
+    s_paths = [p for p in study.STUDY_PATHS if p in paths]
+    s_modes = [m for m in study.STUDY_MODES if m in modes]
+    if not s_paths or not s_modes:
+        print("[experiment] robustness study: none of its paths/modes selected; skipped", flush=True)
+        return [], None, False
+    duration = min(a.duration, study.STUDY_DURATION) if a.duration else study.STUDY_DURATION
+    try:
+        if a.study_workers < 1:
+            raise ConfigError("command line", "--study-workers", f"must be >= 1, got {a.study_workers}")
+        points = study.plan(s_paths, s_modes, duration=duration, bags=os.path.join(a.bags, "study"), root=ROOT)
+    except ConfigError as exc:
+        print(f"experiment: {exc} (study not started)", file=sys.stderr)
+        return None
+    t0 = time.monotonic()
+    how = f"Dask at {a.scheduler}" if a.scheduler else ("a Dask LocalCluster" if a.dask else "a process pool")
+    print(f"[experiment] robustness study: {len(points)} points through {how} of {a.study_workers} workers",
+          flush=True)
+    results, skipped = study.study(points, a.study_workers, a.dask, a.scheduler, report_only=a.report_only)
+    wall = time.monotonic() - t0
+    lines, png = study.write(results, skipped, a.out, None if a.report_only else wall)
+    failed = sum(1 for r in results if r.get("error"))
+    if not a.report_only:
+        notes.append(f"| {', '.join(s_paths)} | robustness study ({len(results)} points, {how}, "
+                     f"{a.study_workers} workers{f', {failed} failed' if failed else ''}) | {wall:.1f} | - |")
+    default = set(s_paths) == set(study.STUDY_PATHS) and set(s_modes) == set(study.STUDY_MODES) and not a.duration
+    return lines, png, default
+
+
+def update_readme_robustness(readme: str, lines: list, png: str | None, fig_dir: str) -> None:
+    """Replace the README's robustness section (between its markers) with the study's table and
+    copy its figure to docs/figures/ (generated, never typed)."""
+    import shutil
+    begin, end = "<!-- robustness:begin -->", "<!-- robustness:end -->"
+    with open(readme, encoding="utf-8") as f:
+        text = f.read()
+    if begin not in text or end not in text:
+        print(f"[experiment] {readme} has no robustness markers; not updated", flush=True)
+        return
+    body = ["## Robustness", ""] + lines
+    if png:
+        os.makedirs(fig_dir, exist_ok=True)
+        shutil.copy2(png, os.path.join(fig_dir, os.path.basename(png)))
+        body += [f"![{os.path.basename(png)}]({os.path.relpath(fig_dir, os.path.dirname(readme))}/"
+                 f"{os.path.basename(png)})", ""]
+    i, j = text.index(begin) + len(begin), text.index(end)
+    with open(readme, "w", encoding="utf-8") as f:
+        f.write(text[:i] + "\n" + "\n".join(body) + "\n" + text[j:])
+    print("[experiment] README robustness section and its figure updated", flush=True)
 
 
 def realtime_scenario(scenario: str, period: float, duration: float | None, out_dir: str) -> str:

@@ -43,6 +43,9 @@ SCENARIOS = {"sine": "config/scenarios/paper_sine.yaml", "circle": "config/scena
 #: what the study runs by default (./run.sh): the circle in both observer modes
 STUDY_PATHS = ("circle",)
 STUDY_MODES = ("acd_observer_ff", "acd_observer")
+#: s of sim time per point: the fault at t = 2 s and 1 s after it (the study's run-time budget,
+#: docs/launcher.md); None runs the scenario's whole duration
+STUDY_DURATION = 3.0
 
 #: every point: the simulator's wall-clock watchdog (0 V after command_timeout wall s without a
 #: command) off the lockstep result, so a loaded machine cannot change a point's numbers
@@ -267,8 +270,9 @@ def run_point(point: Point) -> dict:
 
         lock = DomainLock()
         try:
-            run_in_process(scenario, point.mode, run_dir=out["bag"], domain_id=lock.domain_id,
-                           extra=node_overrides(point), keep=keep)
+            with _output_to(out["log"]):
+                run_in_process(scenario, point.mode, run_dir=out["bag"], domain_id=lock.domain_id,
+                               extra=node_overrides(point), keep=keep)
         finally:
             lock.release()
         out.update(summarise(out["bag"]))
@@ -277,9 +281,33 @@ def run_point(point: Point) -> dict:
     except ConfigError as exc:
         out["error"] = f"{point.name}: {exc}"
     except Exception as exc:            # a point that fails names itself; the study goes on
-        out["error"] = f"{point.name}: {type(exc).__name__}: {exc}"
+        out["error"] = f"{point.name}: {type(exc).__name__}: {exc} (log: {out['log']})"
     out["wall_s"] = round(time.monotonic() - t0, 2)
     return out
+
+
+class _output_to:
+    """The process's stdout and stderr (file descriptors 1 and 2: the nodes' rcutils log lines
+    too) into ``path`` while a point runs, so parallel points do not interleave on the terminal."""
+
+    def __init__(self, path: str):
+        self.path = path
+
+    def __enter__(self):
+        os.makedirs(os.path.dirname(self.path), exist_ok=True)
+        sys.stdout.flush(), sys.stderr.flush()
+        self.saved = [os.dup(1), os.dup(2)]
+        self.f = open(self.path, "wb")
+        os.dup2(self.f.fileno(), 1), os.dup2(self.f.fileno(), 2)
+        return self
+
+    def __exit__(self, *exc):
+        sys.stdout.flush(), sys.stderr.flush()
+        for fd, saved in zip((1, 2), self.saved):
+            os.dup2(saved, fd)
+            os.close(saved)
+        self.f.close()
+        return False
 
 
 def summarise(bag: str) -> dict:
@@ -346,7 +374,8 @@ def run_points(points: list, workers: int = 2, dask: bool = False, scheduler: st
 
 def _result(point: Point) -> dict:
     return {"name": point.name, "path": point.path, "mode": point.mode, "axis": point.axis, "value": point.value,
-            "duration": point.duration, "bag": os.path.join(point.bags, point.name), "error": None, "wall_s": None}
+            "duration": point.duration, "bag": os.path.join(point.bags, point.name),
+            "log": os.path.join(point.bags, "logs", f"{point.name}.log"), "error": None, "wall_s": None}
 
 
 def _failed(point: Point, exc) -> dict:
@@ -432,7 +461,10 @@ def table(results: list, skipped: dict | None = None) -> list:
             f"{m}: tool max / RMS, mm | {m}: worst NRMS | {m}: worst detection, false alarms" for m in modes) + " |"
         lines += [f"{path}:", "", head, "|---|---|" + "---|" * (3 * len(modes))]
         for a, ax in AXES.items():
-            vals = sorted({r["value"] for r in rs if r["axis"] == a} | {ax.baseline}, key=_order_key(ax))
+            vals = {r["value"] for r in rs if r["axis"] == a} | {ax.baseline}
+            if a in (skipped or {}):
+                vals |= set(ax.values)
+            vals = sorted(vals, key=_order_key(ax))
             if not any(r["axis"] == a for r in rs) and a not in (skipped or {}):
                 continue
             for v in vals:
@@ -572,7 +604,8 @@ def main(argv=None) -> int:
     ap.add_argument("--axes", default=",".join(AXES), help=f"of {', '.join(AXES)}")
     ap.add_argument("--values", action="append", default=[], metavar="AXIS=V1,V2",
                     help="an axis's points instead of its defaults, e.g. --values payload=0.5,4")
-    ap.add_argument("--duration", type=float, help="s of sim time per point (default: the scenario's)")
+    ap.add_argument("--duration", type=float, default=STUDY_DURATION,
+                    help=f"s of sim time per point (default {STUDY_DURATION:g}; 0: the scenario's whole run)")
     ap.add_argument("--workers", type=int, default=2, help="local worker processes (pool or LocalCluster)")
     ap.add_argument("--dask", action="store_true", help="run the points on a dask.distributed LocalCluster")
     ap.add_argument("--scheduler", help="run the points on the Dask cluster at this address (tcp://HOST:PORT)")
@@ -584,7 +617,7 @@ def main(argv=None) -> int:
         if a.workers < 1:
             raise ConfigError("command line", "--workers", f"must be >= 1, got {a.workers}")
         points = plan([p for p in a.paths.split(",") if p], [m for m in a.modes.split(",") if m],
-                      [x for x in a.axes.split(",") if x], parse_values(a.values), a.duration, a.bags)
+                      [x for x in a.axes.split(",") if x], parse_values(a.values), a.duration or None, a.bags)
     except ConfigError as exc:
         print(f"umm_bringup.study: {exc} (nothing started)", file=sys.stderr)
         return 2
