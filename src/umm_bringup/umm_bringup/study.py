@@ -121,7 +121,7 @@ class Axis:
 
 
 AXES = {a.name: a for a in (
-    Axis("mismatch", "plant mismatch: drag, added masses, added inertias, %", (0, 20, 35, 50), 20, _hydro,
+    Axis("mismatch", "plant mismatch: drag, added masses, added inertias, %", (0, 20, 50), 20, _hydro,
          label="mismatch"),
     Axis("fault", "fault: kv and Mfr rise at t = 2 s, %", (10, 20, 50, 100), 20, _fault, label="friction rise"),
     Axis("noise", "sensor noise (nominal: 409600 counts/rev, 1 rad/s, 0.4 A)", ("none", "nominal", "3x"), "none",
@@ -510,7 +510,8 @@ def figure(results: list, out_png: str, skipped: dict | None = None) -> str | No
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     axes = [a for a in AXES if any(r["axis"] == a for r in ok) or a in (skipped or {})]
-    fig, grid = plt.subplots(2, len(axes), figsize=(3.3 * len(axes), 5.6), squeeze=False)
+    from matplotlib.ticker import FuncFormatter
+    fig, grid = plt.subplots(2, len(axes), figsize=(3.3 * len(axes), 5.6), squeeze=False, sharey="row")
     colours = {"acd_observer": "r", "acd_observer_ff": "b"}
     combos = sorted({(r["path"], r["mode"]) for r in ok})
     for col, a in enumerate(axes):
@@ -520,7 +521,8 @@ def figure(results: list, out_png: str, skipped: dict | None = None) -> str | No
             for g in (top, bottom):
                 g.text(0.5, 0.5, "skipped:\nno latency in\nthe sensor model yet", ha="center", va="center",
                        transform=g.transAxes, fontsize=8, color="0.4")
-                g.set_xticks([]), g.set_yticks([])
+                g.set_xticks([])
+                g.tick_params(labelleft=False)
             top.set_title(ax_def.label, fontsize=9)
             continue
         for path, mode in combos:
@@ -542,6 +544,8 @@ def figure(results: list, out_png: str, skipped: dict | None = None) -> str | No
                 g.set_xticks(range(len(NOISE_LEVELS)), list(NOISE_LEVELS))
         bottom.axhline(10.0, color="0.4", ls="--", lw=0.8)
         bottom.set_yscale("log")
+        bottom.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        bottom.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
         top.set_title(ax_def.label, fontsize=9)
         bottom.set_xlabel(ax_def.title, fontsize=7)
     grid[0, 0].set_ylabel("tool error, mm (t >= 0.5 s)")
