@@ -102,7 +102,8 @@ def test_a_bad_override_is_a_config_error_naming_the_point_file_and_field(tmp_pa
 
 
 def test_the_latency_axis_waits_for_the_sensor_models_key(tmp_path):
-    pts = [p for p in S.plan(axes=["latency"], bags=str(tmp_path), root=str(ROOT)) if p.axis == "latency"]
+    pts = [p for p in S.plan(modes=["acd_observer"], axes=["latency"], bags=str(tmp_path), root=str(ROOT))
+           if p.axis == "latency"]
     assert [p.value for p in pts] == [1, 2] and all(p.overrides == {S.LATENCY_KEY: p.value} for p in pts)
     skipped = S.skipped_axes(pts)
     try:
