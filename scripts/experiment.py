@@ -177,7 +177,7 @@ def run_study(a, paths, modes, notes):
         return None
     t0 = time.monotonic()
     how = f"Dask at {a.scheduler}" if a.scheduler else ("a Dask LocalCluster" if a.dask else "a process pool")
-    print(f"[experiment] robustness study: {len(points)} points through {how} of {a.study_workers} workers",
+    print(f"[experiment] robustness study: {len(points)} points planned, through {how} of {a.study_workers} workers",
           flush=True)
     results, skipped = study.study(points, a.study_workers, a.dask, a.scheduler, report_only=a.report_only)
     wall = time.monotonic() - t0

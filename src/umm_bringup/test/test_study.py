@@ -189,3 +189,23 @@ def test_process_pool_and_dask_local_cluster_give_the_same_study(tmp_path):
     text = "\n".join(lines)
     assert "**failed**" in text and "circle_acd_observer_ff_mismatch_-150:" in text
     assert "2 kg" in text and "**0 kg** (paper)" in text
+
+
+def test_experiment_writes_the_readme_robustness_section_between_its_markers_only(tmp_path):
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("experiment_script", ROOT / "scripts" / "experiment.py")
+    exp = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(exp)
+    png = tmp_path / "robustness.png"
+    png.write_bytes(b"png")
+    readme = tmp_path / "README.md"
+    readme.write_text("# x\n<!-- robustness:begin -->\nold numbers\n<!-- robustness:end -->\n## after\n")
+    exp.update_readme_robustness(str(readme), ["| a | b |"], str(png), str(tmp_path / "docs" / "figures"))
+    text = readme.read_text()
+    assert "old numbers" not in text and "| a | b |" in text and text.endswith("<!-- robustness:end -->\n## after\n")
+    assert "![robustness.png](docs/figures/robustness.png)" in text
+    assert (tmp_path / "docs" / "figures" / "robustness.png").read_bytes() == b"png"
+    plain = tmp_path / "plain.md"
+    plain.write_text("no markers\n")
+    exp.update_readme_robustness(str(plain), ["| a |"], None, str(tmp_path / "f"))
+    assert plain.read_text() == "no markers\n"

@@ -133,8 +133,9 @@ AXES = {a.name: a for a in (
 
 
 def _unit(axis: Axis, value) -> str:
-    return {"mismatch": "%", "fault": "%", "payload": " kg", "latency": " periods"}.get(axis.name, "") \
-        if axis.kind != "level" else ""
+    if axis.kind == "periods":
+        return " period" if value == 1 else " periods"
+    return {"mismatch": " %", "fault": " %", "payload": " kg"}.get(axis.name, "")
 
 
 @dataclass(frozen=True)
@@ -449,8 +450,8 @@ def _cell(res) -> list:
 def table(results: list, skipped: dict | None = None) -> list:
     """Markdown lines: per path one table, a row per axis value (the baseline in bold), per mode
     the tool error max / RMS (mm, t >= 0.5 s), the worst joint's observer NRMS and the worst
-    joint's detection latency with the false alarms before the fault; then failed and skipped
-    points."""
+    joint's detection latency with the alarms before the fault (false alarms, or an unknown
+    payload detected); then failed and skipped points."""
     lines = []
     paths = [p for p in SCENARIOS if any(r["path"] == p for r in results)]
     for path in paths:
@@ -458,7 +459,8 @@ def table(results: list, skipped: dict | None = None) -> list:
         modes = [m for m in STUDY_MODES if any(r["mode"] == m for r in rs)] + \
             sorted({r["mode"] for r in rs} - set(STUDY_MODES))
         head = "| axis | value | " + " | ".join(
-            f"{m}: tool max / RMS, mm | {m}: worst NRMS | {m}: worst detection, false alarms" for m in modes) + " |"
+            f"{m}: tool max / RMS, mm | {m}: worst NRMS | {m}: worst detection, alarms before the fault"
+            for m in modes) + " |"
         lines += [f"{path}:", "", head, "|---|---|" + "---|" * (3 * len(modes))]
         for a, ax in AXES.items():
             vals = {r["value"] for r in rs if r["axis"] == a} | {ax.baseline}
@@ -586,8 +588,9 @@ def describe(results: list, wall: float | None) -> list:
             f"{', '.join(sorted({r['path'] for r in results}))} in {', '.join(modes)}, each the paper's scenario "
             "with one axis moved (the paper's value in bold: 20 % hydrodynamic mismatch, kv and Mfr +20 % at "
             "t = 2 s, exact sensors, no payload, no latency). Tool error max / RMS over t >= 0.5 s; observers: "
-            "the worst joint's NRMS error (after 50 ms) and detection latency after the fault, false alarms "
-            "before it (all joints).")
+            "the worst joint's NRMS error (after 50 ms) and detection latency after the fault, alarms "
+            "before it (all joints: false alarms, or an unknown payload detected). NRMS and maxima are over "
+            "the study's runs, shorter than the full paths above, so they differ from the results table.")
     if dur:
         text += f" Runs of {', '.join(f'{d:g}' for d in dur)} s."
     if wall is not None:
