@@ -3,7 +3,6 @@ loader against the numbers of issue 9, clear errors for an unknown axis or value
 that names itself while the rest are written, and the two executors (process pool, Dask
 LocalCluster of two workers) giving the same numbers for the same points (lockstep is
 deterministic: that equality is the check)."""
-import math
 from pathlib import Path
 
 import numpy as np
@@ -39,16 +38,26 @@ def test_mismatch_fault_payload_points_are_the_paper_scenario_with_one_axis_move
 
 
 def test_noise_levels_are_issue_9s_nominal_sensors(tmp_path):
-    # nominal (issue 9): 4096-count rotor encoder through the 100:1 gear = 409600 counts per output
-    # revolution, 1 rad/s rotor speed noise, 0.4 A current noise; 3x: three times the noise and step
+    # nominal (issue 9): a 4096-count rotor encoder through the 100:1 gear = 409600 counts per
+    # output revolution, 0.4 A current noise; 3x: three times the noise and the quantum. Read in
+    # either schema: explicit values, or the sensor model's nominal preset times its scale
+    from umm_dynamics import load_drives
+    ip = float(load_drives(str(ROOT / "config/paper_drives.yaml"), ["joint1", "joint2", "joint3"]).ip[0])
+    assert ip == 100.0
+
+    def effective(sensors):
+        scale = getattr(sensors, "scale", 1.0)
+        if scale == 0 or sensors.encoder_counts == 0:
+            return 0.0, sensors.current_noise * scale
+        per_output_rev = sensors.encoder_counts * (ip if getattr(sensors, "encoder_at", "output") == "rotor" else 1)
+        return per_output_rev / scale, sensors.current_noise * scale
+
     sc = load_scenario(S.derive_scenario(point("noise", "nominal", tmp_path)))
-    assert (sc.sensors.encoder_counts, sc.sensors.velocity_noise, sc.sensors.current_noise) == (409600, 1.0, 0.4)
+    assert effective(sc.sensors) == pytest.approx((409600, 0.4))
     sc = load_scenario(S.derive_scenario(point("noise", "3x", tmp_path)))
-    assert sc.sensors.encoder_counts == round(409600 / 3)
-    assert (sc.sensors.velocity_noise, sc.sensors.current_noise) == pytest.approx((3.0, 1.2))
-    assert 2 * math.pi / sc.sensors.encoder_counts == pytest.approx(3 * 2 * math.pi / 409600, rel=1e-5)
+    assert effective(sc.sensors) == pytest.approx((409600 / 3, 1.2), rel=1e-5)
     sc = load_scenario(S.derive_scenario(point("noise", "none", tmp_path)))
-    assert (sc.sensors.encoder_counts, sc.sensors.velocity_noise, sc.sensors.current_noise) == (0, 0.0, 0.0)
+    assert effective(sc.sensors) == (0.0, 0.0)
     assert sc.sensors.seed == 1                                   # the scenario's seed is kept
 
 

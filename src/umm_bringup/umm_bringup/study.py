@@ -51,8 +51,9 @@ STUDY_DURATION = 3.0
 #: command) off the lockstep result, so a loaded machine cannot change a point's numbers
 NODE_OVERRIDES = {"sim_node:command_timeout": 120.0}
 
-#: the nominal sensors of issue 9 at scale 1: a 4096-count rotor encoder through the 100:1 gear
-#: (409600 counts per output revolution), 1 rad/s rotor speed noise, 0.4 A current noise
+#: the nominal sensors of issue 9 at scale 1, for a scenario schema without sensor presets: a
+#: 4096-count rotor encoder through the 100:1 gear (409600 counts per output revolution), 1 rad/s
+#: rotor speed noise, 0.4 A current noise
 NOMINAL_SENSORS = {"encoder_counts": 409600, "velocity": 1.0, "current": 0.4}
 
 #: the scenario key of a sensor latency in control periods (the sensor model of issue 9); the
@@ -63,8 +64,13 @@ PENDING_AXES = ("latency",)
 
 
 def sensor_overrides(scale: float) -> dict:
-    """The scenario's sensors at ``scale`` x NOMINAL_SENSORS (0: exact): noise std x scale, the
+    """The scenario's sensors at ``scale`` x nominal (0: exact). With the sensor model's presets
+    in the scenario schema (``umm_scenario.scenario.SENSOR_PRESETS``, issue 9): its ``nominal``
+    preset at that ``scale``; without them: NOMINAL_SENSORS with the noise std x scale and the
     quantisation step x scale (encoder counts / scale)."""
+    from umm_scenario import scenario as schema
+    if "nominal" in getattr(schema, "SENSOR_PRESETS", {}):
+        return {"sensors.preset": "nominal", "sensors.scale": float(scale)}
     if scale == 0:
         return {"sensors.noise.velocity": 0.0, "sensors.noise.current": 0.0, "sensors.encoder_counts": 0}
     return {"sensors.noise.velocity": NOMINAL_SENSORS["velocity"] * scale,
@@ -124,7 +130,7 @@ AXES = {a.name: a for a in (
     Axis("mismatch", "plant mismatch: drag, added masses, added inertias, %", (0, 20, 50), 20, _hydro,
          label="mismatch"),
     Axis("fault", "fault: kv and Mfr rise at t = 2 s, %", (10, 20, 50, 100), 20, _fault, label="friction rise"),
-    Axis("noise", "sensor noise (nominal: 409600 counts/rev, 1 rad/s, 0.4 A)", ("none", "nominal", "3x"), "none",
+    Axis("noise", "sensors: exact, nominal drive sensors, 3x as bad", ("none", "nominal", "3x"), "none",
          lambda lvl: sensor_overrides(NOISE_LEVELS[lvl]), kind="level", label="sensors"),
     Axis("payload", "unknown payload at the tool, kg", (0, 1, 2), 0, _payload, label="payload"),
     Axis("latency", "sensor latency, control periods", (0, 1, 2), 0,
