@@ -49,7 +49,7 @@ STUDY_DURATION = 3.0
 
 #: every point: the simulator's wall-clock watchdog (0 V after command_timeout wall s without a
 #: command) off the lockstep result, so a loaded machine cannot change a point's numbers
-NODE_OVERRIDES = {"sim_node:command_timeout": 120.0}
+NODE_OVERRIDES = {"sim_node:command_timeout": 30.0}
 
 #: the nominal sensors of issue 9 at scale 1, for a scenario schema without sensor presets: a
 #: 4096-count rotor encoder through the 100:1 gear (409600 counts per output revolution), 1 rad/s
