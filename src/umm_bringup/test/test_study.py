@@ -76,6 +76,10 @@ def test_default_plan_one_baseline_per_mode_and_every_other_value():
     base = [p for p in points if p.axis == "baseline"]
     assert len(base) == len(S.STUDY_MODES) and all(p.overrides == {} for p in base)
     assert all(p.duration == S.STUDY_DURATION or p.duration is None for p in points)
+    # --values adds its axis, a repeated value is one point, the baseline value is the baseline point
+    pts = S.plan(modes=["acd_observer"], axes=["noise"], values=S.parse_values(["payload=0,1,1,4"]), root=str(ROOT))
+    assert [(p.axis, p.value) for p in pts] == [("baseline", None), ("noise", "nominal"), ("noise", "3x"),
+                                                ("payload", 1), ("payload", 4)]
 
 
 def test_unknown_axis_value_path_or_mode_is_a_clear_error_before_anything_runs():

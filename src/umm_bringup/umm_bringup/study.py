@@ -165,8 +165,9 @@ def point_name(path: str, mode: str, axis: str, value=None) -> str:
 def plan(paths=STUDY_PATHS, modes=STUDY_MODES, axes=tuple(AXES), values: dict | None = None,
          duration: float | None = None, bags: str = "bags/study", root: str | None = None) -> list:
     """The points of a study: per path and mode one baseline point and every other value of every
-    axis. ``values`` {axis: [value, ...]} replaces an axis's default values. ConfigError for an
-    unknown path, mode, axis or a value an axis cannot take, before anything runs."""
+    axis. ``values`` {axis: [value, ...]} replaces an axis's default values (and adds the axis).
+    ConfigError for an unknown path, mode, axis or a value an axis cannot take, before anything
+    runs."""
     root = root or os.environ.get("UMM_ROOT", os.getcwd())
     for p in paths:
         if p not in SCENARIOS:
@@ -181,13 +182,14 @@ def plan(paths=STUDY_PATHS, modes=STUDY_MODES, axes=tuple(AXES), values: dict | 
     if duration is not None and not (isinstance(duration, (int, float)) and duration > 0):
         raise ConfigError("command line", "--duration", f"must be > 0 s, got {duration!r}")
     bags = os.path.abspath(os.path.join(root, bags)) if not os.path.isabs(bags) else bags
+    axes = [a for a in AXES if a in set(axes) | set(values or {})]
     points = []
     for p in paths:
         for m in modes:
             points.append(Point(point_name(p, m, "baseline"), p, m, "baseline", None, {}, duration, bags, root))
             for a in axes:
                 ax = AXES[a]
-                for v in (values or {}).get(a, ax.values):
+                for v in dict.fromkeys((values or {}).get(a, ax.values)):
                     if v == ax.baseline:
                         continue          # the baseline point
                     points.append(Point(point_name(p, m, a, v), p, m, a, v, ax.overrides(v), duration, bags, root))
