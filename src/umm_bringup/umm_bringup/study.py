@@ -263,7 +263,7 @@ def node_overrides(point: Point) -> list:
 def run_point(point: Point) -> dict:
     """Run one point and analyse its bag (in the worker); never raises: a failure is the result's
     ``error``, naming the point. The result is plain data (YAML-safe)."""
-    t0 = time.monotonic()
+    t0, cpu0 = time.monotonic(), time.process_time()
     out = _result(point)
     os.environ.setdefault("UMM_ROOT", point.root)
     try:
@@ -292,6 +292,7 @@ def run_point(point: Point) -> dict:
     except Exception as exc:            # a point that fails names itself; the study goes on
         out["error"] = f"{point.name}: {type(exc).__name__}: {exc} (log: {out['log']})"
     out["wall_s"] = round(time.monotonic() - t0, 2)
+    out["cpu_s"] = round(time.process_time() - cpu0, 2)      # the worker's CPU for this point
     return out
 
 
@@ -640,7 +641,9 @@ def main(argv=None) -> int:
     results, skipped = study(points, a.workers, a.dask, a.scheduler, a.report_only)
     lines, png = write(results, skipped, a.out, time.monotonic() - t0)
     print("\n".join(lines))
-    print(f"[study] {len(results)} points in {time.monotonic() - t0:.0f} s: {os.path.join(a.out, 'robustness.md')}")
+    cpu = sum(r.get("cpu_s") or 0.0 for r in results)
+    print(f"[study] {len(results)} points in {time.monotonic() - t0:.0f} s (the points' CPU {cpu:.0f} s): "
+          f"{os.path.join(a.out, 'robustness.md')}")
     return 1 if any(r.get("error") for r in results) else 0
 
 
