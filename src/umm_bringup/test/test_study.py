@@ -189,13 +189,13 @@ def test_process_pool_and_dask_local_cluster_give_the_same_study(tmp_path):
     for res in (pool, dask):
         assert [r["name"] for r in res] == [p.name for p in points(pool_dir)]
         assert res[0]["error"] is None and res[1]["error"] is None, (res[0]["error"], res[1]["error"])
-        assert res[2]["error"].startswith("circle_acd_observer_ff_mismatch_-150: ")
+        assert res[2]["error"].startswith("circle_acd_observer_ff_mismatch_-150: "), res[2]
         assert "plant.hydro_scale.drag" in res[2]["error"]
         for r in res[:2]:
-            assert Path(r["bag"], "metadata.yaml").is_file() and r["timeouts"] == 0 and r["gaps"] == []
+            assert Path(r["bag"], "metadata.yaml").is_file() and r["timeouts"] == 0 and r["gaps"] == [], r
     keys = ("max_mm", "rms_mm", "nrms", "nrms_worst", "false_alarms", "latency_worst_s", "undetected")
     for a, b in zip(pool[:2], dask[:2]):
-        assert {k: a[k] for k in keys} == {k: b[k] for k in keys}       # lockstep: bit for bit
+        assert {k: a[k] for k in keys} == {k: b[k] for k in keys}, (a, b)       # lockstep: bit for bit
     # the unknown 2 kg payload is felt: a larger tool error than the paper's scenario
     assert pool[1]["max_mm"] > pool[0]["max_mm"]
     lines, _png = S.write(pool, {}, str(pool_dir / "out"))
