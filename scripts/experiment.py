@@ -68,6 +68,11 @@ def main(argv=None) -> int:
     modes = [m for m in a.modes.split(",") if m]
     runs = [(p, m) for p in paths for m in modes]
     bags, notes = [], []
+    try:
+        study_points = [] if a.no_study else plan_study(a, paths, modes)
+    except ConfigError as exc:
+        print(f"experiment: {exc} (nothing started)", file=sys.stderr)
+        return 2
     t_all = time.monotonic()
     os.chdir(ROOT)
     os.environ["UMM_EXECUTOR"] = a.executor      # inherited by every node process
@@ -131,11 +136,7 @@ def main(argv=None) -> int:
             continue
         notes.append(f"| {p} | {m} ({how}, {1e3 * period:g} ms) | {res.wall_time:.1f} | "
                      f"{_rtf(res.sim_summary) or float('nan'):.2f} |")
-    robustness = None
-    if not a.no_study:
-        robustness = run_study(a, paths, modes, notes)
-        if robustness is None:
-            return 2
+    robustness = run_study(a, study_points, notes) if study_points else None
     print(f"[experiment] {len(bags)} bags; writing the report to {a.out}", flush=True)
     extra = []
     if notes:
@@ -157,24 +158,27 @@ def main(argv=None) -> int:
     return 0
 
 
-def run_study(a, paths, modes, notes):
-    """The robustness study on the experiment's paths and modes that it covers (study.STUDY_PATHS,
-    STUDY_MODES), into <out>/robustness.*; returns (markdown lines, figure, whether it is the
-    default study, the one the README shows), ([], None, False) when no point is left, None on a
-    bad command line. Failed points are in the table; the rest is written."""
+def plan_study(a, paths, modes):
+    """The robustness study's points on the experiment's paths and modes that it covers
+    (study.STUDY_PATHS, STUDY_MODES), planned and checked before any run starts: [] when none is
+    left; ConfigError for a bad command line (workers, an executor that is not installed)."""
     s_paths = [p for p in study.STUDY_PATHS if p in paths]
     s_modes = [m for m in study.STUDY_MODES if m in modes]
     if not s_paths or not s_modes:
         print("[experiment] robustness study: none of its paths/modes selected; skipped", flush=True)
-        return [], None, False
+        return []
+    if a.study_workers < 1:
+        raise ConfigError("command line", "--study-workers", f"must be >= 1, got {a.study_workers}")
+    if a.dask or a.scheduler:
+        study.dask_client_api()
     duration = min(a.duration, study.STUDY_DURATION) if a.duration else study.STUDY_DURATION
-    try:
-        if a.study_workers < 1:
-            raise ConfigError("command line", "--study-workers", f"must be >= 1, got {a.study_workers}")
-        points = study.plan(s_paths, s_modes, duration=duration, bags=os.path.join(a.bags, "study"), root=ROOT)
-    except ConfigError as exc:
-        print(f"experiment: {exc} (study not started)", file=sys.stderr)
-        return None
+    return study.plan(s_paths, s_modes, duration=duration, bags=os.path.join(a.bags, "study"), root=ROOT)
+
+
+def run_study(a, points, notes):
+    """The planned study into <out>/robustness.*; returns (markdown lines, figure, whether it is
+    the default study, the one the README shows). Failed points are in the table; the rest is
+    written."""
     t0 = time.monotonic()
     how = f"Dask at {a.scheduler}" if a.scheduler else ("a Dask LocalCluster" if a.dask else "a process pool")
     print(f"[experiment] robustness study: {len(points)} points planned, through {how} of {a.study_workers} workers",
@@ -184,9 +188,10 @@ def run_study(a, paths, modes, notes):
     lines, png = study.write(results, skipped, a.out, None if a.report_only else wall)
     failed = sum(1 for r in results if r.get("error"))
     if not a.report_only:
-        notes.append(f"| {', '.join(s_paths)} | robustness study ({len(results)} points, {how}, "
-                     f"{a.study_workers} workers{f', {failed} failed' if failed else ''}) | {wall:.1f} | - |")
-    default = set(s_paths) == set(study.STUDY_PATHS) and set(s_modes) == set(study.STUDY_MODES) and not a.duration
+        notes.append(f"| {', '.join(sorted({p.path for p in points}))} | robustness study ({len(results)} points, "
+                     f"{how}, {a.study_workers} workers{f', {failed} failed' if failed else ''}) | {wall:.1f} | - |")
+    default = ({p.path for p in points} == set(study.STUDY_PATHS) and {p.mode for p in points} == set(study.STUDY_MODES)
+               and not a.duration)
     return lines, png, default
 
 

@@ -345,7 +345,7 @@ def run_points(points: list, workers: int = 2, dask: bool = False, scheduler: st
         log(f"[study] {len(results)}/{len(points)} {point.name}: {state} ({time.monotonic() - t0:.0f} s so far)")
 
     if dask or scheduler:
-        from dask.distributed import Client, LocalCluster, as_completed as dask_completed
+        Client, LocalCluster, dask_completed = dask_client_api()
         cluster = None
         if scheduler:
             client = Client(scheduler)
@@ -386,6 +386,16 @@ def _result(point: Point) -> dict:
     return {"name": point.name, "path": point.path, "mode": point.mode, "axis": point.axis, "value": point.value,
             "duration": point.duration, "bag": os.path.join(point.bags, point.name),
             "log": os.path.join(point.bags, "logs", f"{point.name}.log"), "error": None, "wall_s": None}
+
+
+def dask_client_api():
+    """(Client, LocalCluster, as_completed) of dask.distributed; ConfigError when it is not installed."""
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError as exc:
+        raise ConfigError("command line", "--dask / --scheduler",
+                          f"needs dask[distributed] (requirements.txt; scripts/setup.sh installs it): {exc}") from None
+    return Client, LocalCluster, as_completed
 
 
 def _failed(point: Point, exc) -> dict:
@@ -633,6 +643,8 @@ def main(argv=None) -> int:
     try:
         if a.workers < 1:
             raise ConfigError("command line", "--workers", f"must be >= 1, got {a.workers}")
+        if a.dask or a.scheduler:
+            dask_client_api()
         points = plan([p for p in a.paths.split(",") if p], [m for m in a.modes.split(",") if m],
                       [x for x in a.axes.split(",") if x], parse_values(a.values), a.duration or None, a.bags)
     except ConfigError as exc:
