@@ -152,3 +152,20 @@ def test_payload_regressor_is_what_a_tool_mass_adds(arm, drives):
                 - arm.inverse_dynamics(ref.q[k], ref.qd[k], ref.qdd[k])) / drives.ip
     np.testing.assert_allclose(inv.regressors(ref.t[k])[:, 2], expected, rtol=1e-9, atol=1e-12)
     assert inv.regressors(ref.t[k]).shape == (3, 3)
+
+
+def test_controller_reports_the_identified_defect(arm, drives):
+    """acd_observer_ff with the arm: after a step the identified factors are there for
+    /diagnostics; acd_observer (no inversion) reports none."""
+    from umm_controller.control import ControllerParams, TACDController
+    ref = joint_sines(arm.joint_names)
+    ff = TACDController(drives, ControllerParams(mode="acd_observer_ff"), arm)
+    ff.set_reference(ref)
+    q, qd, qdd = ref.sample(0.6)
+    u = ff.step(H, q, qd, drives.ip * qd, q, qd, qdd, None, np.zeros(3), np.zeros(3), t_ref=0.6)
+    assert np.all(np.isfinite(u))
+    got = ff.identified(arm.joint_names)
+    assert set(got) == {f"friction_defect.{j}" for j in arm.joint_names} | {"hydrodynamic_scale", "payload_kg"}
+    plain = TACDController(drives, ControllerParams(mode="acd_observer"), arm)
+    plain.set_reference(ref)
+    assert plain.identified(arm.joint_names) == {} and plain.inversion is None

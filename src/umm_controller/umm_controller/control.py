@@ -100,6 +100,19 @@ class TACDController:
                 bounds=[p.id_bound, p.id_bound] + ([p.id_payload_max] if p.id_payload else []),
                 shared=(1, 2) if p.id_shared else ())
 
+    def identified(self, joint_names) -> dict:
+        """The identified degree of defect for /diagnostics: ``friction_defect.<joint>`` (th_f,
+        0 = nominal, the paper's fault 0.2), ``hydrodynamic_scale`` (th_h, arm) and
+        ``payload_kg`` (m); {} before the identification has a value."""
+        th = self.theta
+        if th is None:
+            return {}
+        out = {f"friction_defect.{j}": round(float(v), 4) for j, v in zip(joint_names, th[:, 0])}
+        out["hydrodynamic_scale"] = round(float(np.mean(th[:, 1])), 4)
+        if th.shape[1] > 2:
+            out["payload_kg"] = round(float(np.mean(th[:, 2])), 4)
+        return out
+
     def set_gains(self, params: ControllerParams) -> None:
         """New PID gains and integral clamp (``ros2 param set``); the integral is kept."""
         self.params = params

@@ -377,7 +377,7 @@ class ControllerNode(ManagedNode):
         values = {"mode": self.mode, "last_mode": self.last_mode, "published": self.published,
                   "command_interface": self.params["command_interface"], "safe_commands": self.safe_commands,
                   "degraded": self.degraded, "dropped": self.dropped, "nonfinite": self.nonfinite,
-                  **self.stamps.counters()}
+                  **self.stamps.counters(), **self.core.identified(self.joint_names)}
         if self.realtime:
             for key, stats in self.ages.items():
                 pc = stats.percentiles()
