@@ -131,6 +131,12 @@ def test_validate_parameters_names_the_field():
         validate_parameters({"kp": -1.0})
     with pytest.raises(ConfigError, match=r"typo: unknown key"):
         validate_parameters({"typo": 1})
+    with pytest.raises(ConfigError, match=r"id_forgetting: must be <= 1"):
+        validate_parameters({"id_forgetting": 1.5})
+    with pytest.raises(ConfigError, match=r"id_forgetting: must be > 0"):
+        validate_parameters({"id_forgetting": 0.0})
+    with pytest.raises(ConfigError, match=r"arm_urdf: the arm's joints"):     # the inversion needs the same joints
+        validate_parameters({"mode": "acd_observer_ff", "drives": "config/arm6_drives.yaml"})
 
 
 def test_dead_observer_costs_one_timeout_then_no_waiting(ctx):

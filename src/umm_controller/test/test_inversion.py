@@ -169,3 +169,12 @@ def test_controller_reports_the_identified_defect(arm, drives):
     plain = TACDController(drives, ControllerParams(mode="acd_observer"), arm)
     plain.set_reference(ref)
     assert plain.identified(arm.joint_names) == {} and plain.inversion is None
+
+
+def test_absurd_reference_is_refused(arm, drives):
+    """A finite but absurd reference (|q'| = 1e200 rad/s) overflows P*: ValueError, which
+    controller_node counts as a dropped /reference_trajectory instead of following it."""
+    ref = joint_sines(arm.joint_names, duration=0.01)
+    bad = JointReference(ref.joint_names, ref.t, ref.q, ref.qd * 1e200, ref.qdd)
+    with pytest.raises(ValueError, match="not finite"):
+        ReferenceInversion(arm, drives, bad)

@@ -116,6 +116,12 @@ def validate_parameters(s) -> dict:
             drives.check_interface(p["command_interface"], s.file, s.field("command_interface"))
         except ConfigError as exc:
             raise ConfigError(exc.file, exc.field, f"{exc.message}: {p['drives']}") from None
+    if p["mode"].endswith("_ff") and p["inversion"]:      # the inversion needs the arm of these joints
+        names = list(p["joint_names"]) or list(load_drives(p["drives"]).joint_names)
+        arm = load_arm(p["arm_urdf"], p["arm_hydro"])
+        if sorted(names) != sorted(arm.joint_names):
+            raise ConfigError(s.file, s.field("arm_urdf"), f"the arm's joints {list(arm.joint_names)} are not the "
+                                                           f"controller's {names} ({p['arm_urdf']})")
     return p
 
 
@@ -190,8 +196,11 @@ class ControllerNode(ManagedNode):
         except messages.BadMessage as exc:
             return self._drop(topics.REFERENCE_TRAJECTORY, exc)
         ref = JointReference(self.joint_names, *arrays)
+        try:
+            self.core.set_reference(ref)      # acd_observer_ff: P* along it, once
+        except ValueError as exc:             # P* not finite along it: not followed
+            return self._drop(topics.REFERENCE_TRAJECTORY, exc)
         self.reference.set(ref, relative=messages.stamp_to_ns(msg.header.stamp) == 0)
-        self.core.set_reference(ref)      # acd_observer_ff: P* along it, once
 
     def _on_joint_states(self, msg: JointState) -> None:
         t_in = time.monotonic()

@@ -66,6 +66,8 @@ class ReferenceInversion:
         q_end = np.ascontiguousarray(reference.q[-1][to_arm])
         P_rest = arm.inverse_dynamics(q_end, z, z)[from_arm]
         Pm_rest = (loaded.inverse_dynamics(q_end, z, z)[from_arm] - P_rest) if payload else z
+        if not (np.all(np.isfinite(P)) and np.all(np.isfinite(Ph)) and (not payload or np.all(np.isfinite(Pm)))):
+            raise ValueError("the arm's inverse dynamics is not finite along the reference")
         self.P, self.Ph = P, Ph
         a1, a2 = d.ip * reference.qd, d.ip * reference.qdd
         friction = d.kv * a1 + d.coulomb(a1, coulomb_width)
