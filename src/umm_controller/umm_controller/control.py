@@ -157,7 +157,7 @@ class TACDController:
         phi = inv.regressors(t_ref)
         have_D = D_hat is not None and "observer" in mode
         if self.identifier is not None:
-            if have_D:
+            if have_D and dt > 0:         # dt = 0: the same sample again, nothing new to learn
                 self.identifier.update(dt, phi, D_hat, d.ip * np.asarray(qd_ref, float), t_ref)
             self.theta = self.identifier.theta
             modelled = self.identifier.model(phi)
