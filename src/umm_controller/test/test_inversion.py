@@ -178,3 +178,27 @@ def test_absurd_reference_is_refused(arm, drives):
     bad = JointReference(ref.joint_names, ref.t, ref.q, ref.qd * 1e200, ref.qdd)
     with pytest.raises(ValueError, match="not finite"):
         ReferenceInversion(arm, drives, bad)
+
+
+def test_current_mode_inversion_moves_the_plant_along_the_reference(arm, drives):
+    """An amplifier in current mode (the plant's loop I/I* = wc/(s + wc)): the set-point of
+    current_command keeps the open-loop plant on the reference like the voltage inversion;
+    the controller in current mode with zero PID gains commands exactly that set-point (the
+    conversion at the end of step() does not undo it)."""
+    from umm_controller.control import ControllerParams, TACDController
+    ref = joint_sines(arm.joint_names)
+    inv = ReferenceInversion(arm, drives, ref)
+    wc = drives.current_bandwidth
+    plant = Plant(arm, drives, coulomb_width=1e-6, command_interface="current")
+    plant.set_state(ref.q[0], ref.qd[0], inv.current(0.0))
+    worst = 0.0
+    for k in range(len(ref.t) - 1):
+        plant.advance(inv.current_command(ref.t[k], H, wc), H)
+        worst = max(worst, float(np.max(np.abs(plant.q - ref.q[k + 1]))))
+    assert worst < 2e-5
+    ctl = TACDController(drives, ControllerParams(mode="acd_observer_ff", kp=0.0, ki=0.0, kd=0.0,
+                                                  identification=False, command_interface="current"), arm)
+    ctl.set_reference(ref)
+    q, qd, qdd = ref.sample(0.3)
+    cmd = ctl.step(H, q, qd, drives.ip * qd, q, qd, qdd, None, np.zeros(3), np.zeros(3), t_ref=0.3)
+    np.testing.assert_allclose(cmd, inv.current_command(0.3, H, wc), rtol=1e-9)

@@ -165,7 +165,11 @@ class TACDController:
         else:
             modelled = np.zeros(d.n)
             D_comp = np.asarray(D_hat, float) if have_D else modelled
-        u = inv.voltage(t_ref, h, self.theta)
+        if p.command_interface == "voltage":
+            u = inv.voltage(t_ref, h, self.theta)
+        else:   # current mode: the set-point through the amplifier's loop, as the u that step() converts to it
+            i_cmd = inv.current_command(t_ref, h, d.current_bandwidth, self.theta)
+            u = (d.R * i_cmd + d.kw * np.asarray(alpha_dot, float)) / d.kg
         if mode.startswith("acd") and P is not None and p.inversion_feedback:
             u = u + self.compensator.voltage(alpha_dot, P, D_comp, dt) - inv.static_voltage(t_ref, self.theta)
         elif have_D:

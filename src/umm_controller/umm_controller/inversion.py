@@ -22,7 +22,9 @@ the reference, nothing is differentiated from measurements. A Coulomb flip at a 
 is a step of I* between two samples: the held command makes it within the period that ends at
 the first sample past the reversal, i.e. the flip is anticipated by the electrical lag (one
 extra 0.34 V for one period with the paper's drives: 2 Mfr L / (km kg h)). ``coulomb_width``
-> 0 (rad/s, rotor side) smooths the flip to Mfr tanh(a*'/width) instead.
+> 0 (rad/s, rotor side) smooths the flip to Mfr tanh(a*'/width) instead. An amplifier in
+current mode (command_interface current | effort) is inverted the same way through its own
+current loop (``current_command``).
 """
 from __future__ import annotations
 
@@ -137,6 +139,19 @@ class ReferenceInversion:
         w = 1.0 - (1.0 - decay * (1.0 + x)) / (x * (1.0 - decay))
         a_eff = (1.0 - w) * self._at(self._a1, t) + w * self._at(self._a1, t + h)
         return (d.R * (i1 - decay * i0) / (1.0 - decay) + d.kw * a_eff) / d.kg
+
+    def current_command(self, t: float, h: float, bandwidth, theta=None) -> np.ndarray:
+        """I_cmd(t) (A) for an amplifier in current mode whose loop is I/I_cmd = wc / (s + wc)
+        (``bandwidth`` wc, rad/s per drive), held over [t, t + h]: the continuous inversion
+        I* + I*'/wc at the period's middle, [I*(t) + I*(t + h)] / 2 + [I*(t + h) - I*(t)] / (wc h).
+        The loop settles within the period (wc h = 3 with the paper's drives), so what moves
+        the arm is the period's mean current: for a ramp of I* this command makes it exactly the
+        mean of I*, where aiming at I*(t + h) at the period's end (as ``voltage`` does through
+        the slow armature, T = 10 h) would overshoot it by 0.18 h I*' (the torque early)."""
+        if not h > 0:
+            raise ValueError(f"control period must be > 0, got {h}")
+        i0, i1 = self.current(t, theta), self.current(t + h, theta)
+        return 0.5 * (i0 + i1) + (i1 - i0) / (np.asarray(bandwidth, dtype=float) * h)
 
     def static_voltage(self, t: float, theta=None) -> np.ndarray:
         """The R terms of eq. 23 on the reference: [kv R a*' + R (P*/ip + Mc(a*') + th . phi)] / (kg km)
