@@ -25,13 +25,17 @@ COMMANDS = "/forward_command_controller/commands"
 
 
 class Ros2ControlStandIn(Node):
-    """``update()`` every ``sim.dt`` s of wall time: read (state -> /joint_states, effort =
-    the measured current in A, as a current-mode amplifier reports it), write (the last command
-    in A, joint order of the controller's ``joints`` parameter = the message's positions)."""
+    """The controller_manager's cycle every ``sim.dt`` s of wall time: read the hardware, the
+    controllers' update, write: ``forward_command_controller`` writes the last command it got
+    (A, joint order of its ``joints`` parameter = the message's positions), held for the cycle;
+    ``joint_state_broadcaster`` publishes /joint_states (effort = the measured current in A, as
+    a current-mode amplifier reports it) every ``broadcast_every`` cycles (its own, lower
+    ``update_rate``, as ros2_control allows per controller)."""
 
-    def __init__(self, sim, q0, **kwargs):
+    def __init__(self, sim, q0, broadcast_every: int = 1, **kwargs):
         super().__init__("ros2_control_node", **kwargs)
         self.sim = sim
+        self.broadcast_every = int(broadcast_every)
         self.q0 = np.asarray(q0, dtype=float)
         self.names = list(sim.joint_names)
         self.command = np.zeros(sim.n)
@@ -81,8 +85,9 @@ class Ros2ControlStandIn(Node):
             periods = max(1, min(int((time.monotonic() - t0) / dt) - k, self.sim.steps - k))
             self.missed += periods - 1
             self.sim.step_held([(periods * self.sim.steps_per_period, self.command.copy())], periods)
-            k += periods
-            self._publish()
+            before, k = k, k + periods
+            if k // self.broadcast_every > before // self.broadcast_every or self.sim.finished:
+                self._publish()
         self.done.set()
 
 
@@ -104,10 +109,11 @@ def main(argv=None) -> int:
     ap.add_argument("--q0", required=True)
     ap.add_argument("--out", required=True)
     ap.add_argument("--subscribers", type=int, default=3)
+    ap.add_argument("--broadcast-every", type=int, default=1)
     a = ap.parse_args(argv)
     sim = Simulation(load_scenario(a.scenario), drives_file=a.drives, command_interface="current")
     rclpy.init(args=[])
-    node = Ros2ControlStandIn(sim, [float(x) for x in a.q0.split(",")])
+    node = Ros2ControlStandIn(sim, [float(x) for x in a.q0.split(",")], broadcast_every=a.broadcast_every)
     ex = SingleThreadedExecutor()
     ex.add_node(node)
     end = time.monotonic() + 60

@@ -26,14 +26,16 @@ from ros2_control_standin import COMMANDS
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
 CIRCLE = os.path.join(ROOT, "config/scenarios/paper_circle.yaml")
 MODE = "acd_observer"
-PERIOD = 0.002      # s: real time in one Python process on 2 shared cores (README "Performance")
+CYCLE = 0.001       # s: the controller_manager's update rate, 1 kHz (the scenario's period)
+BROADCAST = 2       # joint_state_broadcaster at 500 Hz: the control nodes run at 2 ms, what one
+                    # Python process holds in real time on 2 shared cores (README "Performance")
 DOMAIN = 59
 STANDIN = os.path.join(os.path.dirname(os.path.abspath(__file__)), "ros2_control_standin.py")
 
 
 def _files(tmp_path):
     """The drives file of this stack (effort = current, as the amplifier reports it) and the
-    circle at PERIOD, files absolute."""
+    circle, files absolute."""
     drives = yaml.safe_load(open(os.path.join(ROOT, "config/paper_drives.yaml")))
     drives["defaults"]["joint_state_effort"] = "current"
     drives_file = tmp_path / "current_mode_drives.yaml"
@@ -41,8 +43,8 @@ def _files(tmp_path):
     sc = yaml.safe_load(open(CIRCLE))
     sc["arm"] = {k: os.path.join(ROOT, v) for k, v in sc["arm"].items()}
     sc["drives"] = str(drives_file)
-    sc["control_period"] = PERIOD
-    scenario = tmp_path / "circle_2ms.yaml"
+    sc["control_period"] = CYCLE
+    scenario = tmp_path / "circle.yaml"
     scenario.write_text(yaml.safe_dump(sc))
     return str(scenario), str(drives_file)
 
@@ -85,7 +87,8 @@ def test_ros2_control_stack_in_current_mode_closes_the_loop(tmp_path):
         IntraProcess([nodes[k] for k in ("idp_node", "observer_node", "controller_node")], host=ctrl).wire()
         out = tmp_path / "standin.json"
         proc = subprocess.Popen([sys.executable, STANDIN, "--scenario", scenario, "--drives", drives_file,
-                                 "--q0", ",".join(repr(float(x)) for x in q0), "--out", str(out)],
+                                 "--q0", ",".join(repr(float(x)) for x in q0), "--out", str(out),
+                                 "--broadcast-every", str(BROADCAST)],
                                 env=dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN)))
         try:
             end = time.monotonic() + 150
@@ -112,7 +115,7 @@ def test_ros2_control_stack_in_current_mode_closes_the_loop(tmp_path):
         assert got_max <= 1.5 * reference_max, (got_max, reference_max)
         # the observers worked from /joint_states' effort in amperes (joint_state_effort: current)
         assert nodes["observer_node"].published > 0.5 * len(states)
-        print(f"ros2_control stand-in, current mode, {PERIOD * 1e3:g} ms real time: max {got_max:.2f} mm; "
+        print(f"ros2_control stand-in, current mode, {CYCLE * BROADCAST * 1e3:g} ms real time: max {got_max:.2f} mm; "
               f"lockstep voltage {reference_max:.2f} mm")
     finally:
         if ex is not None:
