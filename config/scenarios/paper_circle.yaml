@@ -20,7 +20,7 @@ plant:
   current: [0.0, 0.0, 0.0]
 events:
   - {time: 2.0, joints: all, scale: {kv: 1.2, Mfr: 1.2}}
-sensors:
+sensors:                     # docs/sim.md "Sensors"; scale 0 = perfect (the paper's simulation),
+  preset: nominal            # 1 = the nominal drive sensors, 3 = three times as bad
+  scale: 0.0
   seed: 1
-  noise: {position: 0.0, velocity: 0.0, current: 0.0}
-  encoder_counts: 0

@@ -33,13 +33,52 @@ class Payload:
     volume: float = 0.0               # buoyant volume, m^3
 
 
+#: where the encoder counts are
+ENCODER_SIDES = ("output", "rotor")
+#: velocity as published: the drive's own estimate (true speed + noise) or the difference of the
+#: published (quantised, noisy) rotor angle over the time since the previous state
+VELOCITY_SOURCES = ("measured", "difference")
+#: the sensor presets (docs/sim.md, "Sensors": where every figure comes from)
+SENSOR_PRESETS = {
+    # perfect measurements (the paper's simulation)
+    "none": dict(position_noise=0.0, velocity_noise=0.0, current_noise=0.0, current_bias=0.0,
+                 encoder_counts=0, encoder_at="output", velocity="measured"),
+    # a 12-bit (4096 counts/rev) incremental encoder on the motor shaft behind the 100:1 gear,
+    # velocity by differencing it at the control rate, a Hall current sensor of +-40 A full
+    # scale with 1 % of full scale noise (0.4 A std) and 0.1 % of full scale residual offset
+    # after the power-up zero calibration (0.04 A)
+    "nominal": dict(position_noise=0.0, velocity_noise=0.0, current_noise=0.4, current_bias=0.04,
+                    encoder_counts=4096, encoder_at="rotor", velocity="difference"),
+}
+
+
 @dataclass(frozen=True)
 class Sensors:
+    """What the drive stack's sensors make of the plant state (docs/sim.md, "Sensors").
+
+    ``scale`` multiplies every imperfection: the noise stds and the bias, and the encoder's
+    quantum (counts / scale); scale 0 = perfect measurements (velocity then the true speed,
+    whatever ``velocity`` says). ``latency`` (whole control periods, not scaled): the state
+    published at step k is the one measured at step k - latency."""
+
     seed: int = 0
     position_noise: float = 0.0      # rad, std of output-shaft angle noise
     velocity_noise: float = 0.0      # rad/s, std of rotor speed noise
     current_noise: float = 0.0       # A, std of current noise
-    encoder_counts: int = 0          # counts per output revolution (0 = no quantization)
+    current_bias: float = 0.0        # A, constant offset of the current measurement (every joint)
+    encoder_counts: int = 0          # counts per revolution of the shaft encoder_at (0 = no quantization)
+    encoder_at: str = "output"       # output | rotor
+    velocity: str = "measured"       # measured | difference
+    latency: int = 0                 # control periods between measuring and publishing
+    scale: float = 1.0               # multiplier of every imperfection (0 = perfect)
+    preset: str = "custom"           # the preset the values started from (none | nominal | custom)
+
+    @property
+    def ideal(self) -> bool:
+        """No imperfection but (possibly) latency."""
+        return self.scale == 0.0 or (self.position_noise == 0.0 and self.velocity_noise == 0.0
+                                     and self.current_noise == 0.0 and self.current_bias == 0.0
+                                     and self.encoder_counts == 0 and self.velocity == "measured")
 
 
 @dataclass(frozen=True)
@@ -128,20 +167,46 @@ def load_scenario(path: str, root: str | None = None) -> Scenario:
         es.done()
         events.append(Event(time=t, joints=joints, scale=scale))
     events.sort(key=lambda e: e.time)
-    se = s.section("sensors")
-    noise = se.section("noise")
-    sensors = Sensors(seed=se.int("seed", 0, min=0),
-                      position_noise=noise.float("position", 0.0, min=0.0),
-                      velocity_noise=noise.float("velocity", 0.0, min=0.0),
-                      current_noise=noise.float("current", 0.0, min=0.0),
-                      encoder_counts=se.int("encoder_counts", 0, min=0))
-    noise.done()
-    se.done()
+    sensors = load_sensors(s)
     s.done()
     return Scenario(file=path, name=name, duration=duration, control_period=dt, arm_urdf=urdf,
                     arm_hydro=hydro, drives=drives, path=path_dict, hydro_scale=hydro_scale,
                     payload=payload, current=current, initial_q=initial_q, events=tuple(events),
                     sensors=sensors)
+
+
+def load_sensors(s: Section) -> Sensors:
+    """The ``sensors`` section of a scenario: a preset name (``sensors: nominal``), or a mapping
+    with an optional ``preset`` whose values the other keys override (schema: docs/scenarios.md)."""
+    raw = s.raw("sensors", {})
+    if isinstance(raw, str):
+        if raw not in SENSOR_PRESETS:
+            raise s.error("sensors", f"unknown preset {raw!r} (known: {', '.join(SENSOR_PRESETS)})")
+        return Sensors(preset=raw, **SENSOR_PRESETS[raw])
+    se = s.section("sensors")
+    preset = se.str("preset", "none", choices=tuple(SENSOR_PRESETS))
+    base = SENSOR_PRESETS[preset]
+    noise = se.section("noise")
+    bias = se.section("bias")
+    custom = any(se.has(k) for k in ("noise", "bias", "encoder_counts", "encoder_at", "velocity"))
+    sensors = Sensors(seed=se.int("seed", 0, min=0),
+                      position_noise=noise.float("position", base["position_noise"], min=0.0),
+                      velocity_noise=noise.float("velocity", base["velocity_noise"], min=0.0),
+                      current_noise=noise.float("current", base["current_noise"], min=0.0),
+                      current_bias=bias.float("current", base["current_bias"]),
+                      encoder_counts=se.int("encoder_counts", base["encoder_counts"], min=0),
+                      encoder_at=se.str("encoder_at", base["encoder_at"], choices=ENCODER_SIDES),
+                      velocity=se.str("velocity", base["velocity"], choices=VELOCITY_SOURCES),
+                      latency=se.int("latency", 0, min=0, max=1000),
+                      scale=se.float("scale", 1.0, min=0.0, max=1e3),
+                      preset=f"{preset}+custom" if custom else preset)
+    noise.done()
+    bias.done()
+    se.done()
+    if sensors.encoder_counts == 0 and (se.has("encoder_at") or sensors.velocity == "difference"):
+        why = "encoder_at" if se.has("encoder_at") else "velocity: difference"
+        raise se.error("encoder_counts", f"must be > 0 where quantization is requested ({why}), got 0")
+    return sensors
 
 
 def _existing(s: Section, key: str, root: str | None) -> str:

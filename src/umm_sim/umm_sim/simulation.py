@@ -6,8 +6,8 @@ No rclpy here; :mod:`umm_sim.sim_node` is the ROS shell around it.
 - The plant drives start at the nominal file (``load_drives(scenario.drives)``, what the
   observers and compensators keep) and events set parameters to nominal * scale from the
   first control step boundary at or after the event time on (paper: t = 2 s, kv and Mfr x1.2).
-- Sensors: seeded Gaussian noise and encoder quantization on the published measurements
-  only, never on the plant state.
+- Sensors (:mod:`umm_sim.sensors`): seeded noise, bias, encoder quantization, velocity by
+  differencing, latency, on the published measurements only, never on the plant state.
 """
 from __future__ import annotations
 
@@ -21,6 +21,7 @@ from umm_common.config import ConfigError
 from umm_dynamics.drive import Drives
 
 from .plant import COULOMB_WIDTH, INTERNAL_STEP, Plant
+from .sensors import SensorModel
 
 GROUND_TRUTH_GROUPS = ("viscous", "coulomb", "arm_load", "kv", "Mfr", "u_applied", "saturated")
 
@@ -50,28 +51,6 @@ def drives_in_force(nominal: Drives, events, t: float) -> Drives:
             arr = arrays.setdefault(key, getattr(nominal, key).copy())
             arr[mask] = getattr(nominal, key)[mask] * factor
     return replace(nominal, **arrays) if arrays else nominal
-
-
-class SensorModel:
-    """Measurement noise (std per quantity) and output-shaft encoder quantization, drawn from
-    one numpy Generator seeded with ``sensors.seed`` (3 n normal draws per state, always, so
-    runs with the same seed give the same numbers)."""
-
-    def __init__(self, sensors, n: int):
-        self.spec = sensors
-        self.n = n
-        self.rng = np.random.default_rng(sensors.seed)
-        self.resolution = 2.0 * math.pi / sensors.encoder_counts if sensors.encoder_counts > 0 else 0.0
-
-    def measure(self, q, alpha_dot, current):
-        """(q, alpha', I) as a drive's sensors give them."""
-        z = self.rng.standard_normal(3 * self.n)
-        s = self.spec
-        qm = q + s.position_noise * z[0:self.n]
-        if self.resolution > 0.0:
-            qm = np.round(qm / self.resolution) * self.resolution
-        return (qm, alpha_dot + s.velocity_noise * z[self.n:2 * self.n],
-                current + s.current_noise * z[2 * self.n:])
 
 
 class Simulation:
@@ -104,7 +83,7 @@ class Simulation:
                                   f"no joint {unknown[0]!r} in the arm (joints {self.joint_names})")
         self.plant = Plant(self.arm, self.nominal, internal_step=internal_step,
                            coulomb_width=coulomb_width, energy=energy)
-        self.sensors = SensorModel(scenario.sensors, self.n)
+        self.sensors = SensorModel(scenario.sensors, self.n, self.nominal.ip, self.dt)
         # event i takes effect at the first step boundary at or after its time
         self._event_steps = [int(math.ceil(ev.time / self.dt - 1e-9)) for ev in scenario.events]
         self.k = 0
@@ -121,6 +100,7 @@ class Simulation:
         if q0.shape != (self.n,) or not np.all(np.isfinite(q0)):
             raise ValueError(f"initial q must be {self.n} finite values, got {q0}")
         self.k = 0
+        self.sensors.reset()
         self._apply_events()
         self.plant.set_rest(q0)
 
@@ -192,7 +172,7 @@ class Simulation:
         """What the drive stack publishes for the present state (sensor model applied):
         joint q, q', effort ip km I (output shaft) and rotor alpha, alpha', km I."""
         d = self.plant.drives
-        q, a_dot, cur = self.sensors.measure(self.plant.q, d.ip * self.plant.qd, self.plant.current)
+        q, a_dot, cur = self.sensors.measure(self.plant.q, d.ip * self.plant.qd, self.plant.current, self.k)
         return {"q": q, "qd": a_dot / d.ip, "joint_effort": d.ip * d.km * cur,
                 "alpha": d.ip * q, "alpha_dot": a_dot, "rotor_effort": d.km * cur}
 
