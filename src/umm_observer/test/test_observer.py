@@ -28,13 +28,20 @@ def analytic_run(drive, D_of_t, D_int, params, T=0.5, km_I=0.1, P=2.0):
     return ts, np.array(est)
 
 
+def lowpass(**kw):
+    """The observer as it was before the noise-matched filter: first-order LPF, phi = 2 g* h."""
+    return ObserverParams(estimate_filter="lowpass", boundary=0.0, **kw)
+
+
 @pytest.mark.parametrize("variant,substeps,tau,tol", [("boundary_layer", 10, 0.001, 0.005),
                                                       ("boundary_layer", 1, 0.001, 0.02),
-                                                      ("sign", 200, 0.003, 0.05)])
+                                                      ("sign", 200, 0.003, 0.05),
+                                                      ("tracking", 10, None, 0.005)])
 def test_step_disturbance(drive, variant, substeps, tau, tol):
     D0, t1 = 0.05, 0.1      # N m rotor side, from t1 on
-    ts, est = analytic_run(drive, None, lambda t: D0 * max(t - t1, 0.0),
-                           ObserverParams(variant=variant, substeps=substeps, filter_tau=tau))
+    params = ObserverParams() if variant == "tracking" else lowpass(variant=variant, substeps=substeps,
+                                                                       filter_tau=tau)
+    ts, est = analytic_run(drive, None, lambda t: D0 * max(t - t1, 0.0), params)
     assert np.max(np.abs(est[ts < t1 - 0.01])) < tol * D0 + 1e-12
     settled = ts > t1 + 0.02
     assert np.max(np.abs(est[settled] - D0)) < tol * D0
@@ -42,19 +49,49 @@ def test_step_disturbance(drive, variant, substeps, tau, tol):
 
 def test_sine_disturbance(drive):
     A, w = 0.03, 2 * np.pi * 3.0
-    ts, est = analytic_run(drive, None, lambda t: A * (1 - np.cos(w * t)) / w, ObserverParams())
+    ts, est = analytic_run(drive, None, lambda t: A * (1 - np.cos(w * t)) / w, lowpass())
     D = A * np.sin(w * ts)
     m = ts >= 0.05
     nrms = np.sqrt(np.mean((est[m] - D[m]) ** 2)) / np.sqrt(np.mean(D[m] ** 2))
     assert nrms < 0.03     # lag of the 1 ms LPF plus half a sample: ~ w * 1.5 ms = 2.8 %
+    # the default: the tracking filter has no lag on a ramp, what is left is the boundary
+    # layer's first-order loop (K + g*/phi = 510 1/s, 2 ms): at most w * 2 ms = 3.8 %
+    ts, est = analytic_run(drive, None, lambda t: A * (1 - np.cos(w * t)) / w, ObserverParams())
+    nrms = np.sqrt(np.mean((est[m] - D[m]) ** 2)) / np.sqrt(np.mean(D[m] ** 2))
+    assert nrms < 0.038
 
 
 def test_paper_sign_observer_chatters_at_1khz(drive):
     # the plain discrete eq. 17 at the sample rate: ripple ~ g* dt J = 7e-4 N m per sample, and
     # with a 1 ms filter its estimate of a 0.05 N m step is off by more than 10 %
     ts, est = analytic_run(drive, None, lambda t: 0.05 * max(t - 0.1, 0.0),
-                           ObserverParams(variant="sign", substeps=1, filter_tau=0.001))
+                           lowpass(variant="sign", substeps=1, filter_tau=0.001))
     assert np.max(np.abs(est[ts > 0.15] - 0.05)) > 0.005
+
+
+def test_noise_level_and_matched_bandwidth(drive):
+    """White current noise of std s_I on km I: the noise level (first-difference estimate of
+    z = J (K e + v)) is linear in the noise (the observer is linear inside its boundary
+    layer: twice the noise, twice the level, to the sampling error of 2000 samples), zero
+    without noise; the bandwidth follows noise_target^2 / (1.25 sigma^2 dt) within its bounds,
+    and the estimate is smoother with a lower target."""
+    def run(target, s_I):
+        rng = np.random.default_rng(4)
+        obs = SlidingModeObserver(drive, ObserverParams(noise_target=target))
+        a, c = 200.0, 0.1 - drive.Mfr[0] - 2.0 / drive.ip[0]
+        est = []
+        for k in range(3000):
+            mt = 0.1 + drive.km[0] * s_I * rng.standard_normal(3)
+            est.append(obs.update(DT if k else 0.0, np.full(3, a + c * k * DT / drive.J[0]), mt, np.full(3, 2.0)))
+        return obs, np.std(np.array(est)[1000:], axis=0)
+    obs, std_hi = run(0.006, 0.4)
+    obs2, _ = run(0.006, 0.8)
+    obs0, _ = run(0.006, 0.0)
+    np.testing.assert_allclose(obs2.noise_level, 2 * obs.noise_level, rtol=0.02)
+    assert np.all(obs0.noise_level < 1e-3 * obs.noise_level) and np.all(obs0.bandwidth == 400.0)
+    np.testing.assert_allclose(obs.bandwidth, np.clip(0.006 ** 2 / (1.25 * obs.noise_level ** 2 * DT), 50.0, 400.0))
+    obs_lo, std_lo = run(0.0003, 0.4)
+    assert np.all(obs_lo.bandwidth == 50.0) and np.all(std_lo < 0.6 * std_hi)
 
 
 def test_detector_flags_friction_rise_and_not_below_threshold(drive):

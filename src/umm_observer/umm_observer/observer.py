@@ -25,15 +25,23 @@ import numpy as np
 from numba import njit
 
 from umm_common.timing import MIN_SAMPLE_INTERVAL
+from umm_dynamics.drive import coulomb_torque
 
 VARIANTS = ("sign", "boundary_layer")
+#: the speed the nominal friction kv alpha' + Mc(alpha') of eq. 17 is evaluated at
+FRICTION_SPEEDS = ("measured", "estimate")
+ESTIMATE_FILTERS = ("lowpass", "tracking")
+#: samples after a (re)start not used for the noise estimate (the observer's own convergence)
+NOISE_SKIP = 20
 
 
 @njit(cache=True)
-def _integrate(a0, a1, f0, f1, x0, N, h, K, g_star, phi, sign_variant):
+def _integrate(a0, a1, f0, f1, x0, N, h, K, g_star, phi, sign_variant, kv_J, Mfr_J, at_estimate):
     """The ``N`` explicit Euler substeps of eq. 17 between two samples (inputs first-order
     held): returns x at the new sample and the sum over the substeps of K e + v. Compiled, the
-    same arithmetic in the same order as the NumPy expressions it replaces (bit-identical)."""
+    same arithmetic in the same order as the NumPy expressions it replaces (bit-identical).
+    ``at_estimate``: f0, f1 exclude the friction, which is evaluated at the estimate x
+    (-(kv x + Mc(x)) / J, ``kv_J`` = kv / J, ``Mfr_J`` = Mfr / J)."""
     n = x0.shape[0]
     x = x0.copy()
     w_sum = np.zeros(n)
@@ -48,27 +56,49 @@ def _integrate(a0, a1, f0, f1, x0, N, h, K, g_star, phi, sign_variant):
                 r = e / phi
                 v = g_star * (-1.0 if r < -1.0 else (1.0 if r > 1.0 else r))
             w = K * e + v
-            x[i] = x[i] + h * ((f0[i] + c * (f1[i] - f0[i])) + w)
+            f = f0[i] + c * (f1[i] - f0[i])
+            if at_estimate:
+                f = f - (kv_J[i] * x[i] + coulomb_torque(Mfr_J[i], x[i], 0.0))
+            x[i] = x[i] + h * (f + w)
             w_sum[i] += w
     return x, w_sum
 
 
 @dataclass(frozen=True)
 class ObserverParams:
-    """Observer tuning (same on every joint). Paper: K = 10, g* = 7000, no filter constant."""
+    """Observer tuning (same on every joint). Paper: K = 10, g* = 7000, no filter constant.
+
+    ``estimate_filter``: ``lowpass`` = first order, ``filter_tau`` (the former default);
+    ``tracking`` = the type-2 filter D^' = v + 2 wc (z - D^), v' = wc^2 (z - D^) on
+    z = -J (K e + v): no lag on a ramp of D, its bandwidth wc matched to the measured noise
+    (docs/observer.md, "Noise"): wc = noise_target^2 / (1.25 sigma_w^2 dt) within
+    [bandwidth_min, bandwidth_max], sigma_w the estimated std of the per-sample noise of z
+    (``noise_window`` s of forgetting), 1.25 wc dt the filter's noise gain, so that the noise
+    left on D^ is about ``noise_target`` (rotor N m)."""
 
     K: float = 10.0                # 1/s
     g_star: float = 7000.0         # rad/s^2
-    filter_tau: float = 0.001      # s, LPF on the injection
+    filter_tau: float = 0.001      # s, LPF on the injection (estimate_filter: lowpass)
     variant: str = "boundary_layer"
     substeps: int = 10             # internal Euler steps per sample
-    boundary: float = 0.0          # rad/s, phi of the boundary layer; 0 = 2 g* h (loop gain 1/2 per substep)
+    boundary: float = 14.0         # rad/s, phi of the boundary layer (g*/phi = 500 1/s); 0 = 2 g* h
+    friction_at: str = "measured"  # measured | estimate: the speed of the nominal friction
+    estimate_filter: str = "tracking"   # lowpass | tracking
+    noise_target: float = 0.006    # rotor N m, std of the noise allowed on D^ (0.1 Mfr of the paper drives)
+    bandwidth_min: float = 50.0    # rad/s
+    bandwidth_max: float = 400.0   # rad/s
+    noise_window: float = 0.5      # s, forgetting of the noise estimate
 
     def __post_init__(self):
         if self.variant not in VARIANTS:
             raise ValueError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
+        if self.friction_at not in FRICTION_SPEEDS:
+            raise ValueError(f"friction_at must be one of {FRICTION_SPEEDS}, got {self.friction_at!r}")
+        if self.estimate_filter not in ESTIMATE_FILTERS:
+            raise ValueError(f"estimate_filter must be one of {ESTIMATE_FILTERS}, got {self.estimate_filter!r}")
         if not (self.K >= 0 and self.g_star > 0 and self.filter_tau >= 0 and self.substeps >= 1
-                and self.boundary >= 0):
+                and self.boundary >= 0 and self.noise_target > 0 and 0 < self.bandwidth_min <= self.bandwidth_max
+                and self.noise_window > 0):
             raise ValueError(f"bad observer parameters {self}")
 
 
@@ -78,7 +108,10 @@ class SlidingModeObserver:
     ``update(dt, alpha_dot, motor_torque, P)`` with the samples of one step (rotor speed
     rad/s, km I rotor-side N m, P output-shaft N m) returns D^ (rotor side, N m).
     After an update: ``residual`` = e at the sample (rad/s), ``switching`` = mean K e + v
-    over the interval (rad/s^2, unfiltered), ``estimate`` = D^.
+    over the interval (rad/s^2, unfiltered), ``estimate`` = D^, ``noise_level`` = the
+    estimated std of the per-sample noise of J (K e + v) (rotor N m), ``bandwidth`` = the
+    filter's wc in force (rad/s; lowpass: 1/filter_tau), ``estimate_noise`` = the noise std it
+    leaves on D^ (rotor N m).
     """
 
     def __init__(self, drives, params: ObserverParams = ObserverParams()):
@@ -90,16 +123,34 @@ class SlidingModeObserver:
         self.residual = np.zeros(n)
         self.switching = np.zeros(n)
         self.estimate = np.zeros(n)
+        self.noise_level = np.zeros(n)
+        self.estimate_noise = np.zeros(n)
+        self.bandwidth = np.zeros(n)
+        self._rate = np.zeros(n)     # v of the tracking filter (rad/s^3)
+        self._mad = np.zeros(n)      # forgetting mean of |first difference of J (K e + v)|
+        self._samples = 0
+        self._prev_w = None
         self._prev = None   # (alpha_dot, motor_torque, P) of the previous sample
 
     def reset(self) -> None:
         self._prev = None
+        self._prev_w = None
         self.w_filtered[:] = 0.0
         self.estimate[:] = 0.0
+        self._mad[:] = 0.0
+        self._samples = 0
+        self.noise_level[:] = 0.0
+        self.estimate_noise[:] = 0.0
+        self._rate[:] = 0.0
 
     def model_acceleration(self, alpha_dot, motor_torque, P) -> np.ndarray:
-        """The nominal drive's alpha'' with D = 0 (eq. 1, ``Drives.rotor_acceleration``)."""
-        return self.drives.rotor_acceleration(motor_torque, alpha_dot, P)
+        """The nominal drive's alpha'' with D = 0 (eq. 1, ``Drives.rotor_acceleration``); with
+        ``friction_at: estimate`` without the friction, which the kernel evaluates at x."""
+        acc = self.drives.rotor_acceleration(motor_torque, alpha_dot, P)
+        if self.params.friction_at == "estimate":
+            d = self.drives
+            acc = acc + (d.kv * alpha_dot + d.coulomb(alpha_dot)) / d.J
+        return acc
 
     def update(self, dt: float, alpha_dot, motor_torque, P) -> np.ndarray:
         a1 = np.asarray(alpha_dot, dtype=float)
@@ -117,17 +168,58 @@ class SlidingModeObserver:
         f0 = self.model_acceleration(a0, m0, P0)
         f1 = self.model_acceleration(a1, m1, P1)
         p = self.params
+        d = self.drives
         phi = p.boundary if p.boundary > 0 else 2.0 * p.g_star * h
-        x, w_sum = _integrate(a0, a1, f0, f1, self.x, N, h, p.K, p.g_star, phi, p.variant == "sign")
+        x, w_sum = _integrate(a0, a1, f0, f1, self.x, N, h, p.K, p.g_star, phi, p.variant == "sign",
+                              np.broadcast_to(d.kv / d.J, a1.shape).astype(float),
+                              np.broadcast_to(d.Mfr / d.J, a1.shape).astype(float), p.friction_at == "estimate")
         self.x = x
         self.residual = a1 - x
         self.switching = w_sum / N
-        tau = self.params.filter_tau
-        k = 1.0 - np.exp(-dt / tau) if tau > 0 else 1.0
-        self.w_filtered = self.w_filtered + k * (self.switching - self.w_filtered)
+        self._update_noise(dt)
+        if p.estimate_filter == "tracking":
+            wc = self.bandwidth
+            n_sub = int(np.ceil(np.max(wc) * dt / 0.5))    # explicit Euler, wc h <= 0.5: stable at any dt
+            h = dt / n_sub
+            for _ in range(n_sub):
+                r = self.switching - self.w_filtered
+                self._rate = self._rate + h * wc * wc * r
+                self.w_filtered = self.w_filtered + h * (self._rate + 2.0 * wc * r)
+        else:
+            k = 1.0 - np.exp(-dt / p.filter_tau) if p.filter_tau > 0 else 1.0
+            self.w_filtered = self.w_filtered + k * (self.switching - self.w_filtered)
         self.estimate = -self.drives.J * self.w_filtered
         self._prev = (a1.copy(), m1.copy(), P1.copy())
         return self.estimate.copy()
+
+    def _update_noise(self, dt: float) -> None:
+        """noise_level: sigma of the per-sample noise of z = J (K e + v), from the forgetting
+        mean of the magnitude of its first difference (robust to the rare jumps of D at
+        reversals; for white noise E|z_k - z_k-1| = 2 sigma / sqrt(pi); z is the boundary
+        layer's low-passed view of the inputs' noise, so this is a lower bound of the noise z
+        carries, calibrated by the noise_target default, docs/observer.md). From 0 at a start,
+        so the filter starts at bandwidth_max and narrows as the noise shows. Not fed back
+        from the filter's output: measured on the filter's input only (a level measured after
+        the filter would include its own lag and narrow it further). Then the bandwidth
+        matched to it (ObserverParams)."""
+        p = self.params
+        Jw = self.drives.J * self.switching
+        self._samples += 1
+        if self._prev_w is not None and self._samples > NOISE_SKIP:
+            lam = np.exp(-dt / p.noise_window)
+            diff = np.abs(Jw - self._prev_w)
+            ok = np.isfinite(diff)
+            self._mad = np.where(ok, lam * self._mad + (1.0 - lam) * diff, self._mad)
+            self.noise_level = (np.sqrt(np.pi) / 2.0) * self._mad
+        self._prev_w = Jw
+        if p.estimate_filter == "tracking":
+            sigma2 = np.maximum(self.noise_level ** 2, 1e-300)
+            self.bandwidth = np.clip(p.noise_target ** 2 / (1.25 * sigma2 * dt), p.bandwidth_min, p.bandwidth_max)
+            gain = 1.25 * self.bandwidth * dt
+        else:
+            self.bandwidth = np.full(self.switching.shape, 1.0 / p.filter_tau if p.filter_tau > 0 else np.inf)
+            gain = dt / (2.0 * p.filter_tau) if p.filter_tau > 0 else 1.0
+        self.estimate_noise = self.noise_level * np.sqrt(np.minimum(gain, 1.0))
 
 
 @dataclass(frozen=True)
