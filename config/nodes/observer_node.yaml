@@ -7,10 +7,17 @@ observer_node:
     joint_names: []            # [] = the drives file's joints
     K: 10.0                    # 1/s (paper)
     g_star: 7000.0             # rad/s^2 (paper)
-    filter_tau: 0.001          # s, LPF on K e + v (paper gives none)
+    filter_tau: 0.001          # s, LPF on K e + v with estimate_filter: lowpass (paper gives none)
     variant: boundary_layer    # sign (paper, chatters at 1 kHz) | boundary_layer
     substeps: 10               # internal Euler steps per sample (inputs first-order held)
     boundary: 0.0              # rad/s, boundary layer phi; 0 = 2 g* dt/substeps
+    friction_at: measured      # speed of the nominal friction: measured | estimate
+    estimate_filter: lowpass   # control estimate: lowpass (filter_tau) | tracking (type 2, bandwidth from the noise)
+    diagnosis_boundary: 14.0   # rad/s, boundary layer of the diagnosis observer (g*/phi = 500 1/s)
+    noise_target: 0.006        # rotor N m, noise std allowed on the diagnosis D^ (0.1 Mfr)
+    bandwidth_min: 50.0        # rad/s
+    bandwidth_max: 400.0       # rad/s (no noise)
+    noise_window: 0.5          # s, forgetting of the noise estimate
     detect_threshold: 0.1      # relative friction rise that raises WARN (+10 %)
     detect_window: 0.1         # s, forgetting window of the friction-rise estimate
     detect_hold_off: 20        # samples above threshold before WARN (and below 0.8x before clearing)

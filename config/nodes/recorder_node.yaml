@@ -16,6 +16,7 @@ recorder_node:
       - /reference_path:nav_msgs/msg/Path
       - /idp/torques:sensor_msgs/msg/JointState
       - /observer/disturbance:sensor_msgs/msg/JointState
+      - /observer/diagnosis:sensor_msgs/msg/JointState
       - /observer/residual:sensor_msgs/msg/JointState
       - /diagnostics:diagnostic_msgs/msg/DiagnosticArray
     record_all: false             # true: also every other topic that appears (ros2 bag record -a)
@@ -27,7 +28,7 @@ recorder_node:
     # lost messages: rmw message-lost events on every topic, plus gaps in the stamps of these
     # topics when step_period > 0 (lockstep: the control period; the launcher sets it)
     step_period: 0.0              # s; 0 = no stamp check
-    step_topics: [/clock, /joint_states, /drive_states, /idp/torques, /observer/disturbance, /observer/residual]
+    step_topics: [/clock, /joint_states, /drive_states, /idp/torques, /observer/disturbance, /observer/diagnosis, /observer/residual]
     idle_time: 0.3                # wall s without a message = idle (on /diagnostics; ends the drain at stop)
     drain_limit: 10.0             # wall s at most for the drain on SIGINT/SIGTERM
     diagnostics_period: 1.0       # wall s between "recorder_node: recording" statuses on /diagnostics

@@ -32,7 +32,8 @@ class RunData:
     ref_p: np.ndarray         # (k, 3)
     joint_names: list = field(default_factory=list)
     truth: dict | None = None           # label -> array (m,)
-    d_hat: tuple | None = None          # (t, (m, n)) ip D^ from /observer/disturbance
+    d_hat: tuple | None = None          # (t, (m, n)) ip D^ from /observer/diagnosis (else /observer/disturbance)
+    d_hat_control: tuple | None = None  # (t, (m, n)) ip D^ from /observer/disturbance (the controller's)
     drive_states: tuple | None = None   # (t, alpha_dot (m, n))
     idp: tuple | None = None            # (t, P (m, n))
     diagnostics: list = field(default_factory=list)  # (t, name, level, message, values)

@@ -288,7 +288,7 @@ def recovery_hint(run_dir: str) -> str:
 
 #: reliable topics with exactly one message per state in a lockstep run (/clock is best effort)
 PER_STEP_TOPICS = ("/joint_states", "/sim/ground_truth", "/idp/torques",
-                   "/observer/disturbance", "/observer/residual", "/drive_commands")
+                   "/observer/disturbance", "/observer/diagnosis", "/observer/residual", "/drive_commands")
 
 
 def _bag_info(run_dir: str) -> dict | None:

@@ -60,6 +60,7 @@ GRAPH = {
     "/reference_path": ("reference_node", ("recorder_node",)),
     "/idp/torques": ("idp_node", ("observer_node", "controller_node", "recorder_node")),
     "/observer/disturbance": ("observer_node", ("controller_node", "recorder_node")),
+    "/observer/diagnosis": ("observer_node", ("recorder_node",)),
     "/observer/residual": ("observer_node", ("recorder_node",)),
 }
 

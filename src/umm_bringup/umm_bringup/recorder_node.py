@@ -79,7 +79,7 @@ PARAMETERS = ParameterTable(
           0.0, min=0.0),
     Param("step_topics", "stamped topics with one message per step_period (checked for stamp gaps)",
           ["/clock", "/joint_states", "/drive_states", "/idp/torques", "/observer/disturbance",
-           "/observer/residual"], kind="strings"),
+           "/observer/diagnosis", "/observer/residual"], kind="strings"),
     Param("idle_time", "wall s without a message after which the recorder is idle (status on /diagnostics; "
                        "the drain on SIGINT/SIGTERM ends then)", 0.3, min=0.0, above=True),
     Param("drain_limit", "wall s at most for the drain on SIGINT/SIGTERM", 10.0, min=0.0),

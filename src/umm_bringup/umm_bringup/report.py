@@ -36,7 +36,7 @@ MODE_STYLE = {"pid": ("k", "pid (no compensator)"), "acd": ("g", "acd (computed 
               "acd_observer": ("r", "acd_observer (P + observers)"),
               "acd_observer_ff": ("b", "acd_observer_ff (+ feed-forward)")}
 TOPICS = ("/sim/ground_truth", "/reference_path", "/joint_states", "/drive_states", "/idp/torques",
-          "/observer/disturbance", "/diagnostics", "/drive_commands")
+          "/observer/disturbance", "/observer/diagnosis", "/diagnostics", "/drive_commands")
 
 
 def bag_files(directory: str) -> list:
@@ -100,7 +100,11 @@ def read_bag(directory: str, label: str | None = None) -> RunData:
         raise ValueError(f"{directory}: neither /sim/ground_truth nor /joint_states: no tool position")
     # real time: stamps are wall time; the plant's t (ground truth) counts from the first state
     origin = stamp(rec["/joint_states"][0]) if run.timing == "realtime" and rec["/joint_states"] else 0.0
-    run.d_hat = _shift(_joint_series(rec["/observer/disturbance"], "effort", run.joint_names), origin)
+    # the observer's diagnosis estimate (docs/observer.md, "Noise") where the bag has it, else the
+    # control estimate (bags of before the diagnosis observer)
+    run.d_hat_control = _shift(_joint_series(rec["/observer/disturbance"], "effort", run.joint_names), origin)
+    diag = rec["/observer/diagnosis"]
+    run.d_hat = _shift(_joint_series(diag, "effort", run.joint_names), origin) if diag else run.d_hat_control
     run.drive_states = _shift(_joint_series(rec["/drive_states"], "velocity", run.joint_names), origin)
     run.idp = _shift(_joint_series(rec["/idp/torques"], "effort", run.joint_names), origin)
     for m in rec["/diagnostics"]:
@@ -422,7 +426,8 @@ def markdown(runs: list, pictures: list, extra_lines: list | None = None) -> str
     if obs:
         tf = next((fault_time(r) for r in runs if fault_time(r) is not None), None)
         lines += ["## Observers", "",
-                  "Estimate ip D^ (/observer/disturbance) against the true ip D reconstructed from /sim/ground_truth:",
+                  "Estimate ip D^ (/observer/diagnosis, the diagnosis observer; /observer/disturbance in older bags)",
+                  "against the true ip D reconstructed from /sim/ground_truth:",
                   "the plant's friction minus the nominal model's kv alpha' + Mfr sign(alpha') (NOTES.md eq. 1), plus",
                   "the error of the computed P of /idp/torques; N m on the output shaft,",
                   f"over t >= {OBS_SKIP:g} s (after the first {1e3 * OBS_SKIP:.0f} ms).",

@@ -19,6 +19,7 @@ REFERENCE_TRAJECTORY = "reference_trajectory"
 REFERENCE_PATH = "reference_path"
 IDP_TORQUES = "idp/torques"
 DISTURBANCE = "observer/disturbance"
+DIAGNOSIS_ESTIMATE = "observer/diagnosis"
 RESIDUAL = "observer/residual"
 
 #: History depth of the per-step topics. Deep enough that a subscriber starved of CPU for

@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from umm_dynamics import load_drives
-from umm_observer.observer import DetectorParams, FaultDetector, ObserverParams, SlidingModeObserver
+from umm_observer.observer import (DetectorParams, FaultDetector, ObserverParams, SlidingModeObserver,
+                                   diagnosis_params)
 
 DT = 1e-3
 
@@ -29,8 +30,12 @@ def analytic_run(drive, D_of_t, D_int, params, T=0.5, km_I=0.1, P=2.0):
 
 
 def lowpass(**kw):
-    """The observer as it was before the noise-matched filter: first-order LPF, phi = 2 g* h."""
-    return ObserverParams(estimate_filter="lowpass", boundary=0.0, **kw)
+    """The control observer: first-order LPF, phi = 2 g* h (the defaults)."""
+    return ObserverParams(**kw)
+
+
+def diagnosis(**kw):
+    return diagnosis_params(ObserverParams(), **kw)
 
 
 @pytest.mark.parametrize("variant,substeps,tau,tol", [("boundary_layer", 10, 0.001, 0.005),
@@ -39,7 +44,7 @@ def lowpass(**kw):
                                                       ("tracking", 10, None, 0.005)])
 def test_step_disturbance(drive, variant, substeps, tau, tol):
     D0, t1 = 0.05, 0.1      # N m rotor side, from t1 on
-    params = ObserverParams() if variant == "tracking" else lowpass(variant=variant, substeps=substeps,
+    params = diagnosis() if variant == "tracking" else lowpass(variant=variant, substeps=substeps,
                                                                        filter_tau=tau)
     ts, est = analytic_run(drive, None, lambda t: D0 * max(t - t1, 0.0), params)
     assert np.max(np.abs(est[ts < t1 - 0.01])) < tol * D0 + 1e-12
@@ -54,9 +59,9 @@ def test_sine_disturbance(drive):
     m = ts >= 0.05
     nrms = np.sqrt(np.mean((est[m] - D[m]) ** 2)) / np.sqrt(np.mean(D[m] ** 2))
     assert nrms < 0.03     # lag of the 1 ms LPF plus half a sample: ~ w * 1.5 ms = 2.8 %
-    # the default: the tracking filter has no lag on a ramp, what is left is the boundary
+    # the diagnosis observer: the tracking filter has no lag on a ramp, what is left is the boundary
     # layer's first-order loop (K + g*/phi = 510 1/s, 2 ms): at most w * 2 ms = 3.8 %
-    ts, est = analytic_run(drive, None, lambda t: A * (1 - np.cos(w * t)) / w, ObserverParams())
+    ts, est = analytic_run(drive, None, lambda t: A * (1 - np.cos(w * t)) / w, diagnosis())
     nrms = np.sqrt(np.mean((est[m] - D[m]) ** 2)) / np.sqrt(np.mean(D[m] ** 2))
     assert nrms < 0.038
 
@@ -77,7 +82,7 @@ def test_noise_level_and_matched_bandwidth(drive):
     and the estimate is smoother with a lower target."""
     def run(target, s_I):
         rng = np.random.default_rng(4)
-        obs = SlidingModeObserver(drive, ObserverParams(noise_target=target))
+        obs = SlidingModeObserver(drive, diagnosis(noise_target=target))
         a, c = 200.0, 0.1 - drive.Mfr[0] - 2.0 / drive.ip[0]
         est = []
         for k in range(3000):

@@ -19,7 +19,7 @@ K e + v over the sample interval. No rclpy here.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numba import njit
@@ -81,9 +81,9 @@ class ObserverParams:
     filter_tau: float = 0.001      # s, LPF on the injection (estimate_filter: lowpass)
     variant: str = "boundary_layer"
     substeps: int = 10             # internal Euler steps per sample
-    boundary: float = 14.0         # rad/s, phi of the boundary layer (g*/phi = 500 1/s); 0 = 2 g* h
+    boundary: float = 0.0          # rad/s, phi of the boundary layer; 0 = 2 g* h
     friction_at: str = "measured"  # measured | estimate: the speed of the nominal friction
-    estimate_filter: str = "tracking"   # lowpass | tracking
+    estimate_filter: str = "lowpass"    # lowpass | tracking
     noise_target: float = 0.006    # rotor N m, std of the noise allowed on D^ (0.1 Mfr of the paper drives)
     bandwidth_min: float = 50.0    # rad/s
     bandwidth_max: float = 400.0   # rad/s
@@ -100,6 +100,20 @@ class ObserverParams:
                 and self.boundary >= 0 and self.noise_target > 0 and 0 < self.bandwidth_min <= self.bandwidth_max
                 and self.noise_window > 0):
             raise ValueError(f"bad observer parameters {self}")
+
+
+#: the diagnosis observer (docs/observer.md, "Noise"): the same eq. 17 on the same inputs, a
+#: boundary layer of g*/phi = 500 1/s and the tracking filter matched to the measured noise. The
+#: control estimate (ObserverParams defaults) stays fast: the compensator's loop through the
+#: arm does not tolerate the narrower filter (measured: 11.5 mm on the circle with the nominal
+#: sensors in acd_observer, against 2.9 mm).
+DIAGNOSIS = dict(boundary=14.0, estimate_filter="tracking")
+
+
+def diagnosis_params(params: ObserverParams, **changes) -> ObserverParams:
+    """The diagnosis observer's parameters: ``params`` (gains, substeps, noise settings) with
+    the DIAGNOSIS boundary layer and filter, then ``changes``."""
+    return replace(params, **{**DIAGNOSIS, **changes})
 
 
 class SlidingModeObserver:

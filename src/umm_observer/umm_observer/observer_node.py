@@ -3,7 +3,10 @@
 In: the drive state, from ``joint_states`` (alpha' = ip q', km I = effort / ip, the drives
 file's conversion) or from ``drive_states`` (rotor speed and km I measured by the drive) when
 ``use_drive_states``; and ``idp/torques`` (P). Out, one per state, with its stamp:
-  observer/disturbance  JointState, effort = ip D^ (output-shaft N m)
+  observer/disturbance  JointState, effort = ip D^ (output-shaft N m), the control estimate
+  observer/diagnosis    JointState, effort = ip D^ of the diagnosis observer (tracking filter
+                        matched to the measured noise), position = the noise std it leaves
+                        (output N m), velocity = its bandwidth (rad/s); the detector's input
   observer/residual     (``publish_residual``) JointState, position = e = alpha' - x (rad/s),
                         velocity = mean K e + v over the step (rad/s^2, unfiltered),
                         effort = theta (relative friction rise of the detector, 0.2 = +20 %)
@@ -34,7 +37,8 @@ from umm_common.stamps import StampPolicy
 from umm_common.timing import LatencyStats
 from umm_dynamics import load_drives
 
-from .observer import VARIANTS, DetectorParams, FaultDetector, ObserverParams, SlidingModeObserver
+from .observer import (ESTIMATE_FILTERS, FRICTION_SPEEDS, VARIANTS, DetectorParams, FaultDetector, ObserverParams,
+                       SlidingModeObserver, DIAGNOSIS, diagnosis_params)
 
 TIMINGS = ("lockstep", "realtime")
 PARAMETERS = ParameterTable(
@@ -51,6 +55,20 @@ PARAMETERS = ParameterTable(
     Param("substeps", "internal Euler steps per sample", target=(ObserverParams, "substeps"), min=1, max=1000),
     Param("boundary", "rad/s, boundary layer phi; 0 = 2 g* dt / substeps", target=(ObserverParams, "boundary"),
           min=0.0, read_only=False),
+    Param("friction_at", "speed of the nominal friction: measured | estimate (x)",
+          target=(ObserverParams, "friction_at"), choices=FRICTION_SPEEDS),
+    Param("estimate_filter", "control estimate: lowpass (filter_tau) | tracking (type 2, matched to the noise)",
+          target=(ObserverParams, "estimate_filter"), choices=ESTIMATE_FILTERS),
+    Param("diagnosis_boundary", "rad/s, boundary layer phi of the diagnosis observer (g*/phi = 500 1/s)",
+          DIAGNOSIS["boundary"], min=0.0),
+    Param("noise_target", "rotor N m, noise std allowed on D^ (sets the tracking bandwidth)",
+          target=(ObserverParams, "noise_target"), min=0.0, above=True, read_only=False),
+    Param("bandwidth_min", "rad/s, least tracking bandwidth", target=(ObserverParams, "bandwidth_min"),
+          min=0.0, above=True, read_only=False),
+    Param("bandwidth_max", "rad/s, largest tracking bandwidth (no noise)", target=(ObserverParams, "bandwidth_max"),
+          min=0.0, above=True, read_only=False),
+    Param("noise_window", "s, forgetting window of the noise estimate", target=(ObserverParams, "noise_window"),
+          min=0.0, above=True),
     Param("detect_threshold", "relative friction rise that raises WARN (0.1 = +10 %)",
           target=(DetectorParams, "threshold"), min=0.0, above=True, read_only=False),
     Param("detect_window", "s, forgetting window of the friction-rise estimate",
@@ -85,6 +103,7 @@ class ObserverNode(Node):
         self.drives = load_drives(p["drives"], p["joint_names"] or None)
         self.joint_names = list(self.drives.joint_names)
         self.observer = SlidingModeObserver(self.drives, PARAMETERS.build(ObserverParams, p))
+        self.diagnosis = SlidingModeObserver(self.drives, self._diagnosis_params())
         self.detector = FaultDetector(self.drives, PARAMETERS.build(DetectorParams, p))
         self.drives.coulomb(np.zeros(self.drives.n))   # load the compiled eq. 1 helpers before the first state
         self.realtime = p["timing"] == "realtime"
@@ -105,6 +124,7 @@ class ObserverNode(Node):
         out_qos = topics.state_qos()
         qos = topics.freshest_qos() if self.realtime else out_qos
         self.pub = self.create_publisher(JointState, topics.DISTURBANCE, out_qos)
+        self.diag_est_pub = self.create_publisher(JointState, topics.DIAGNOSIS_ESTIMATE, out_qos)
         self.res_pub = self.create_publisher(JointState, topics.RESIDUAL, out_qos) if p["publish_residual"] else None
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         if p["use_drive_states"]:
@@ -120,8 +140,13 @@ class ObserverNode(Node):
     def _on_change(self, changed: dict) -> None:
         """``ros2 param set`` of a gain or threshold: the observers keep their state."""
         self.observer.params = PARAMETERS.build(ObserverParams, self.params)
+        self.diagnosis.params = self._diagnosis_params()
         self.detector.params = PARAMETERS.build(DetectorParams, self.params)
         self.get_logger().info(f"parameters changed: {changed}")
+
+    def _diagnosis_params(self) -> ObserverParams:
+        return diagnosis_params(PARAMETERS.build(ObserverParams, self.params),
+                                boundary=self.params["diagnosis_boundary"])
 
     # ------------------------------------------------------------------ inputs
     def _on_joint_state(self, msg: JointState) -> None:
@@ -185,6 +210,7 @@ class ObserverNode(Node):
         """A new run (stamp 0 again, or a new time base): observers and detector restart."""
         self.new_runs += 1
         self.observer.reset()
+        self.diagnosis.reset()
         self.detector = FaultDetector(self.drives, self.detector.params)
         self._last_stamp = None
         self._pending.clear()
@@ -214,18 +240,23 @@ class ObserverNode(Node):
                                    f"({self.p_fallbacks} so far)")
         dt = 0.0 if self._last_stamp is None else (stamp - self._last_stamp) * 1e-9
         D_hat = self.observer.update(dt, alpha_dot, motor_torque, P)
-        if not np.isfinite(D_hat).all():
+        D_diag = self.diagnosis.update(dt, alpha_dot, motor_torque, P)
+        if not (np.isfinite(D_hat).all() and np.isfinite(D_diag).all()):
             # inputs finite but absurd (|alpha'| ~ 1e300): the estimate overflowed. Start the
             # observers again from the next state; nothing is published for this one
             self.nonfinite += 1
             warn_throttled(self, "nonfinite", f"D^ not finite at {stamp * 1e-9:.3f} s: observers restarted "
                                    f"({self.nonfinite} so far)")
             self.observer.reset()
+            self.diagnosis.reset()
             self._last_stamp = None
             return
         levels = self.detector.update(stamp * 1e-9, D_hat, alpha_dot)
         self._last_stamp = stamp
         self.pub.publish(messages.arrays_to_joint_state(stamp, self.joint_names, effort=self.drives.ip * D_hat))
+        self.diag_est_pub.publish(messages.arrays_to_joint_state(
+            stamp, self.joint_names, self.drives.ip * self.diagnosis.estimate_noise, self.diagnosis.bandwidth,
+            self.drives.ip * D_diag))
         if self.res_pub is not None and np.isfinite(self.observer.residual).all() and \
                 np.isfinite(self.observer.switching).all() and np.isfinite(self.detector.theta).all():
             self.res_pub.publish(messages.arrays_to_joint_state(
@@ -239,7 +270,7 @@ class ObserverNode(Node):
     def statuses(self) -> list:
         name = diagnostics.status_prefix(self)
         out = []
-        Dout = self.drives.ip * self.observer.estimate
+        Dout = self.drives.ip * self.diagnosis.estimate
         for j, joint in enumerate(self.joint_names):
             lvl = int(self._levels[j])
             rise = 100.0 * float(self.detector.theta[j])
@@ -248,7 +279,8 @@ class ObserverNode(Node):
             out.append(diagnostics.diagnostic_status(
                 name, joint, diagnostics.LEVELS[lvl], text, joint,
                 {"ip_D_hat_Nm": float(Dout[j]), "friction_rise": float(self.detector.theta[j]),
-                 "first_detection_s": float(self.detector.first_detection[j])}))
+                 "first_detection_s": float(self.detector.first_detection[j]),
+                 **self.noise_values(j)}))
         problems = []
         if self.dropped:
             problems.append(f"{self.dropped} dropped")
@@ -267,6 +299,12 @@ class ObserverNode(Node):
         out.append(diagnostics.diagnostic_status(name, "inputs", level, "; ".join(problems) or "ok",
                                                  "umm_observer", values))
         return out
+
+    def noise_values(self, j: int) -> dict:
+        """The observer's own noise figures of joint j (output-shaft N m, rad/s)."""
+        o, ip = self.diagnosis, float(self.drives.ip[j])
+        return {"noise_level_Nm": ip * float(o.noise_level[j]), "estimate_noise_Nm": ip * float(o.estimate_noise[j]),
+                "bandwidth_rad_s": float(o.bandwidth[j])}
 
     def _report(self, stamp: int | None = None) -> None:
         if stamp is None:
