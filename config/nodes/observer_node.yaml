@@ -18,10 +18,16 @@ observer_node:
     bandwidth_min: 50.0        # rad/s
     bandwidth_max: 400.0       # rad/s (no noise)
     noise_window: 0.5          # s, forgetting of the noise estimate
-    detect_threshold: 0.1      # relative friction rise that raises WARN (+10 %)
+    detect_threshold: 0.1      # relative friction rise: WARN (window method); ERROR above 3x
     detect_window: 0.1         # s, forgetting window of the friction-rise estimate
     detect_hold_off: 20        # samples above threshold before WARN (and below 0.8x before clearing)
     detect_error_factor: 3.0   # ERROR above 3x threshold
+    detect_method: cusum       # cusum | window (the former: theta > threshold for hold_off samples)
+    detect_rise: 0.2           # relative friction rise the CUSUM is tuned to (the paper's +20 %)
+    detect_arl0: 600.0         # s, mean time between false alarms: h = ln(arl0 / Tc) (Lorden)
+    detect_learn: 1.5          # s of healthy run after detect_ignore_before: sigma and Tc of D^
+    detect_sigma_min: 0.001    # rotor N m, floor of sigma
+    detect_reversal_hold: 0.1  # s after a speed reversal not counted as evidence
     detect_ignore_before: 0.3  # s, start-up transient not judged
     timing: lockstep           # lockstep: pair each state with its P | realtime: never wait
     use_drive_states: false    # true: alpha' and km I from drive_states instead of joint_states

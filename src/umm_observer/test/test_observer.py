@@ -101,7 +101,7 @@ def test_noise_level_and_matched_bandwidth(drive):
 
 def test_detector_flags_friction_rise_and_not_below_threshold(drive):
     d = load_drives("config/paper_drives.yaml", ["joint1", "joint2", "joint3"])
-    det = FaultDetector(d, DetectorParams())
+    det = FaultDetector(d, DetectorParams(method="window"))
     a = np.array([100.0, -50.0, 20.0])
     f = d.kv * a + d.Mfr * np.sign(a)
     for k in range(3000):
@@ -114,3 +114,47 @@ def test_detector_flags_friction_rise_and_not_below_threshold(drive):
     assert lat == pytest.approx(0.1 * np.log(1.5) + 0.020, abs=0.0025)
     lat2 = det.first_detection[1] - 2.0   # from 0: 0.2 (1 - exp(-t/0.1)) = 0.1 -> 69.3 ms + 20 ms
     assert lat2 == pytest.approx(0.1 * np.log(2.0) + 0.020, abs=0.0025)
+
+
+def test_cusum_at_constant_speed_flags_at_the_first_sample_of_the_rise():
+    """D^ = 0 until t_f, then exactly 0.2 f (+20 % friction at constant speed, D^ perfect):
+    sigma = sigma_min (the healthy D^ is 0), Tc = dt (no correlation), so one sample of the
+    rise adds (rise f / sigma^2)(0.2 f - rise f / 2) = 0.2 f 0.1 f / 1e-6 >> h = ln(600 / 1e-3):
+    flagged at t_f exactly; a joint at +5 % (below rise / 2) never is."""
+    d = load_drives("config/paper_drives.yaml", ["joint1", "joint2", "joint3"])
+    det = FaultDetector(d, DetectorParams())
+    a = np.array([100.0, -50.0, 20.0])
+    f = d.kv * a + d.Mfr * np.sign(a)
+    t_f = 2.0
+    for k in range(2500):
+        t = k * DT
+        det.update(t, (np.array([0.2, 0.2, 0.05]) if k >= 2000 else np.zeros(3)) * f, a)
+    np.testing.assert_allclose(det.sigma, 0.001)
+    np.testing.assert_allclose(det.tc, DT)
+    np.testing.assert_allclose(det.threshold_h, np.log(600.0 / DT))
+    assert det.first_detection[:2].tolist() == [t_f, t_f] and np.isnan(det.first_detection[2])
+    assert det.level[:2].tolist() == [FaultDetector.WARN] * 2 and det.level[2] == FaultDetector.OK
+
+
+def test_constant_speed_rise_detected_within_30_ms_through_the_observer(drive):
+    """The whole chain on the analytic constant-speed case with perfect measurements: a drive
+    held at 100 rad/s whose friction rises 20 % at t = 2 s (its controller supplies the extra
+    km I = 0.2 f, the speed stays), the diagnosis observer's D^ into the CUSUM. Reference: the
+    true D = 0.2 f from t = 2 s; detection within 30 ms (the issue's target), not before."""
+    d = load_drives("config/paper_drives.yaml", ["joint1", "joint2", "joint3"])
+    obs = SlidingModeObserver(d, diagnosis())
+    det = FaultDetector(d, DetectorParams())
+    a = np.array([100.0, -60.0, 30.0])
+    f = d.kv * a + d.Mfr * np.sign(a)
+    P = np.array([2.0, -1.0, 0.5])
+    est = []
+    for k in range(2600):
+        t = k * DT
+        mt = f + P / d.ip + (0.2 * f if k >= 2000 else 0.0)      # km I holding the speed
+        D = obs.update(DT if k else 0.0, a, mt, P)
+        det.update(t, D, a)
+        est.append(D)
+    lat = det.first_detection - 2.0
+    assert np.all((lat >= 0.0) & (lat <= 0.030)), lat
+    np.testing.assert_allclose(est[-1], 0.2 * f, rtol=1e-3)
+    np.testing.assert_allclose(det.theta, 0.2, rtol=0.02)

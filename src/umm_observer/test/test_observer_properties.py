@@ -122,8 +122,9 @@ def test_fault_detector_is_finite_and_levels_valid(data):
     ERROR} for non-decreasing t (steps 0 .. 0.02 s), |D^| <= 1e4 N m, |alpha'| <= 1e6 rad/s
     (denormals, zeros, sign reversals between samples); nothing is flagged before
     ignore_before, and first_detection is set exactly when a joint is first flagged."""
-    params = data.draw(st.sampled_from([DetectorParams(), DetectorParams(hold_off=1, ignore_before=0.0),
-                                        DetectorParams(window=1e-3, threshold=1e-3)]))
+    params = data.draw(st.sampled_from([DetectorParams(), DetectorParams(method="window", hold_off=1, ignore_before=0.0),
+                                        DetectorParams(method="window", window=1e-3, threshold=1e-3),
+                                        DetectorParams(ignore_before=0.0, learn=0.003, reversal_hold=0.0)]))
     det = FaultDetector(drives(), params)
     t = data.draw(st.floats(0.0, 1e3))
     t0 = t

@@ -236,31 +236,59 @@ class SlidingModeObserver:
         self.estimate_noise = self.noise_level * np.sqrt(np.minimum(gain, 1.0))
 
 
+DETECTOR_METHODS = ("cusum", "window")
+
+
 @dataclass(frozen=True)
 class DetectorParams:
-    """Detection of a friction defect from D^ (docs/observer.md has the numbers).
+    """Detection of a friction defect from D^ (docs/observer.md, "Detection", has the numbers).
 
-    theta = the relative rise of the drive's friction that best explains D^ over an
-    exponential window ``window`` (s): theta = sum(f D^) / sum(f^2), f = kv alpha' + Mc(alpha')
-    the nominal friction (least squares with forgetting). WARN when theta > ``threshold`` for
-    ``hold_off`` samples in a row, cleared when below 0.8 threshold as long; ERROR above
-    ``error_factor`` * threshold. Nothing is flagged during the first ``ignore_before`` s
-    (observer and tracking start-up)."""
+    theta, the degree of defect = the relative rise of the drive's friction that best explains
+    D^ over an exponential window ``window`` (s): theta = sum(f D^) / sum(f^2), f = kv alpha' +
+    Mc(alpha') the nominal friction (least squares with forgetting). ERROR while flagged and
+    theta > ``error_factor`` * ``threshold``. Nothing is judged during the first
+    ``ignore_before`` s (observer and tracking start-up).
 
-    threshold: float = 0.1         # relative friction rise (0.1 = +10 %)
+    ``method: cusum`` (default): Page's CUSUM of the log-likelihood ratio "friction +rise" against
+    "nominal" on the regression D^ = theta f + n, n ~ N(0, sigma^2) with correlation time Tc:
+    per sample s = (rise f / sigma^2)(D^ - rise f / 2) dt / Tc (the dt / Tc counts correlated
+    samples as the independent ones they are worth), g = max(0, g + s), WARN when g > h with
+    h = ln(arl0 / Tc) (Lorden: mean time between false alarms >= Tc e^h = arl0 under the
+    model). sigma (at least ``sigma_min``) and Tc (AR(1): -dt / ln rho_1, at least dt) are
+    measured on D^ of the healthy run during the ``learn`` s after ``ignore_before``. The same
+    test the other way round (nominal against +rise) clears the flag. Samples within
+    ``reversal_hold`` s after a speed reversal of the joint are not evidence (the reversal
+    transient of the loop correlates with the Coulomb sign of f).
+
+    ``method: window``: WARN when theta > ``threshold`` for ``hold_off`` samples in a row,
+    cleared below 0.8 threshold as long (the former detector)."""
+
+    threshold: float = 0.1         # relative friction rise (0.1 = +10 %), window method and ERROR
     window: float = 0.1            # s
-    hold_off: int = 20             # samples (20 ms at 1 kHz)
+    hold_off: int = 20             # samples (20 ms at 1 kHz), window method
     error_factor: float = 3.0
     ignore_before: float = 0.3     # s after the first sample
+    method: str = "cusum"
+    rise: float = 0.2              # the relative friction rise the CUSUM is tuned to (the paper's fault)
+    arl0: float = 600.0            # s, mean time between false alarms the threshold is set for
+    learn: float = 1.5             # s of healthy run after ignore_before that measure sigma and Tc
+    sigma_min: float = 0.001       # rotor N m, floor of sigma (perfect measurements)
+    reversal_hold: float = 0.1     # s after a speed reversal not counted as evidence
 
     def __post_init__(self):
+        if self.method not in DETECTOR_METHODS:
+            raise ValueError(f"method must be one of {DETECTOR_METHODS}, got {self.method!r}")
         if not (self.threshold > 0 and self.window > 0 and self.hold_off >= 1 and self.error_factor >= 1
-                and self.ignore_before >= 0):
+                and self.ignore_before >= 0 and self.rise > 0 and self.arl0 > 0 and self.learn > 0
+                and self.sigma_min > 0 and self.reversal_hold >= 0):
             raise ValueError(f"bad detector parameters {self}")
 
 
 class FaultDetector:
-    """The paper's "fact of emergence of defects": a per-joint flag with hysteresis and hold-off."""
+    """The paper's "fact of emergence of defects": a per-joint flag (CUSUM or window, above)
+    and the degree of defect theta. After an update: ``theta``, ``level``, ``statistic`` (g of
+    the CUSUM), ``threshold_h`` (h), ``sigma`` (rotor N m) and ``tc`` (s) once learnt
+    (NaN before), ``first_detection`` (s, NaN until the first raise)."""
 
     OK, WARN, ERROR = 0, 1, 2
 
@@ -275,6 +303,15 @@ class FaultDetector:
         self._above = np.zeros(n, dtype=int)
         self._below = np.zeros(n, dtype=int)
         self.first_detection = np.full(n, np.nan)
+        self.statistic = np.zeros(n)
+        self._clear_stat = np.zeros(n)
+        self.sigma = np.full(n, np.nan)
+        self.tc = np.full(n, np.nan)
+        self.threshold_h = np.full(n, np.nan)
+        self._sums = np.zeros((3, n))      # sum y^2, sum y_k y_k-1, samples (learning)
+        self._y_prev = None
+        self._sign = np.zeros(n)
+        self._reversal_t = np.full(n, -np.inf)
         self._t0 = None
         self._t_prev = None
 
@@ -286,14 +323,27 @@ class FaultDetector:
         dt = max(t - self._t_prev, 0.0)
         self._t_prev = t
         lam = np.exp(-dt / p.window)
-        f = d.kv * np.asarray(alpha_dot, float) + d.coulomb(alpha_dot)
-        fd, ff = f * np.asarray(D_hat, float), f * f
+        a = np.asarray(alpha_dot, float)
+        y = np.asarray(D_hat, float)
+        f = d.kv * a + d.coulomb(a)
+        fd, ff = f * y, f * f
         ok = np.isfinite(fd) & np.isfinite(ff)      # an absurd speed (1e300 rad/s) is not evidence
         self._num = np.where(ok, lam * self._num + fd, self._num)
         self._den = np.where(ok, lam * self._den + ff, self._den)
         self.theta = np.where(self._den > 0, self._num / np.maximum(self._den, 1e-300), 0.0)
+        sign = np.sign(a)
+        flipped = (sign != self._sign) & (self._sign != 0) & (sign != 0)
+        self._reversal_t = np.where(flipped, t, self._reversal_t)
+        self._sign = np.where(sign != 0, sign, self._sign)
         if t - self._t0 < p.ignore_before:
+            self._y_prev = None
             return self.level.copy()
+        if p.method == "window":
+            return self._window()
+        return self._cusum(t, dt, y, f, ok)
+
+    def _window(self) -> np.ndarray:
+        p = self.params
         thr = p.threshold
         above = self.theta > thr
         below = self.theta < 0.8 * thr
@@ -301,11 +351,53 @@ class FaultDetector:
         self._below = np.where(below, self._below + 1, 0)
         raise_ = (self.level == self.OK) & (self._above >= p.hold_off)
         clear = (self.level > self.OK) & (self._below >= p.hold_off)
+        return self._set_levels(raise_, clear, self._t_prev)
+
+    def _cusum(self, t: float, dt: float, y, f, ok) -> np.ndarray:
+        p = self.params
+        learning = t - self._t0 < p.ignore_before + p.learn
+        y_ok = np.where(ok & np.isfinite(y), y, 0.0)
+        if learning:
+            self._sums[0] += y_ok * y_ok
+            if self._y_prev is not None:
+                self._sums[1] += y_ok * self._y_prev
+            self._sums[2] += 1.0
+            self._y_prev = y_ok
+            return self.level.copy()
+        if np.isnan(self.threshold_h[0]):
+            self._learnt(dt)
+        evidence = ok & (t - self._reversal_t >= p.reversal_hold) & (dt > 0)
+        nu = p.rise
+        s = (nu * f / self.sigma ** 2) * (y_ok - 0.5 * nu * f) * (dt / self.tc)
+        s = np.where(evidence & np.isfinite(s), s, 0.0)
+        self.statistic = np.maximum(0.0, self.statistic + s)
+        self._clear_stat = np.maximum(0.0, self._clear_stat - s)
+        raise_ = (self.level == self.OK) & (self.statistic > self.threshold_h)
+        clear = (self.level > self.OK) & (self._clear_stat > self.threshold_h)
+        self._clear_stat = np.where(raise_, 0.0, self._clear_stat)
+        self.statistic = np.where(clear, 0.0, self.statistic)
+        return self._set_levels(raise_, clear, t)
+
+    def _learnt(self, dt: float) -> None:
+        """sigma, Tc and h from the learning window's sums (healthy run)."""
+        p = self.params
+        n_s = np.maximum(self._sums[2], 1.0)
+        var = self._sums[0] / n_s
+        self.sigma = np.sqrt(np.maximum(var, p.sigma_min ** 2))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rho = np.where(self._sums[0] > 0, self._sums[1] / np.maximum(self._sums[0], 1e-300), 0.0)
+        rho = np.clip(rho, 0.0, 0.999)
+        step = dt if dt > 0 else 1e-3
+        self.tc = np.where(rho > np.exp(-1.0), -step / np.log(np.maximum(rho, 1e-300)), step)
+        self.threshold_h = np.log(np.maximum(p.arl0 / self.tc, 1.0 + 1e-9))
+
+    def _set_levels(self, raise_, clear, t) -> np.ndarray:
+        p = self.params
         new = self.level.copy()
         new[raise_] = self.WARN
         new[clear] = self.OK
         flagged = new > self.OK
-        new[flagged] = np.where(self.theta[flagged] > p.error_factor * thr, self.ERROR, self.WARN)
+        new[flagged] = np.where(self.theta[flagged] > p.error_factor * p.threshold, self.ERROR, self.WARN)
         newly = raise_ & np.isnan(self.first_detection)
         self.first_detection[newly] = t
         self.level = new

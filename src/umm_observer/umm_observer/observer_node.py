@@ -37,8 +37,8 @@ from umm_common.stamps import StampPolicy
 from umm_common.timing import LatencyStats
 from umm_dynamics import load_drives
 
-from .observer import (ESTIMATE_FILTERS, FRICTION_SPEEDS, VARIANTS, DetectorParams, FaultDetector, ObserverParams,
-                       SlidingModeObserver, DIAGNOSIS, diagnosis_params)
+from .observer import (DETECTOR_METHODS, DIAGNOSIS, ESTIMATE_FILTERS, FRICTION_SPEEDS, VARIANTS, DetectorParams,
+                       FaultDetector, ObserverParams, SlidingModeObserver, diagnosis_params)
 
 TIMINGS = ("lockstep", "realtime")
 PARAMETERS = ParameterTable(
@@ -77,6 +77,18 @@ PARAMETERS = ParameterTable(
           target=(DetectorParams, "hold_off"), min=1),
     Param("detect_error_factor", "ERROR above this times the threshold", target=(DetectorParams, "error_factor"),
           min=1.0, read_only=False),
+    Param("detect_method", "cusum (CUSUM of the friction-rise likelihood ratio) | window (theta > threshold)",
+          target=(DetectorParams, "method"), choices=DETECTOR_METHODS),
+    Param("detect_rise", "relative friction rise the CUSUM is tuned to", target=(DetectorParams, "rise"),
+          min=0.0, above=True),
+    Param("detect_arl0", "s, mean time between false alarms the CUSUM threshold h = ln(arl0 / Tc) gives",
+          target=(DetectorParams, "arl0"), min=0.0, above=True),
+    Param("detect_learn", "s of healthy run after detect_ignore_before measuring sigma and Tc",
+          target=(DetectorParams, "learn"), min=0.0, above=True),
+    Param("detect_sigma_min", "rotor N m, floor of the learnt sigma", target=(DetectorParams, "sigma_min"),
+          min=0.0, above=True),
+    Param("detect_reversal_hold", "s after a speed reversal not counted as evidence",
+          target=(DetectorParams, "reversal_hold"), min=0.0),
     Param("detect_ignore_before", "s, start-up transient not judged", target=(DetectorParams, "ignore_before"),
           min=0.0),
     Param("timing", "lockstep: pair each state with its own P; realtime: never wait, use the freshest P",
@@ -251,7 +263,7 @@ class ObserverNode(Node):
             self.diagnosis.reset()
             self._last_stamp = None
             return
-        levels = self.detector.update(stamp * 1e-9, D_hat, alpha_dot)
+        levels = self.detector.update(stamp * 1e-9, D_diag, alpha_dot)
         self._last_stamp = stamp
         self.pub.publish(messages.arrays_to_joint_state(stamp, self.joint_names, effort=self.drives.ip * D_hat))
         self.diag_est_pub.publish(messages.arrays_to_joint_state(
@@ -303,8 +315,11 @@ class ObserverNode(Node):
     def noise_values(self, j: int) -> dict:
         """The observer's own noise figures of joint j (output-shaft N m, rad/s)."""
         o, ip = self.diagnosis, float(self.drives.ip[j])
+        d = self.detector
         return {"noise_level_Nm": ip * float(o.noise_level[j]), "estimate_noise_Nm": ip * float(o.estimate_noise[j]),
-                "bandwidth_rad_s": float(o.bandwidth[j])}
+                "bandwidth_rad_s": float(o.bandwidth[j]), "cusum": float(d.statistic[j]),
+                "cusum_h": float(d.threshold_h[j]), "healthy_sigma_Nm": ip * float(d.sigma[j]),
+                "healthy_tc_s": float(d.tc[j])}
 
     def _report(self, stamp: int | None = None) -> None:
         if stamp is None:
