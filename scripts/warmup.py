@@ -27,4 +27,13 @@ except ImportError:
     Plant = None
 if Plant is not None:
     Plant(arm.scaled(1.2, 1.2, 1.2), drives).advance(z, 0.001)
+try:
+    from umm_observer.observer import ObserverParams, SlidingModeObserver, diagnosis_params
+except ImportError:
+    SlidingModeObserver = None
+if SlidingModeObserver is not None:     # eq. 17's substeps (observer._integrate), both observers of the node
+    for params in (ObserverParams(), diagnosis_params(ObserverParams())):
+        obs = SlidingModeObserver(drives, params)
+        obs.update(0.0, z + 1.0, z, z)
+        obs.update(0.001, z + 1.0, z, z)
 print(f"[setup] numba kernels compiled for {os.path.dirname(sys.modules['umm_dynamics'].__file__)}")
