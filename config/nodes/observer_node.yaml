@@ -27,7 +27,8 @@ observer_node:
     detect_arl0: 600.0         # s, mean time between false alarms: h = ln(arl0 / Tc) (Lorden)
     detect_learn: 1.5          # s of healthy run after detect_ignore_before: sigma and Tc of D^
     detect_sigma_min: 0.001    # rotor N m, floor of sigma
-    detect_reversal_hold: 0.1  # s after a speed reversal not counted as evidence
+    detect_reversal_hold: 0.07 # s after a speed reversal not counted as evidence
+    detect_lag_weight: 3.0     # sigma^2 = sigma_0^2 + (3 (L/R) d(P/ip)/dt)^2: eq. 23 leaves the lag out
     detect_ignore_before: 0.3  # s, start-up transient not judged
     timing: lockstep           # lockstep: pair each state with its P | realtime: never wait
     use_drive_states: false    # true: alpha' and km I from drive_states instead of joint_states

@@ -122,7 +122,8 @@ def test_fault_detector_is_finite_and_levels_valid(data):
     ERROR} for non-decreasing t (steps 0 .. 0.02 s), |D^| <= 1e4 N m, |alpha'| <= 1e6 rad/s
     (denormals, zeros, sign reversals between samples); nothing is flagged before
     ignore_before, and first_detection is set exactly when a joint is first flagged."""
-    params = data.draw(st.sampled_from([DetectorParams(), DetectorParams(method="window", hold_off=1, ignore_before=0.0),
+    params = data.draw(st.sampled_from([DetectorParams(),
+                                        DetectorParams(method="window", hold_off=1, ignore_before=0.0),
                                         DetectorParams(method="window", window=1e-3, threshold=1e-3),
                                         DetectorParams(ignore_before=0.0, learn=0.003, reversal_hold=0.0)]))
     det = FaultDetector(drives(), params)
@@ -134,7 +135,7 @@ def test_fault_detector_is_finite_and_levels_valid(data):
     for k in range(k_max):
         D = data.draw(vectors(scalars(1e4)))
         a = (-1.0) ** k * a0 if flip else data.draw(vectors(scalars(1e6)))
-        level = det.update(t, D, a)
+        level = det.update(t, D, a, data.draw(st.one_of(st.none(), vectors(scalars(1e5)))))
         assert np.all(np.isfinite(det.theta)), (t, D, a, det.theta)
         assert set(level.tolist()) <= {FaultDetector.OK, FaultDetector.WARN, FaultDetector.ERROR}
         if t - t0 < params.ignore_before:

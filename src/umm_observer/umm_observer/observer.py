@@ -254,8 +254,12 @@ class DetectorParams:
     per sample s = (rise f / sigma^2)(D^ - rise f / 2) dt / Tc (the dt / Tc counts correlated
     samples as the independent ones they are worth), g = max(0, g + s), WARN when g > h with
     h = ln(arl0 / Tc) (Lorden: mean time between false alarms >= Tc e^h = arl0 under the
-    model). sigma (at least ``sigma_min``) and Tc (AR(1): -dt / ln rho_1, at least dt) are
-    measured on D^ of the healthy run during the ``learn`` s after ``ignore_before``. The same
+    model). The healthy D^ is not stationary: where the torque demand changes fast, the drive's
+    electrical lag L/R, which eq. 23 leaves out (eq. 22's L P'/ip term), shows in D^, so
+    sigma_k^2 = sigma_0^2 + (``lag_weight`` (L/R) d(P/ip)/dt)^2 (heteroscedastic, from the P
+    the observer has anyway). sigma_0 (at least ``sigma_min``; mean of D^2 minus the lag term)
+    and Tc (AR(1): -dt / ln rho_1, at least dt) are measured on D^ of the healthy run during
+    the ``learn`` s after ``ignore_before``. The same
     test the other way round (nominal against +rise) clears the flag. Samples within
     ``reversal_hold`` s after a speed reversal of the joint are not evidence (the reversal
     transient of the loop correlates with the Coulomb sign of f).
@@ -273,21 +277,22 @@ class DetectorParams:
     arl0: float = 600.0            # s, mean time between false alarms the threshold is set for
     learn: float = 1.5             # s of healthy run after ignore_before that measure sigma and Tc
     sigma_min: float = 0.001       # rotor N m, floor of sigma (perfect measurements)
-    reversal_hold: float = 0.1     # s after a speed reversal not counted as evidence
+    reversal_hold: float = 0.07    # s after a speed reversal not counted as evidence
+    lag_weight: float = 3.0        # weight of the electrical-lag term (L/R) d(P/ip)/dt in sigma
 
     def __post_init__(self):
         if self.method not in DETECTOR_METHODS:
             raise ValueError(f"method must be one of {DETECTOR_METHODS}, got {self.method!r}")
         if not (self.threshold > 0 and self.window > 0 and self.hold_off >= 1 and self.error_factor >= 1
                 and self.ignore_before >= 0 and self.rise > 0 and self.arl0 > 0 and self.learn > 0
-                and self.sigma_min > 0 and self.reversal_hold >= 0):
+                and self.sigma_min > 0 and self.reversal_hold >= 0 and self.lag_weight >= 0):
             raise ValueError(f"bad detector parameters {self}")
 
 
 class FaultDetector:
     """The paper's "fact of emergence of defects": a per-joint flag (CUSUM or window, above)
     and the degree of defect theta. After an update: ``theta``, ``level``, ``statistic`` (g of
-    the CUSUM), ``threshold_h`` (h), ``sigma`` (rotor N m) and ``tc`` (s) once learnt
+    the CUSUM), ``threshold_h`` (h), ``sigma`` (sigma_0, rotor N m) and ``tc`` (s) once learnt
     (NaN before), ``first_detection`` (s, NaN until the first raise)."""
 
     OK, WARN, ERROR = 0, 1, 2
@@ -308,20 +313,30 @@ class FaultDetector:
         self.sigma = np.full(n, np.nan)
         self.tc = np.full(n, np.nan)
         self.threshold_h = np.full(n, np.nan)
-        self._sums = np.zeros((3, n))      # sum y^2, sum y_k y_k-1, samples (learning)
+        self._sums = np.zeros((4, n))      # sum y^2, sum y_k y_k-1, samples, sum (y^2 - lag^2)+ (learning)
         self._y_prev = None
+        self._P_prev = None
+        self._lag2 = np.zeros(n)           # (lag_weight (L/R) d(P/ip)/dt)^2 of the present sample
         self._sign = np.zeros(n)
         self._reversal_t = np.full(n, -np.inf)
         self._t0 = None
         self._t_prev = None
 
-    def update(self, t: float, D_hat, alpha_dot) -> np.ndarray:
-        """New per-joint levels (OK / WARN / ERROR) after the sample at time t (s)."""
+    def update(self, t: float, D_hat, alpha_dot, P=None) -> np.ndarray:
+        """New per-joint levels (OK / WARN / ERROR) after the sample at time t (s); P (output
+        N m, the observer's input) for the lag term of sigma (none without it)."""
         p, d = self.params, self.drives
         if self._t0 is None:
             self._t0 = self._t_prev = t
         dt = max(t - self._t_prev, 0.0)
         self._t_prev = t
+        if P is not None:
+            P = np.asarray(P, float)
+            if self._P_prev is not None and dt > 0:
+                rate = (P - self._P_prev) / (d.ip * dt)
+                lag = p.lag_weight * (d.L / d.R) * rate
+                self._lag2 = np.where(np.isfinite(lag), lag * lag, self._lag2)
+            self._P_prev = P.copy()
         lam = np.exp(-dt / p.window)
         a = np.asarray(alpha_dot, float)
         y = np.asarray(D_hat, float)
@@ -359,6 +374,7 @@ class FaultDetector:
         y_ok = np.where(ok & np.isfinite(y), y, 0.0)
         if learning:
             self._sums[0] += y_ok * y_ok
+            self._sums[3] += np.maximum(y_ok * y_ok - self._lag2, 0.0)
             if self._y_prev is not None:
                 self._sums[1] += y_ok * self._y_prev
             self._sums[2] += 1.0
@@ -368,7 +384,8 @@ class FaultDetector:
             self._learnt(dt)
         evidence = ok & (t - self._reversal_t >= p.reversal_hold) & (dt > 0)
         nu = p.rise
-        s = (nu * f / self.sigma ** 2) * (y_ok - 0.5 * nu * f) * (dt / self.tc)
+        sigma2 = self.sigma ** 2 + self._lag2
+        s = (nu * f / sigma2) * (y_ok - 0.5 * nu * f) * (dt / self.tc)
         s = np.where(evidence & np.isfinite(s), s, 0.0)
         self.statistic = np.maximum(0.0, self.statistic + s)
         self._clear_stat = np.maximum(0.0, self._clear_stat - s)
@@ -382,7 +399,7 @@ class FaultDetector:
         """sigma, Tc and h from the learning window's sums (healthy run)."""
         p = self.params
         n_s = np.maximum(self._sums[2], 1.0)
-        var = self._sums[0] / n_s
+        var = self._sums[3] / n_s
         self.sigma = np.sqrt(np.maximum(var, p.sigma_min ** 2))
         with np.errstate(divide="ignore", invalid="ignore"):
             rho = np.where(self._sums[0] > 0, self._sums[1] / np.maximum(self._sums[0], 1e-300), 0.0)

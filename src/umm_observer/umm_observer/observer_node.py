@@ -89,6 +89,8 @@ PARAMETERS = ParameterTable(
           min=0.0, above=True),
     Param("detect_reversal_hold", "s after a speed reversal not counted as evidence",
           target=(DetectorParams, "reversal_hold"), min=0.0),
+    Param("detect_lag_weight", "weight of the electrical-lag term (L/R) d(P/ip)/dt in the CUSUM's sigma",
+          target=(DetectorParams, "lag_weight"), min=0.0),
     Param("detect_ignore_before", "s, start-up transient not judged", target=(DetectorParams, "ignore_before"),
           min=0.0),
     Param("timing", "lockstep: pair each state with its own P; realtime: never wait, use the freshest P",
@@ -263,7 +265,7 @@ class ObserverNode(Node):
             self.diagnosis.reset()
             self._last_stamp = None
             return
-        levels = self.detector.update(stamp * 1e-9, D_diag, alpha_dot)
+        levels = self.detector.update(stamp * 1e-9, D_diag, alpha_dot, P)
         self._last_stamp = stamp
         self.pub.publish(messages.arrays_to_joint_state(stamp, self.joint_names, effort=self.drives.ip * D_hat))
         self.diag_est_pub.publish(messages.arrays_to_joint_state(
