@@ -116,3 +116,32 @@ def test_bad_sensor_sections_name_file_and_field(tmp_path, sensors, field, what)
     with pytest.raises(ConfigError) as err:
         scenario_with(tmp_path, sensors)
     assert err.value.file.endswith("s.yaml") and err.value.field == field and what in err.value.message
+
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+PROPS = settings(max_examples=40, deadline=None, derandomize=True, database=None,
+                 suppress_health_check=[HealthCheck.too_slow])
+
+
+@PROPS
+@given(q0=st.floats(-10.0, 10.0), speeds=st.lists(st.floats(-300.0, 300.0), min_size=2, max_size=30),
+       counts=st.integers(16, 1 << 20), scale=st.sampled_from([1.0, 0.5, 3.0]),
+       at=st.sampled_from(["rotor", "output"]))
+def test_encoder_within_half_a_count_and_differences_telescope(q0, speeds, counts, scale, at):
+    """Conservation: the published angle is within half a quantum of the true one (no noise),
+    and the differenced speeds integrate back exactly to the published angle change (sum of
+    (alpha_m[k] - alpha_m[k-1]) / T times T), whatever the path. Bounds: |q0| <= 10 rad,
+    rotor speeds <= 300 rad/s, 16 .. 2^20 counts, scale 0.5 .. 3."""
+    spec = Sensors(encoder_counts=counts, encoder_at=at, velocity="difference", scale=scale)
+    m = SensorModel(spec, 1, [100.0], 0.001)
+    quantum = scale * 2 * math.pi / counts / (100.0 if at == "rotor" else 1.0)   # output rad
+    q, qs, vs = q0, [], []
+    for k, w in enumerate(speeds):
+        qm, vm, _ = m.measure(np.array([q]), np.array([w]), np.zeros(1), k)
+        assert abs(qm[0] - q) <= 0.5 * quantum * (1 + 1e-9) + 1e-12
+        qs.append(qm[0])
+        vs.append(vm[0])
+        q += w / 100.0 * 0.001
+    np.testing.assert_allclose(sum(vs[1:]) * 0.001 / 100.0, qs[-1] - qs[0], atol=1e-9 * (1 + abs(q0)))
