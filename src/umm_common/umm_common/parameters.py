@@ -128,6 +128,8 @@ class ParameterTable:
 
     #: rclpy's own parameter, present on every node; accepted and passed through
     BUILTIN = ("use_sim_time",)
+    #: the lifecycle's own parameter on the managed nodes (umm_common.lifecycle), not validated here
+    LIFECYCLE = ("autostart",)
 
     def __init__(self, node: str, *params: Param):
         self.node = node
@@ -149,7 +151,9 @@ class ParameterTable:
         file and field for a bad value or an unknown key."""
         s = as_section(values, label or f"{self.node} parameters")
         out = {p.name: p.check(s) for p in self}
-        for b in self.BUILTIN:
+        for b in self.BUILTIN + self.LIFECYCLE:
+            if b in self.LIFECYCLE and not s.has(b):
+                continue
             out[b] = s.raw(b, False)
             if not isinstance(out[b], bool):
                 raise s.error(b, f"must be true or false, got {out[b]!r}")
