@@ -7,14 +7,28 @@ observer_node:
     joint_names: []            # [] = the drives file's joints
     K: 10.0                    # 1/s (paper)
     g_star: 7000.0             # rad/s^2 (paper)
-    filter_tau: 0.001          # s, LPF on K e + v (paper gives none)
+    filter_tau: 0.001          # s, LPF on K e + v with estimate_filter: lowpass (paper gives none)
     variant: boundary_layer    # sign (paper, chatters at 1 kHz) | boundary_layer
     substeps: 10               # internal Euler steps per sample (inputs first-order held)
     boundary: 0.0              # rad/s, boundary layer phi; 0 = 2 g* dt/substeps
-    detect_threshold: 0.1      # relative friction rise that raises WARN (+10 %)
+    friction_at: measured      # speed of the nominal friction: measured | estimate
+    estimate_filter: lowpass   # control estimate: lowpass (filter_tau) | tracking (type 2, bandwidth from the noise)
+    diagnosis_boundary: 14.0   # rad/s, boundary layer of the diagnosis observer (g*/phi = 500 1/s)
+    noise_target: 0.006        # rotor N m, noise std allowed on the diagnosis D^ (0.1 Mfr)
+    bandwidth_min: 50.0        # rad/s
+    bandwidth_max: 400.0       # rad/s (no noise)
+    noise_window: 0.5          # s, forgetting of the noise estimate
+    detect_threshold: 0.1      # relative friction rise: WARN (window method); ERROR above 3x
     detect_window: 0.1         # s, forgetting window of the friction-rise estimate
     detect_hold_off: 20        # samples above threshold before WARN (and below 0.8x before clearing)
     detect_error_factor: 3.0   # ERROR above 3x threshold
+    detect_method: cusum       # cusum | window (the former: theta > threshold for hold_off samples)
+    detect_rise: 0.2           # relative friction rise the CUSUM is tuned to (the paper's +20 %)
+    detect_arl0: 600.0         # s, mean time between false alarms: h = ln(arl0 / Tc) (Lorden)
+    detect_learn: 1.5          # s of healthy run after detect_ignore_before: sigma and Tc of D^
+    detect_sigma_min: 0.001    # rotor N m, floor of sigma
+    detect_reversal_hold: 0.07 # s after a speed reversal not counted as evidence
+    detect_lag_weight: 3.0     # sigma^2 = sigma_0^2 + (3 (L/R) d(P/ip)/dt)^2: eq. 23 leaves the lag out
     detect_ignore_before: 0.3  # s, start-up transient not judged
     timing: lockstep           # lockstep: pair each state with its P | realtime: never wait
     use_drive_states: false    # true: alpha' and km I from drive_states instead of joint_states
