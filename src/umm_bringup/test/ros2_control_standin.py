@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import threading
 import time
@@ -42,6 +43,7 @@ class Ros2ControlStandIn(Node):
         self.commands_received = 0
         self.bad_commands = 0
         self.missed = 0            # periods integrated late (the update loop overran)
+        self.realtime_priority = None
         self.states = []           # (stamp ns, q) of every published state, for the test's own analysis
         self.done = threading.Event()
         self.pub = self.create_publisher(JointState, "/joint_states", 10)
@@ -74,6 +76,13 @@ class Ros2ControlStandIn(Node):
         self.pub.publish(msg)
 
     def _loop(self) -> None:
+        # as ros2_control's controller_manager does when it may: its update thread at
+        # SCHED_FIFO priority 50 (else it stays a normal thread)
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+            self.realtime_priority = True
+        except (AttributeError, PermissionError, OSError):
+            self.realtime_priority = False
         dt = self.sim.dt
         t0 = time.monotonic()
         k = 0
@@ -98,7 +107,8 @@ def main(argv=None) -> int:
     and a publisher of the commands), runs the scenario once in real time, writes the states
     it published and its counters to ``--out``."""
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+
+    from umm_common.runtime import make_executor
 
     from umm_scenario.scenario import load_scenario
     from umm_sim.simulation import Simulation
@@ -111,10 +121,11 @@ def main(argv=None) -> int:
     ap.add_argument("--subscribers", type=int, default=3)
     ap.add_argument("--broadcast-every", type=int, default=1)
     a = ap.parse_args(argv)
+    sys.setswitchinterval(2e-4)      # the update thread waits at most 0.2 ms for the GIL
     sim = Simulation(load_scenario(a.scenario), drives_file=a.drives, command_interface="current")
     rclpy.init(args=[])
     node = Ros2ControlStandIn(sim, [float(x) for x in a.q0.split(",")], broadcast_every=a.broadcast_every)
-    ex = SingleThreadedExecutor()
+    ex = make_executor("events")
     ex.add_node(node)
     end = time.monotonic() + 60
     while time.monotonic() < end and not (node.count_subscribers("/joint_states") >= a.subscribers
@@ -128,7 +139,7 @@ def main(argv=None) -> int:
     with open(a.out, "w", encoding="utf-8") as f:
         json.dump({"stamps": [s for s, _ in node.states], "q": [q.tolist() for _, q in node.states],
                    "missed": node.missed, "commands": node.commands_received, "bad": node.bad_commands,
-                   "done": node.done.is_set()}, f)
+                   "done": node.done.is_set(), "realtime_priority": node.realtime_priority}, f)
     node.destroy_node()
     rclpy.try_shutdown()
     return 0

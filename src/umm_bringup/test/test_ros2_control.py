@@ -101,7 +101,8 @@ def test_ros2_control_stack_in_current_mode_closes_the_loop(tmp_path):
         res = json.loads(out.read_text())
         assert res["done"]
         states = [(s, np.array(q)) for s, q in zip(res["stamps"], res["q"])]
-        print(f"stand-in: {len(states)} states, {res['missed']} periods missed, {res['commands']} commands")
+        print(f"stand-in: {len(states)} states, {res['missed']} periods missed, {res['commands']} commands, "
+              f"SCHED_FIFO {res['realtime_priority']}")
         assert res["bad"] == 0 and res["commands"] > 0.5 * len(states)
         # tool error from the measured joints alone: forward kinematics against the reference
         stamps = np.array([s for s, _ in states])
