@@ -22,10 +22,9 @@ from umm_common.parameters import Param, ParameterTable
 from umm_common.runtime import declare_parameters, run_node, warn_throttled
 from umm_common.stamps import StampPolicy
 
+from .idp import EVALUATIONS, InverseDynamicsCalculator
 from .model import load_arm
-from .trajectory import AnchoredReference, JointReference
-
-EVALUATIONS = ("measured", "desired")
+from .trajectory import JointReference
 PARAMETERS = ParameterTable(
     "idp_node",
     Param("arm_urdf", "the arm's URDF", "config/paper_arm.urdf", kind="path"),
@@ -52,7 +51,8 @@ class IdpNode(Node):
         self.params = p = declare_parameters(self, PARAMETERS)
         self.arm = load_arm(p["arm_urdf"], p["arm_hydro"])
         self.joint_names = list(self.arm.joint_names)
-        self.reference = AnchoredReference()
+        self.core = InverseDynamicsCalculator(self.arm, p["evaluation"])   # the per-state maths (umm_dynamics.idp)
+        self.reference = self.core.reference
         self.stamps = StampPolicy()
         self.dropped = 0
         self.nonfinite = 0
@@ -79,12 +79,7 @@ class IdpNode(Node):
 
     def compute(self, stamp_ns: int, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """P for the state (q, qd) at ``stamp_ns`` under the configured evaluation."""
-        if not self.reference.ready:
-            return self.arm.inverse_dynamics(q, qd, self._zero)
-        qs, qds, qdds = self.reference.sample(stamp_ns)
-        if self.params["evaluation"] == "desired":
-            return self.arm.inverse_dynamics(qs, qds, qdds)
-        return self.arm.inverse_dynamics(q, qd, qdds)
+        return self.core.compute(stamp_ns, q, qd)
 
     def _on_state(self, msg: JointState) -> None:
         try:

@@ -204,3 +204,88 @@ class FaultDetector:
         self.first_detection[newly] = t
         self.level = new
         return new.copy()
+
+
+@dataclass
+class ObserverStep:
+    """What one state gives (``ObserverBank.step``): D^ rotor side and ip D^ output shaft (N m),
+    the residual e (rad/s), the mean K e + v (rad/s^2), the detector's theta and levels, and
+    whether the levels changed with this state."""
+
+    stamp: int
+    D_hat: np.ndarray
+    ip_D_hat: np.ndarray
+    residual: np.ndarray
+    switching: np.ndarray
+    theta: np.ndarray
+    levels: np.ndarray
+    levels_changed: bool
+
+    @property
+    def residual_finite(self) -> bool:
+        return bool(np.isfinite(self.residual).all() and np.isfinite(self.switching).all()
+                    and np.isfinite(self.theta).all())
+
+
+class ObserverBank:
+    """The n observers of eq. 17 and the fault detector, stepped once per drive state: the
+    per-state logic of observer_node, without middleware, so the node and the offline replay
+    (umm_observer.replay) run the same code.
+
+    ``step(stamp_ns, alpha_dot, motor_torque, P)``: dt from the previous processed stamp (0 at
+    the first: the observers start there), the observers' update, then the detector at
+    t = stamp s. Returns an :class:`ObserverStep`, or None when the estimate is not finite
+    (inputs finite but absurd, |alpha'| ~ 1e300): the observers restart from the next state and
+    nothing is to be published for this one (``nonfinite`` counts them). ``new_run()`` when the
+    states' time base restarts."""
+
+    def __init__(self, drives, observer: ObserverParams = ObserverParams(),
+                 detector: DetectorParams = DetectorParams()):
+        self.drives = drives
+        self.observer = SlidingModeObserver(drives, observer)
+        self.detector = FaultDetector(drives, detector)
+        self.levels = np.zeros(drives.n, dtype=int)
+        self.last_stamp = None
+        self.nonfinite = 0
+
+    def set_params(self, observer: ObserverParams, detector: DetectorParams) -> None:
+        """New gains while running: the observers and the detector keep their state."""
+        self.observer.params = observer
+        self.detector.params = detector
+
+    def new_run(self) -> None:
+        self.observer.reset()
+        self.detector = FaultDetector(self.drives, self.detector.params)
+        self.last_stamp = None
+        self.levels = np.zeros(self.drives.n, dtype=int)
+
+    def step(self, stamp: int, alpha_dot, motor_torque, P) -> ObserverStep | None:
+        dt = 0.0 if self.last_stamp is None else (stamp - self.last_stamp) * 1e-9
+        D_hat = self.observer.update(dt, alpha_dot, motor_torque, P)
+        if not np.isfinite(D_hat).all():
+            self.nonfinite += 1
+            self.observer.reset()
+            self.last_stamp = None
+            return None
+        levels = self.detector.update(stamp * 1e-9, D_hat, alpha_dot)
+        self.last_stamp = stamp
+        changed = bool(np.any(levels != self.levels))
+        self.levels = levels
+        o = self.observer
+        return ObserverStep(stamp, D_hat, self.drives.ip * D_hat, o.residual, o.switching, self.detector.theta,
+                            levels, changed)
+
+    def joint_statuses(self, joint_names) -> list:
+        """Per joint (joint, level 0/1/2, text, values) of the detector's state: what
+        observer_node reports on /diagnostics as ``observer_node: <joint>``."""
+        out = []
+        Dout = self.drives.ip * self.observer.estimate
+        for j, joint in enumerate(joint_names):
+            lvl = int(self.levels[j])
+            rise = 100.0 * float(self.detector.theta[j])
+            text = ("ok" if lvl == 0 else f"unmodelled torque on {joint}: friction {rise:+.0f} % "
+                    f"(ip D^ = {Dout[j]:.3g} N m)")
+            out.append((joint, lvl, text, {"ip_D_hat_Nm": float(Dout[j]),
+                                           "friction_rise": float(self.detector.theta[j]),
+                                           "first_detection_s": float(self.detector.first_detection[j])}))
+        return out

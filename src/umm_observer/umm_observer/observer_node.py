@@ -34,7 +34,7 @@ from umm_common.stamps import StampPolicy
 from umm_common.timing import LatencyStats
 from umm_dynamics import load_drives
 
-from .observer import VARIANTS, DetectorParams, FaultDetector, ObserverParams, SlidingModeObserver
+from .observer import VARIANTS, DetectorParams, ObserverBank, ObserverParams
 
 TIMINGS = ("lockstep", "realtime")
 PARAMETERS = ParameterTable(
@@ -84,8 +84,7 @@ class ObserverNode(Node):
         self.params = p = declare_parameters(self, PARAMETERS, validate_parameters, self._on_change)
         self.drives = load_drives(p["drives"], p["joint_names"] or None)
         self.joint_names = list(self.drives.joint_names)
-        self.observer = SlidingModeObserver(self.drives, PARAMETERS.build(ObserverParams, p))
-        self.detector = FaultDetector(self.drives, PARAMETERS.build(DetectorParams, p))
+        self.core = ObserverBank(self.drives, PARAMETERS.build(ObserverParams, p), PARAMETERS.build(DetectorParams, p))
         self.drives.coulomb(np.zeros(self.drives.n))   # load the compiled eq. 1 helpers before the first state
         self.realtime = p["timing"] == "realtime"
         self.exit_code = None
@@ -93,15 +92,12 @@ class ObserverNode(Node):
         self.published = 0
         self.p_fallbacks = 0
         self.new_runs = 0
-        self.nonfinite = 0
         self.p_age = LatencyStats()
         self.stamps = StampPolicy()
         self._pending = {}       # stamp_ns -> (alpha_dot, motor_torque, wall time)
         self._torques = {}       # stamp_ns -> P
         self._latest_P = None
         self._latest_P_stamp = None
-        self._last_stamp = None
-        self._levels = np.zeros(self.drives.n, dtype=int)
         out_qos = topics.state_qos()
         qos = topics.freshest_qos() if self.realtime else out_qos
         self.pub = self.create_publisher(JointState, topics.DISTURBANCE, out_qos)
@@ -119,8 +115,7 @@ class ObserverNode(Node):
 
     def _on_change(self, changed: dict) -> None:
         """``ros2 param set`` of a gain or threshold: the observers keep their state."""
-        self.observer.params = PARAMETERS.build(ObserverParams, self.params)
-        self.detector.params = PARAMETERS.build(DetectorParams, self.params)
+        self.core.set_params(PARAMETERS.build(ObserverParams, self.params), PARAMETERS.build(DetectorParams, self.params))
         self.get_logger().info(f"parameters changed: {changed}")
 
     # ------------------------------------------------------------------ inputs
@@ -184,11 +179,8 @@ class ObserverNode(Node):
     def _new_run(self) -> None:
         """A new run (stamp 0 again, or a new time base): observers and detector restart."""
         self.new_runs += 1
-        self.observer.reset()
-        self.detector = FaultDetector(self.drives, self.detector.params)
-        self._last_stamp = None
+        self.core.new_run()
         self._pending.clear()
-        self._levels[:] = 0
 
     def _flush(self) -> None:
         for s in sorted(self._pending):
@@ -212,43 +204,38 @@ class ObserverNode(Node):
             self.p_fallbacks += 1
             warn_throttled(self, "p_fallback", f"no {topics.IDP_TORQUES} for stamp {stamp * 1e-9:.3f} s: latest P used "
                                    f"({self.p_fallbacks} so far)")
-        dt = 0.0 if self._last_stamp is None else (stamp - self._last_stamp) * 1e-9
-        D_hat = self.observer.update(dt, alpha_dot, motor_torque, P)
-        if not np.isfinite(D_hat).all():
+        r = self.core.step(stamp, alpha_dot, motor_torque, P)   # ObserverBank: the per-state maths
+        if r is None:
             # inputs finite but absurd (|alpha'| ~ 1e300): the estimate overflowed. Start the
             # observers again from the next state; nothing is published for this one
-            self.nonfinite += 1
             warn_throttled(self, "nonfinite", f"D^ not finite at {stamp * 1e-9:.3f} s: observers restarted "
                                    f"({self.nonfinite} so far)")
-            self.observer.reset()
-            self._last_stamp = None
             return
-        levels = self.detector.update(stamp * 1e-9, D_hat, alpha_dot)
-        self._last_stamp = stamp
-        self.pub.publish(messages.arrays_to_joint_state(stamp, self.joint_names, effort=self.drives.ip * D_hat))
-        if self.res_pub is not None and np.isfinite(self.observer.residual).all() and \
-                np.isfinite(self.observer.switching).all() and np.isfinite(self.detector.theta).all():
-            self.res_pub.publish(messages.arrays_to_joint_state(
-                stamp, self.joint_names, self.observer.residual, self.observer.switching, self.detector.theta))
+        self.pub.publish(messages.arrays_to_joint_state(stamp, self.joint_names, effort=r.ip_D_hat))
+        if self.res_pub is not None and r.residual_finite:
+            self.res_pub.publish(messages.arrays_to_joint_state(stamp, self.joint_names, r.residual, r.switching,
+                                                                r.theta))
         self.published += 1
-        if np.any(levels != self._levels):
-            self._levels = levels
+        if r.levels_changed:
             self._report(stamp)
 
     # ------------------------------------------------------------------ diagnostics
+    @property
+    def nonfinite(self) -> int:
+        return self.core.nonfinite
+
+    @property
+    def observer(self):
+        return self.core.observer
+
+    @property
+    def detector(self):
+        return self.core.detector
+
     def statuses(self) -> list:
         name = diagnostics.status_prefix(self)
-        out = []
-        Dout = self.drives.ip * self.observer.estimate
-        for j, joint in enumerate(self.joint_names):
-            lvl = int(self._levels[j])
-            rise = 100.0 * float(self.detector.theta[j])
-            text = ("ok" if lvl == 0 else f"unmodelled torque on {joint}: friction {rise:+.0f} % "
-                    f"(ip D^ = {Dout[j]:.3g} N m)")
-            out.append(diagnostics.diagnostic_status(
-                name, joint, diagnostics.LEVELS[lvl], text, joint,
-                {"ip_D_hat_Nm": float(Dout[j]), "friction_rise": float(self.detector.theta[j]),
-                 "first_detection_s": float(self.detector.first_detection[j])}))
+        out = [diagnostics.diagnostic_status(name, joint, diagnostics.LEVELS[lvl], text, joint, values)
+               for joint, lvl, text, values in self.core.joint_statuses(self.joint_names)]
         problems = []
         if self.dropped:
             problems.append(f"{self.dropped} dropped")
@@ -270,7 +257,7 @@ class ObserverNode(Node):
 
     def _report(self, stamp: int | None = None) -> None:
         if stamp is None:
-            stamp = self._last_stamp if self._last_stamp is not None else 0
+            stamp = self.core.last_stamp if self.core.last_stamp is not None else 0
         self.diag_pub.publish(diagnostics.diagnostic_array(stamp, self.statuses()))
 
 

@@ -1,0 +1,94 @@
+"""sensor_msgs/msg/JointState <-> CDR bytes without rclpy, fast (offline tools: umm_observer.replay).
+
+The byte layout is the one rmw_fastrtps puts on the wire and the recorder writes into bags
+(little-endian CDR, encapsulation header ``00 01 00 00``, alignment counted from the end of
+that header): header.stamp (int32 sec, uint32 nanosec), header.frame_id (uint32 length with
+the NUL, bytes, NUL), name (uint32 count, then per name: align 4, uint32 length, bytes, NUL),
+then position, velocity, effort (each: align 4, uint32 count, align 8 when not empty, float64
+values). Checked byte for byte against the bags' recorded messages and against rosbags'
+serializer (test_cdr.py). A generic decoder costs ~25 us a message; this one ~3 us.
+"""
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+
+ENCAPSULATION = b"\x00\x01\x00\x00"
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+
+
+class CdrError(ValueError):
+    """Bytes that are not a little-endian CDR JointState."""
+
+
+def _pad(pos: int, align: int) -> int:
+    return (-pos) % align
+
+
+def decode_joint_state(data: bytes):
+    """(stamp_ns, names, position, velocity, effort) of a JointState's CDR bytes; the arrays are
+    float64 NumPy arrays (read-only views of ``data``). CdrError when the bytes are not one."""
+    try:
+        if data[1] != 1:
+            raise CdrError("not little-endian CDR")
+        sec, nsec = _STAMP.unpack_from(data, 4)
+        p = 12
+        (length,) = _U32.unpack_from(data, p)
+        p += 4 + length
+        p += _pad(p - 4, 4)
+        (count,) = _U32.unpack_from(data, p)
+        p += 4
+        names = []
+        for _ in range(count):
+            p += _pad(p - 4, 4)
+            (length,) = _U32.unpack_from(data, p)
+            names.append(bytes(data[p + 4:p + 3 + length]).decode("utf-8"))
+            p += 4 + length
+        arrays = []
+        for _ in range(3):
+            p += _pad(p - 4, 4)
+            (count,) = _U32.unpack_from(data, p)
+            p += 4
+            if count:
+                p += _pad(p - 4, 8)
+            if p + 8 * count > len(data):
+                raise CdrError("truncated")
+            arrays.append(np.frombuffer(data, dtype="<f8", count=count, offset=p))
+            p += 8 * count
+    except (struct.error, IndexError, UnicodeDecodeError) as exc:
+        raise CdrError(f"not a JointState: {exc}") from None
+    return sec * 1_000_000_000 + nsec, names, arrays[0], arrays[1], arrays[2]
+
+
+class JointStateEncoder:
+    """CDR bytes of JointStates with fixed joint names and frame id (the prefix after the
+    stamp is built once)."""
+
+    def __init__(self, names, frame_id: str = ""):
+        out = bytearray()
+        fid = frame_id.encode("utf-8") + b"\x00"
+        out += _U32.pack(len(fid)) + fid
+        out += b"\x00" * _pad(8 + len(out), 4)
+        out += _U32.pack(len(names))
+        for n in names:
+            out += b"\x00" * _pad(8 + len(out), 4)
+            b = n.encode("utf-8") + b"\x00"
+            out += _U32.pack(len(b)) + b
+        self._prefix = bytes(out)
+        self._start = 8 + len(out)      # offset (after the encapsulation header) of position's count
+
+    def encode(self, stamp_ns: int, position=(), velocity=(), effort=()) -> bytes:
+        parts = [ENCAPSULATION, _STAMP.pack(stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000), self._prefix]
+        p = self._start
+        for values in (position, velocity, effort):
+            a = np.ascontiguousarray(values, dtype="<f8")
+            pad = _pad(p, 4)
+            parts.append(b"\x00" * pad + _U32.pack(a.size))
+            p += pad + 4
+            if a.size:
+                pad = _pad(p, 8)
+                parts.append(b"\x00" * pad + a.tobytes())
+                p += pad + 8 * a.size
+        return b"".join(parts)
