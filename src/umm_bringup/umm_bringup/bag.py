@@ -371,6 +371,87 @@ def information(topics, start_ns: int, duration_ns: int, message_count: int, fil
     ])
 
 
+# ---------------------------------------------------------------- reading (offline tools)
+_CHUNK_HEAD = struct.Struct("<QQQI")
+_RECORD_HEAD = struct.Struct("<BQ")
+_MESSAGE_HEAD = struct.Struct("<HIQQ")
+_MESSAGE_OP, _CHUNK_OP = 0x05, 0x06
+
+
+def read_raw(path: str) -> tuple[dict, list]:
+    """Every message of one finished MCAP file, undecoded: ({channel id: (topic, schema name,
+    channel metadata)}, [(channel id, log_time, publish_time, data bytes)] in file order).
+    Uncompressed chunks (what BagWriter and rosbag2's default write) are walked record by
+    record (~1.5 us a message); other files go through mcap's reader. BagError for a file
+    without summary (a killed recorder's: ``reindex_bag`` first)."""
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+    with open(path, "rb") as f:
+        try:
+            summary = make_reader(f).get_summary()
+        except (McapError, EOFError, OSError, struct.error) as exc:
+            raise BagError(f"{path}: not a readable MCAP file ({exc})") from None
+        if summary is None:
+            raise BagError(f"{path}: no summary (the recorder died?): run reindex_bag on its folder first")
+        channels = {cid: (ch.topic, summary.schemas[ch.schema_id].name if ch.schema_id in summary.schemas else "",
+                          dict(ch.metadata)) for cid, ch in summary.channels.items()}
+        out = []
+        if any(ci.compression for ci in summary.chunk_indexes) or not summary.chunk_indexes:
+            f.seek(0)
+            for _schema, ch, m in make_reader(f).iter_messages(log_time_order=False):
+                out.append((ch.id, m.log_time, m.publish_time, bytes(m.data)))
+            return channels, out
+        f.seek(0)
+        data = f.read()
+    for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        p = ci.chunk_start_offset + 9 + _CHUNK_HEAD.size
+        (clen,) = struct.unpack_from("<I", data, p)
+        p += 4 + clen
+        (rlen,) = struct.unpack_from("<Q", data, p)
+        p += 8
+        end = p + rlen
+        while p < end:
+            op, length = _RECORD_HEAD.unpack_from(data, p)
+            if op == _MESSAGE_OP:
+                cid, _seq, log_time, publish_time = _MESSAGE_HEAD.unpack_from(data, p + 9)
+                out.append((cid, log_time, publish_time, data[p + 31:p + 9 + length]))
+            p += 9 + length
+    return channels, out
+
+
+def copy_bag(source: str, dest: str, exclude=()) -> dict:
+    """A copy of the bag directory ``source`` (its MCAP files merged into one, every message
+    as it is, and its inputs/ and launch.yaml) without the topics in ``exclude``: e.g. a
+    simulator's bag without /sim/ground_truth, as a real drive stack records it. Returns the
+    messages per topic written."""
+    import shutil
+    meta = os.path.join(source, "metadata.yaml")
+    if os.path.isfile(meta):
+        with open(meta, encoding="utf-8") as f:
+            info = yaml.safe_load(f)["rosbag2_bagfile_information"]
+        files = [os.path.join(source, p) for p in info["relative_file_paths"]]
+    else:
+        files = sorted(os.path.join(source, f) for f in os.listdir(source) if f.endswith(".mcap"))
+    with BagWriter(dest) as out:
+        for path in files:
+            channels, messages = read_raw(path)
+            for cid, lt, pt, data in messages:
+                topic, type_name, m = channels[cid]
+                if topic in exclude:
+                    continue
+                if not out.has_topic(topic):
+                    qos = yaml.safe_load(m.get("offered_qos_profiles", "")) or []
+                    out.add_topic(topic, type_name, qos, m.get("topic_type_hash"))
+                out.write(topic, data, log_time=lt, publish_time=pt)
+    for extra in ("inputs", "launch.yaml"):
+        src = os.path.join(source, extra)
+        if os.path.isdir(src):
+            shutil.copytree(src, os.path.join(dest, extra), dirs_exist_ok=True)
+        elif os.path.isfile(src):
+            shutil.copy2(src, os.path.join(dest, extra))
+    return out.counts()
+
+
 def write_metadata_yaml(directory: str, info: dict) -> str:
     path = os.path.join(directory, "metadata.yaml")
     tmp = path + ".tmp"

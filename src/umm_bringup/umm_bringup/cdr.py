@@ -29,7 +29,7 @@ def _pad(pos: int, align: int) -> int:
 
 def decode_joint_state(data: bytes):
     """(stamp_ns, names, position, velocity, effort) of a JointState's CDR bytes; the arrays are
-    float64 NumPy arrays (read-only views of ``data``). CdrError when the bytes are not one."""
+    float64 NumPy arrays (copies, writable). CdrError when the bytes are not one."""
     try:
         if data[1] != 1:
             raise CdrError("not little-endian CDR")
@@ -55,7 +55,7 @@ def decode_joint_state(data: bytes):
                 p += _pad(p - 4, 8)
             if p + 8 * count > len(data):
                 raise CdrError("truncated")
-            arrays.append(np.frombuffer(data, dtype="<f8", count=count, offset=p))
+            arrays.append(np.frombuffer(data, dtype="<f8", count=count, offset=p).copy())
             p += 8 * count
     except (struct.error, IndexError, UnicodeDecodeError) as exc:
         raise CdrError(f"not a JointState: {exc}") from None

@@ -128,7 +128,8 @@ def run_in_process(scenario: str, mode: str, run_dir: str | None = None, executo
             counts = nodes["recorder_node"].counts()
             write_launch_record(run_dir, scenario, mode, timing="realtime" if sim.realtime else "lockstep",
                                 deployment="composed, recorder in the process" if intra_process else "one process",
-                                period=sim.sim.dt, sim_summary=sim.summary_line)
+                                period=sim.sim.dt, sim_summary=sim.summary_line,
+                                parameters=launcher.node_parameters(specs))
         if keep is not None:
             keep(nodes)
         # the simulator's own wall time (with intra-process delivery a lockstep run may happen

@@ -105,7 +105,8 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         next(s for s in specs if s.name == "sim_node").overrides["expected_subscribers"] = int(record)
     edges = contract_graph(realtime, group)
     how = {"timing": "realtime" if realtime else "lockstep",
-           "deployment": "composed" if composed else "separate processes", "period": sc.control_period}
+           "deployment": "composed" if composed else "separate processes", "period": sc.control_period,
+           "parameters": node_parameters(specs)}
     launched = [s for s in specs if s.name not in group]
     if composed:
         composed_params = os.path.join(run_dir, "logs", "composed.yaml")
@@ -356,6 +357,12 @@ def _summary_int(summary: str, key: str) -> int | None:
 def _main_thread() -> bool:
     import threading
     return threading.current_thread() is threading.main_thread()
+
+
+def node_parameters(specs) -> dict:
+    """launch.yaml's ``parameters``: per node its parameter file and the run's overrides
+    (what the node ran with, beside the copies in inputs/; umm_observer.replay starts from it)."""
+    return {s.name: {"params_file": s.params_file, "overrides": dict(s.overrides)} for s in specs}
 
 
 def _write_launch_record(run_dir, scenario, mode, argvs, result, error, **how) -> None:

@@ -1,0 +1,528 @@
+"""Offline replay: a recorded bag's states through the observers (eq. 17) and the detector, as
+fast as it goes, into a new bag the report reads (docs/observer.md, "Offline replay").
+
+    python -m umm_observer.replay BAG --out BAG2 [-p K:=20.0 -p g_star:=5000.0 ...] [--overwrite]
+
+No rclpy, no middleware: the states of BAG (``/joint_states``, or ``/drive_states`` with
+``use_drive_states``) go, in the order they were recorded, through the same per-state code the
+nodes run: ``umm_observer.observer.ObserverBank`` (observer_node) and, when the bag has no
+``/idp/torques``, ``umm_dynamics.idp.InverseDynamicsCalculator`` (idp_node) on the bag's
+``/joint_states`` and ``/reference_trajectory``. Each state is paired with the P of its own stamp
+(lockstep pairing; without one, the newest earlier P, counted as a fallback; zeros before any).
+Stamps follow umm_common.stamps as in the node (duplicates and stale states dropped, a new run
+restarts the observers).
+
+BAG2 holds every topic of BAG unchanged except ``/observer/disturbance``, ``/observer/residual``
+and observer_node's statuses on ``/diagnostics``, which are the replay's (one per state, stamped
+with it and logged at the state's receive time; the detector's statuses at every level change
+and once at the end); with P computed, ``/idp/torques`` is the replay's too. Beside it: BAG's
+``inputs/`` with ``observer_node.yaml`` replaced by the parameters replayed, ``launch.yaml`` (BAG's,
+with those parameters and a ``replay`` entry) and ``replay.yaml`` (what was replayed, with what).
+
+Parameters: observer_node's (its ParameterTable, the one validation path; a bad value is a
+ConfigError naming the field), by default those BAG was recorded with (its inputs/observer_node.yaml
+plus the run's overrides from launch.yaml), so a plain replay reproduces the run; ``-p KEY:=VALUE``
+changes one (VALUE read as YAML, as ``ros2 run ... -p`` does). Exit 0, or 2 with one line on
+stderr and nothing written when the bag lacks a topic the replay needs, a parameter is bad or
+BAG2 exists (without ``--overwrite``).
+"""
+from __future__ import annotations
+
+import argparse
+import bisect
+import json
+import os
+import shutil
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import yaml
+
+from umm_common.config import ConfigError, Section, load_yaml, ros_parameters
+from umm_common.messages import BadMessage, permutation, trajectory_to_arrays
+from umm_common.stamps import StampPolicy
+from umm_dynamics import load_drives
+
+from .observer import DetectorParams, ObserverBank, ObserverParams
+from .observer_node import PARAMETERS   # the node's table (imports rclpy's module; no node, no middleware)
+
+NODE = "observer_node"
+
+
+class topics:
+    """The contract's topics as recorded (root namespace; docs/topics.md)."""
+    JOINT_STATES, DRIVE_STATES = "/joint_states", "/drive_states"
+    IDP_TORQUES, REFERENCE_TRAJECTORY = "/idp/torques", "/reference_trajectory"
+    DISTURBANCE, RESIDUAL, DIAGNOSTICS = "/observer/disturbance", "/observer/residual", "/diagnostics"
+
+EXIT_BAD_INPUT = 2
+#: the topics the replay writes itself (the input's are not copied)
+REPLACED = (topics.DISTURBANCE, topics.RESIDUAL)
+JOINT_STATE = "sensor_msgs/msg/JointState"
+DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
+
+
+class ReplayError(RuntimeError):
+    """The bag cannot be replayed (a topic missing, no bag there, the output exists...)."""
+
+
+@dataclass
+class ReplayResult:
+    out: str
+    states: int = 0              # states processed (estimates written)
+    dropped: int = 0             # states dropped (stamp policy, bad message)
+    p_fallbacks: int = 0         # states without the P of their own stamp
+    nonfinite: int = 0
+    p_source: str = ""           # recorded | computed
+    parameters: dict = field(default_factory=dict)
+    wall_time: float = 0.0       # s, read + replay + write
+    duration: float = 0.0        # s of stamps replayed
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.duration / max(self.wall_time, 1e-9)
+
+
+# ------------------------------------------------------------------ parameters
+def parse_override(text: str) -> tuple[str, object]:
+    """``KEY:=VALUE`` (VALUE as YAML, as rcl reads ``-p``) -> (key, value); ConfigError otherwise."""
+    key, sep, raw = text.partition(":=")
+    if not sep or not key:
+        raise ConfigError("command line", "-p", f"expected KEY:=VALUE (an observer_node parameter), got {text!r}")
+    try:
+        return key, (yaml.safe_load(raw) if raw != "" else "")
+    except yaml.YAMLError as exc:
+        raise ConfigError("command line", f"-p {key}", f"value is not YAML: {exc}") from None
+
+
+def _launch_record(bag: str) -> dict:
+    path = os.path.join(bag, "launch.yaml")
+    if not os.path.isfile(path):
+        return {}
+    data = yaml.safe_load(open(path, encoding="utf-8")) or {}
+    return data if isinstance(data, dict) else {}
+
+
+def _recorded_overrides(record: dict) -> dict:
+    """observer_node's overrides of the recorded run: launch.yaml ``parameters`` (this launcher),
+    else the ``-p key:=value`` of its recorded command line (older records)."""
+    entry = (record.get("parameters") or {}).get(NODE)
+    if isinstance(entry, dict):
+        return dict(entry.get("overrides") or {})
+    command = (record.get("commands") or {}).get(NODE, "")
+    out = {}
+    for part in command.split(" -p ")[1:]:
+        key, _, raw = part.split(" ")[0].partition(":=")
+        if key:
+            out[key] = yaml.safe_load(raw) if raw else ""
+    return out
+
+
+def _in_inputs(bag: str, path: str) -> str:
+    """A file of the run: its copy in <bag>/inputs/ when there is one (the file as it was)."""
+    copy = os.path.join(bag, "inputs", os.path.basename(str(path)))
+    return os.path.abspath(copy) if os.path.isfile(copy) else path
+
+
+def replay_parameters(bag: str, overrides: dict | None = None) -> dict:
+    """observer_node's parameters for replaying ``bag``: the recorded ones (inputs/observer_node.yaml,
+    else the table's defaults, plus the run's overrides), then ``overrides``, validated by
+    observer_node's ParameterTable (ConfigError naming the field)."""
+    params_file = os.path.join(bag, "inputs", f"{NODE}.yaml")
+    if os.path.isfile(params_file):
+        section = ros_parameters(params_file, NODE)
+        values = dict(section.data)
+    else:
+        params_file, values = f"{NODE} defaults", {}
+    recorded = _recorded_overrides(_launch_record(bag))
+    values.update(recorded)
+    values.update(overrides or {})
+    if "drives" in values:
+        values["drives"] = _in_inputs(bag, values["drives"])
+    elif os.path.isdir(os.path.join(bag, "inputs")):
+        default = PARAMETERS.defaults()["drives"]
+        values["drives"] = _in_inputs(bag, default)
+    label = params_file if not overrides else f"{params_file} with -p {', '.join(sorted(overrides))}"
+    return PARAMETERS.validate(Section(values, label, f"{NODE}.ros__parameters"))
+
+
+# ------------------------------------------------------------------ the bag
+def _bag_files(bag: str) -> list:
+    meta = os.path.join(bag, "metadata.yaml")
+    if os.path.isfile(meta):
+        info = (yaml.safe_load(open(meta, encoding="utf-8")) or {}).get("rosbag2_bagfile_information") or {}
+        files = [os.path.join(bag, p) for p in info.get("relative_file_paths") or []]
+        if files:
+            return files
+    files = sorted(os.path.join(bag, f) for f in os.listdir(bag) if f.endswith(".mcap")) if os.path.isdir(bag) else []
+    if not files:
+        raise ReplayError(f"{bag}: not a bag (no metadata.yaml and no .mcap file)")
+    return files
+
+
+def _custom_data(bag: str) -> dict:
+    meta = os.path.join(bag, "metadata.yaml")
+    if not os.path.isfile(meta):
+        return {}
+    info = (yaml.safe_load(open(meta, encoding="utf-8")) or {}).get("rosbag2_bagfile_information") or {}
+    return dict(info.get("custom_data") or {})
+
+
+def read_messages(bag: str):
+    """(channels {(file, id): (topic, type, metadata)}, messages [(log_time, order, key, publish_time,
+    data)] sorted by receive time, then file order)."""
+    from umm_bringup.bag import BagError, read_raw
+    channels, messages = {}, []
+    for f in _bag_files(bag):
+        try:
+            chs, msgs = read_raw(f)
+        except (BagError, OSError) as exc:
+            raise ReplayError(str(exc)) from None
+        for cid, ch in chs.items():
+            channels[(f, cid)] = ch
+        base = len(messages)
+        messages.extend((lt, base + k, (f, cid), pt, data) for k, (cid, lt, pt, data) in enumerate(msgs))
+    messages.sort(key=lambda m: (m[0], m[1]))
+    return channels, messages
+
+
+# ------------------------------------------------------------------ replay
+class _States:
+    """JointState bytes -> arrays in joint order (names permutation cached), validated like
+    umm_common.messages.joint_state_to_arrays (BadMessage)."""
+
+    def __init__(self, joint_names):
+        from umm_bringup.cdr import CdrError, decode_joint_state
+        self.joint_names = list(joint_names)
+        self.n = len(joint_names)
+        self._decode, self._error = decode_joint_state, CdrError
+        self._perm = {}
+
+    def arrays(self, data, fields):
+        try:
+            stamp, names, *values = self._decode(data)
+        except self._error as exc:
+            raise BadMessage(str(exc)) from None
+        key = tuple(names)
+        if key not in self._perm:
+            self._perm[key] = permutation(names, self.joint_names)     # BadMessage on other names
+        perm = self._perm[key]
+        out = []
+        for f in fields:
+            a = values[("position", "velocity", "effort").index(f)]
+            if a.shape != (self.n,):
+                raise BadMessage(f"{f} has {a.shape[0]} values, expected {self.n}")
+            if not np.isfinite(a).all():
+                raise BadMessage(f"{f} has non-finite values")
+            out.append(a if perm is None else a[perm])
+        return stamp, out
+
+
+def _typestore():
+    from rosbags.typesys import Stores, get_typestore
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def _inputs_arm(bag: str):
+    """The arm of the run (scenario in inputs/, its URDF and hydrodynamics copied there)."""
+    from umm_dynamics import load_arm
+    d = os.path.join(bag, "inputs")
+    for f in sorted(os.listdir(d)) if os.path.isdir(d) else []:
+        if not f.endswith(".yaml"):
+            continue
+        try:
+            data = load_yaml(os.path.join(d, f))
+        except Exception:
+            continue
+        if isinstance(data, dict) and "duration" in data and isinstance(data.get("arm"), dict):
+            return load_arm(_in_inputs(bag, data["arm"]["urdf"]), _in_inputs(bag, data["arm"]["hydro"]))
+    raise ReplayError(f"{bag}: no /idp/torques in the bag and no arm model in inputs/ (the scenario with its "
+                      "URDF and hydrodynamics file) to compute P with")
+
+
+def _idp_evaluation(bag: str, record: dict) -> str:
+    values = {}
+    pf = os.path.join(bag, "inputs", "idp_node.yaml")
+    if os.path.isfile(pf):
+        values.update(ros_parameters(pf, "idp_node").data)
+    entry = (record.get("parameters") or {}).get("idp_node")
+    if isinstance(entry, dict):
+        values.update(entry.get("overrides") or {})
+    return str(values.get("evaluation", "measured"))
+
+
+def replay(bag: str, out: str, overrides: dict | None = None, overwrite: bool = False, log=None) -> ReplayResult:
+    """Replay ``bag`` into the new bag ``out`` (see the module's text). ReplayError or ConfigError
+    before anything is written when the bag or the parameters cannot be used."""
+    t_start = time.perf_counter()
+    bag, out = os.path.normpath(bag), os.path.normpath(out)
+    if not os.path.isdir(bag):
+        raise ReplayError(f"{bag}: no such bag directory")
+    if os.path.abspath(bag) == os.path.abspath(out):
+        raise ReplayError(f"--out {out}: is the input bag")
+    if os.path.lexists(out) and not overwrite:
+        raise ReplayError(f"--out {out}: exists (use --overwrite or another name)")
+    p = replay_parameters(bag, overrides)
+    drives = load_drives(p["drives"], p["joint_names"] or None)
+    joint_names = list(drives.joint_names)
+    channels, messages = read_messages(bag)
+    by_topic = {}
+    for key, (topic, _type, _meta) in channels.items():
+        by_topic.setdefault(topic, []).append(key)
+    counts = {}
+    for m in messages:
+        counts[channels[m[2]][0]] = counts.get(channels[m[2]][0], 0) + 1
+    state_topic = topics.DRIVE_STATES if p["use_drive_states"] else topics.JOINT_STATES
+    if not counts.get(state_topic):
+        raise ReplayError(f"{bag}: no {state_topic} messages in the bag: the replay needs the drive states "
+                          f"(observer_node use_drive_states: {str(p['use_drive_states']).lower()})")
+    recorded_P = bool(counts.get(topics.IDP_TORQUES))
+    record = _launch_record(bag)
+    if not recorded_P:
+        missing = [t for t in (topics.JOINT_STATES, topics.REFERENCE_TRAJECTORY) if not counts.get(t)]
+        if missing:
+            raise ReplayError(f"{bag}: no {topics.IDP_TORQUES} and no {' and no '.join(missing)} in the bag: "
+                              f"the replay needs P (recorded {topics.IDP_TORQUES}, or computed from "
+                              f"{topics.JOINT_STATES} and {topics.REFERENCE_TRAJECTORY})")
+        arm = _inputs_arm(bag)
+        if sorted(arm.joint_names) != sorted(joint_names):
+            raise ReplayError(f"{bag}: the arm in inputs/ has joints {arm.joint_names}, the drives {joint_names}")
+    keys = {t: set(by_topic.get(t, ())) for t in (state_topic, topics.JOINT_STATES, topics.IDP_TORQUES,
+                                                 topics.REFERENCE_TRAJECTORY)}
+    states = _States(joint_names)
+    res = ReplayResult(out=out, p_source="recorded" if recorded_P else "computed", parameters=p)
+
+    # pass 1: P by stamp, recorded or computed as idp_node does (its own stamp policy and reference)
+    P_by_stamp, idp_out = {}, []
+    if recorded_P:
+        for lt, _o, key, _pt, data in messages:
+            if key in keys[topics.IDP_TORQUES]:
+                try:
+                    s, (P,) = states.arrays(data, ("effort",))
+                except BadMessage:
+                    continue
+                P_by_stamp[s] = P
+    else:
+        from umm_dynamics.idp import InverseDynamicsCalculator
+        from umm_dynamics.trajectory import JointReference
+        idp = InverseDynamicsCalculator(arm, _idp_evaluation(bag, record))
+        idp_names = list(arm.joint_names)
+        idp_states = _States(idp_names)
+        idp_stamps = StampPolicy()
+        ts = _typestore()
+        refs = [m for m in messages if m[2] in keys[topics.REFERENCE_TRAJECTORY]]
+        first_ref = refs[0][0] if refs else None
+        for lt, _o, key, _pt, data in messages:
+            if key in keys[topics.REFERENCE_TRAJECTORY] or (first_ref is not None and key in keys[topics.JOINT_STATES]
+                                                             and not idp.reference.ready):
+                # a latched reference logged after the first states was there before them online
+                src = data if key in keys[topics.REFERENCE_TRAJECTORY] else refs[0][4]
+                msg = ts.deserialize_cdr(bytes(src), "trajectory_msgs/msg/JointTrajectory")
+                try:
+                    t, q, qd, qdd = trajectory_to_arrays(msg, idp_names)
+                    idp.set_reference(JointReference(idp_names, t, q, qd, qdd),
+                                      relative=msg.header.stamp.sec == 0 and msg.header.stamp.nanosec == 0)
+                except (BadMessage, ValueError):
+                    pass
+                if key in keys[topics.REFERENCE_TRAJECTORY]:
+                    continue
+            if key not in keys[topics.JOINT_STATES]:
+                continue
+            try:
+                s, (q, qd) = idp_states.arrays(data, ("position", "velocity"))
+                verdict = idp_stamps.check(s)
+            except BadMessage:
+                continue
+            if verdict == StampPolicy.NEW_RUN:
+                idp.new_run()
+            P = idp.step(s, q, qd)
+            if np.isfinite(P).all():
+                perm = permutation(idp_names, joint_names)
+                P_by_stamp[s] = P if perm is None else P[perm]
+                idp_out.append((lt, s, P))
+    P_stamps = sorted(P_by_stamp)
+
+    # pass 2: the observers, state by state in the order they were recorded
+    from umm_bringup.cdr import JointStateEncoder
+    bank = ObserverBank(drives, PARAMETERS.build(ObserverParams, p), PARAMETERS.build(DetectorParams, p))
+    policy = StampPolicy()
+    enc = JointStateEncoder(joint_names)
+    new = {topics.DISTURBANCE: [], topics.RESIDUAL: [], topics.DIAGNOSTICS: []}
+    dist, resid, diag = new[topics.DISTURBANCE], new[topics.RESIDUAL], new[topics.DIAGNOSTICS]
+    zeros = np.zeros(drives.n)
+    publish_residual = p["publish_residual"]
+    first = last = None
+    for lt, _o, key, _pt, data in messages:
+        if key not in keys[state_topic]:
+            continue
+        try:
+            s, (v, e) = states.arrays(data, ("velocity", "effort"))
+            verdict = policy.check(s)
+        except BadMessage:
+            res.dropped += 1
+            continue
+        if verdict == StampPolicy.NEW_RUN:
+            bank.new_run()
+        if state_topic == topics.JOINT_STATES:
+            alpha_dot, motor_torque = drives.rotor_state(v, e)
+        else:
+            alpha_dot, motor_torque = v, e
+        P = P_by_stamp.get(s)
+        if P is None:
+            res.p_fallbacks += 1
+            k = bisect.bisect_left(P_stamps, s)
+            P = P_by_stamp[P_stamps[k - 1]] if k > 0 else zeros
+        r = bank.step(s, alpha_dot, motor_torque, P)
+        if r is None:
+            continue
+        res.states += 1
+        first = s if first is None else first
+        last = s
+        dist.append((lt, s, enc.encode(s, (), (), r.ip_D_hat)))
+        if publish_residual and r.residual_finite:
+            resid.append((lt, s, enc.encode(s, r.residual, r.switching, r.theta)))
+        if r.levels_changed:
+            diag.append((lt, s, _statuses(bank, joint_names)))
+    res.nonfinite = bank.nonfinite
+    res.duration = 0.0 if first is None else (last - first) * 1e-9
+    if first is not None:
+        diag.append((messages[-1][0], last, _statuses(bank, joint_names, res)))
+    if not recorded_P:
+        new[topics.IDP_TORQUES] = [(lt, s, enc.encode(s, (), (), P)) for lt, s, P in idp_out]
+    _write(bag, out, channels, messages, new, p, res, record, overwrite)
+    res.wall_time = time.perf_counter() - t_start
+    if log is not None:
+        log(f"replay: {res.states} states of {bag} ({res.duration:.3f} s, P {res.p_source}) -> {out} in "
+            f"{res.wall_time:.3f} s ({res.real_time_factor:.0f}x real time); {res.dropped} dropped, "
+            f"{res.p_fallbacks} P fallbacks, {res.nonfinite} non-finite")
+    return res
+
+
+def _statuses(bank: ObserverBank, joint_names, final: ReplayResult | None = None) -> list:
+    """observer_node's statuses as (name, level, message, hardware_id, values) (strings as the
+    node formats them: umm_common.diagnostics)."""
+    from umm_common.diagnostics import _fmt
+    out = [(f"{NODE}: {joint}", lvl, text, joint, {k: _fmt(v) for k, v in values.items()})
+           for joint, lvl, text, values in bank.joint_statuses(joint_names)]
+    if final is not None:
+        values = {"published": final.states, "dropped": final.dropped, "p_fallbacks": final.p_fallbacks,
+                  "nonfinite": final.nonfinite, "replay": "true"}
+        problems = [f"{v} {k}" for k, v in values.items() if k != "published" and k != "replay" and v]
+        out.append((f"{NODE}: inputs", 1 if problems else 0, "; ".join(problems) or "ok", "umm_observer",
+                    {k: str(v) for k, v in values.items()}))
+    return out
+
+
+def _diagnostic_bytes(ts, stamp: int, statuses) -> bytes:
+    T = ts.types
+    msg = T["diagnostic_msgs/msg/DiagnosticArray"](
+        header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](
+            sec=stamp // 1_000_000_000, nanosec=stamp % 1_000_000_000), frame_id=""),
+        status=[T["diagnostic_msgs/msg/DiagnosticStatus"](
+            level=lvl, name=name, message=text, hardware_id=hw,
+            values=[T["diagnostic_msgs/msg/KeyValue"](key=k, value=v) for k, v in values.items()])
+            for name, lvl, text, hw, values in statuses])
+    return bytes(ts.serialize_cdr(msg, DIAGNOSTIC_ARRAY))
+
+
+def _observer_diagnostics(ts, data) -> bool:
+    """Whether a recorded /diagnostics message is observer_node's (the replay writes its own)."""
+    msg = ts.deserialize_cdr(bytes(data), DIAGNOSTIC_ARRAY)
+    return bool(msg.status) and all(st.name.split(":")[0].strip().split("/")[-1] == NODE for st in msg.status)
+
+
+def _write(bag, out, channels, messages, new, p, res, record, overwrite) -> None:
+    from umm_bringup.bag import BagWriter, qos_profile
+    ts = _typestore()
+    replaced = set(REPLACED) | ({topics.IDP_TORQUES} if topics.IDP_TORQUES in new else set())
+    rows = []
+    for lt, o, key, pt, data in messages:
+        topic = channels[key][0]
+        if topic in replaced:
+            continue
+        if topic == topics.DIAGNOSTICS and _observer_diagnostics(ts, data):
+            continue
+        rows.append((lt, 0, o, topic, pt, data))
+    for topic, items in new.items():
+        for k, (lt, s, payload) in enumerate(items):
+            data = _diagnostic_bytes(ts, s, payload) if topic == topics.DIAGNOSTICS else payload
+            rows.append((lt, 1, k, topic, s, data))
+    rows.sort(key=lambda r: (r[0], r[1], r[2]))
+    meta = {}
+    for key, (topic, type_name, m) in channels.items():
+        meta.setdefault(topic, (type_name, m))
+    if os.path.lexists(out):
+        if not overwrite:
+            raise ReplayError(f"--out {out}: exists (use --overwrite or another name)")
+        shutil.rmtree(out) if os.path.isdir(out) and not os.path.islink(out) else os.remove(out)
+    writer = BagWriter(out)
+    try:
+        order = list(meta) + [t for t in new if t not in meta]
+        for topic in order:
+            type_name, m = meta.get(topic, (DIAGNOSTIC_ARRAY if topic == topics.DIAGNOSTICS else JOINT_STATE, {}))
+            qos = yaml.safe_load(m.get("offered_qos_profiles", "")) if m.get("offered_qos_profiles") else None
+            if not qos:
+                qos = [qos_profile(depth=100)]
+            writer.add_topic(topic, type_name, qos, m.get("topic_type_hash"))
+        for lt, _new, _k, topic, pt, data in rows:
+            writer.write(topic, data, log_time=lt, publish_time=pt)
+    finally:
+        custom = _custom_data(bag)
+        custom.update({"umm.replay_of": os.path.abspath(bag), "umm.replay_parameters": json.dumps(_plain(p))})
+        writer.close(custom_data=custom)
+    # the configuration beside the bag, as the recorder and the launcher leave it
+    src_inputs = os.path.join(bag, "inputs")
+    dst_inputs = os.path.join(out, "inputs")
+    if os.path.isdir(src_inputs):
+        shutil.copytree(src_inputs, dst_inputs, dirs_exist_ok=True)
+    os.makedirs(dst_inputs, exist_ok=True)
+    params = _plain(p)
+    if os.path.isfile(p["drives"]):
+        copy = os.path.join(dst_inputs, os.path.basename(p["drives"]))
+        if not os.path.exists(copy):
+            shutil.copy2(p["drives"], copy)
+        params["drives"] = os.path.abspath(copy)
+    with open(os.path.join(dst_inputs, f"{NODE}.yaml"), "w", encoding="utf-8") as f:
+        f.write(f"# the parameters {NODE} was replayed with (umm_observer.replay of {os.path.abspath(bag)})\n")
+        yaml.safe_dump({NODE: {"ros__parameters": params}}, f, sort_keys=False)
+    how = {"of": os.path.abspath(bag), "p_source": res.p_source, "states": res.states, "dropped": res.dropped,
+           "p_fallbacks": res.p_fallbacks, "nonfinite": res.nonfinite}
+    launch = dict(record)
+    launch.setdefault("parameters", {})
+    launch["parameters"] = dict(launch["parameters"] or {})
+    launch["parameters"][NODE] = {"params_file": os.path.join(os.path.abspath(dst_inputs), f"{NODE}.yaml"),
+                                  "overrides": {}}
+    launch["replay"] = how
+    with open(os.path.join(out, "launch.yaml"), "w", encoding="utf-8") as f:
+        yaml.safe_dump(launch, f, sort_keys=False)
+    with open(os.path.join(out, "replay.yaml"), "w", encoding="utf-8") as f:
+        yaml.safe_dump({**how, "parameters": params}, f, sort_keys=False)
+
+
+def _plain(p: dict) -> dict:
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in p.items()}
+
+
+# ------------------------------------------------------------------ command line
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="replay", description=__doc__.split("\n\n")[0])
+    ap.add_argument("bag", help="the recorded bag directory")
+    ap.add_argument("--out", required=True, help="the new bag directory")
+    ap.add_argument("-p", "--param", action="append", default=[], metavar="KEY:=VALUE",
+                    help="an observer_node parameter, e.g. -p g_star:=5000.0 (default: the recorded ones)")
+    ap.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    ap.add_argument("--quiet", action="store_true")
+    a = ap.parse_args(argv)
+    try:
+        overrides = dict(parse_override(t) for t in a.param)
+        replay(a.bag, a.out, overrides, a.overwrite, log=None if a.quiet else print)
+    except (ReplayError, ConfigError) as exc:
+        print(f"replay: {exc} (nothing written)", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
