@@ -214,6 +214,41 @@ def observer_stats(run: RunData) -> dict | None:
     return out
 
 
+def forward_kinematics(arm, Q) -> np.ndarray:
+    """(m, 3) tool positions, m, of the joint positions ``Q`` (m, n; the arm's joint order):
+    Pinocchio's placement of the arm's tool frame (``arm.model``, built from the run's URDF).
+    The report's tool position on a bag without /sim/ground_truth (a real drive stack)."""
+    import pinocchio as pin
+    model = arm.model
+    data = model.createData()
+    fid = model.getFrameId(arm.tool_frame)
+    out = np.empty((len(Q), 3))
+    for k, q in enumerate(np.asarray(Q, dtype=float)):
+        pin.framesForwardKinematics(model, data, q)
+        out[k] = data.oMf[fid].translation
+    return out
+
+
+def estimate_stats(run: RunData) -> dict | None:
+    """Per joint, for a run without ground truth (nothing to compare the estimate with): RMS
+    and max |ip D^| over t >= OBS_SKIP (N m), the time of the max, and the alarm episodes'
+    rising edges from /diagnostics (no fault instant is known, so no false alarm / latency
+    split). None without /observer/disturbance."""
+    if run.d_hat is None:
+        return None
+    th, dh = run.d_hat
+    keep = th >= OBS_SKIP - STAMP_TOL
+    if not np.any(keep):
+        return None
+    d = dh[keep]
+    out = {"rms": np.sqrt(np.mean(d ** 2, axis=0)), "max": np.max(np.abs(d), axis=0),
+           "t_max": th[keep][np.argmax(np.abs(d), axis=0)], "window_s": OBS_SKIP, "alarms": {}}
+    for name in run.joint_names:
+        samples, first = alarm_levels(run, name)
+        out["alarms"][name] = detection_summary(samples, None, first)["rising_edges"]
+    return out
+
+
 # ------------------------------------------------------------------ output
 def last_status(run: RunData, name: str) -> dict:
     """The key/values of the last /diagnostics status called ``name`` (e.g. "sim_node: drives")."""
