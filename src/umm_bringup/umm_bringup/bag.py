@@ -23,7 +23,8 @@ import sys
 from collections import OrderedDict
 
 import yaml
-from mcap.writer import CompressionType, Writer
+
+from .mcap_writer import McapWriter
 
 PROFILE = "ros2"
 LIBRARY = "umm_bringup.bag (rosbag2 mcap, storage version 9)"
@@ -260,7 +261,8 @@ class BagWriter:
                     os.remove(f)
         os.makedirs(directory, exist_ok=True)
         self._file = _UnbufferedFile(self.path)
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.NONE)
+        # mcap.writer.Writer's file byte for byte (uncompressed chunks), ~8x faster a message
+        self._writer = McapWriter(self._file, chunk_size)
         self._writer.start(profile=PROFILE, library=LIBRARY)
         self._schemas: dict[str, int] = {}
         self._topics: "OrderedDict[str, _Topic]" = OrderedDict()
@@ -296,13 +298,16 @@ class BagWriter:
         if t is None:
             raise BagError(f"{topic}: write before add_topic")
         log_time = int(log_time)
-        self._writer.add_message(channel_id=t.channel, log_time=log_time, data=bytes(data),
-                                 publish_time=int(log_time if publish_time is None else publish_time),
-                                 sequence=0)
+        self._writer.add_message(t.channel, log_time, data if type(data) is bytes else bytes(data),
+                                 int(log_time if publish_time is None else publish_time), 0)
         t.count += 1
         self.message_count += 1
-        self.start_ns = log_time if self.start_ns is None else min(self.start_ns, log_time)
-        self.end_ns = log_time if self.end_ns is None else max(self.end_ns, log_time)
+        if self.start_ns is None:
+            self.start_ns = self.end_ns = log_time
+        elif log_time < self.start_ns:
+            self.start_ns = log_time
+        elif log_time > self.end_ns:
+            self.end_ns = log_time
 
     def counts(self) -> dict:
         return {name: t.count for name, t in self._topics.items()}

@@ -1,0 +1,73 @@
+"""umm_bringup.mcap_writer writes mcap's own Writer's file byte for byte (the reference:
+mcap.writer.Writer, uncompressed chunks), and umm_bringup.cdr's JointState codec is
+rosbags' serializer byte for byte."""
+import io
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from mcap.writer import CompressionType, Writer
+from rosbags.typesys import Stores, get_typestore
+
+from umm_bringup.cdr import CdrError, JointStateEncoder, decode_joint_state
+from umm_bringup.mcap_writer import McapWriter
+
+TS = get_typestore(Stores.ROS2_JAZZY)
+
+
+def write(make, messages, chunk_size):
+    s = io.BytesIO()
+    w = make(s, chunk_size)
+    w.start(profile="ros2", library="test")
+    w.add_metadata("rosbag2", {"serialized_metadata": ""})
+    sid = w.register_schema(name="a/msg/A", encoding="ros2msg", data=b"float64 x")
+    channels = {}
+    for topic, log_time, data in messages:
+        if topic not in channels:
+            if topic == "/late":
+                w.register_schema(name="b/msg/B", encoding="ros2msg", data=b"int8 y")
+            channels[topic] = w.register_channel(topic=topic, message_encoding="cdr", schema_id=sid,
+                                                 metadata={"offered_qos_profiles": "[]", "k": topic})
+        w.add_message(channel_id=channels[topic], log_time=log_time, data=data, publish_time=log_time + 1, sequence=0)
+    w.add_metadata("rosbag2", {"serialized_metadata": "final"})
+    w.finish()
+    return s.getvalue()
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(st.lists(st.tuples(st.sampled_from(["/a", "/b", "/late"]), st.integers(0, 10**12),
+                          st.binary(min_size=0, max_size=300)), max_size=200),
+       st.sampled_from([64, 1000, 768 * 1024]))
+def test_the_file_is_mcaps_writers_byte_for_byte(messages, chunk_size):
+    reference = write(lambda s, c: Writer(s, chunk_size=c, compression=CompressionType.NONE), messages, chunk_size)
+    assert write(McapWriter, messages, chunk_size) == reference
+
+
+def joint_state(stamp, names, p, v, e, frame="base"):
+    T = TS.types
+    return T["sensor_msgs/msg/JointState"](
+        header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=stamp // 10**9, nanosec=stamp % 10**9),
+                                        frame_id=frame),
+        name=names, position=np.array(p, float), velocity=np.array(v, float), effort=np.array(e, float))
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(st.integers(0, 2**31 * 10**9 - 1), st.lists(st.text("abcxyz_12", min_size=1, max_size=7), max_size=4),
+       st.text("abc", max_size=5), st.data())
+def test_joint_state_codec_is_rosbags_serializer(stamp, names, frame, data):
+    n = len(names)
+    vals = [data.draw(st.sampled_from([0, n])) for _ in range(3)]
+    arrays = [data.draw(st.lists(st.floats(allow_nan=False), min_size=k, max_size=k)) for k in vals]
+    reference = bytes(TS.serialize_cdr(joint_state(stamp, names, *arrays, frame=frame), "sensor_msgs/msg/JointState"))
+    assert JointStateEncoder(names, frame).encode(stamp, *arrays) == reference
+    s, got_names, *got = decode_joint_state(reference)
+    assert s == stamp and got_names == names
+    for a, b in zip(got, arrays):
+        np.testing.assert_array_equal(a, np.array(b, float))
+
+
+def test_not_a_joint_state_is_a_cdr_error():
+    with pytest.raises(CdrError):
+        decode_joint_state(b"\x00\x01\x00\x00\x01")
+    with pytest.raises(CdrError):
+        decode_joint_state(b"\x00\x00\x00\x00" + bytes(40))
