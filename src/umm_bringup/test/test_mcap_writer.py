@@ -71,3 +71,17 @@ def test_not_a_joint_state_is_a_cdr_error():
         decode_joint_state(b"\x00\x01\x00\x00\x01")
     with pytest.raises(CdrError):
         decode_joint_state(b"\x00\x00\x00\x00" + bytes(40))
+
+
+def test_the_remembering_decoder_reads_what_the_plain_one_reads():
+    from umm_bringup.cdr import JointStateDecoder
+    dec = JointStateDecoder()
+    msgs = [JointStateEncoder(names).encode(k * 1000 + 7, *arrays) for k, (names, arrays) in enumerate([
+        (["a", "b"], ([1.0, 2.0], [], [3.0, 4.0])), (["a", "b"], ([5.0, 6.0], [], [7.0, 8.0])),
+        (["a", "b"], ([1.0, 2.0], [9.0, 9.5], [3.0, 4.0])), (["ab", "b"], ([1.0, 2.0], [], [3.0, 4.0])),
+        (["ba", "b"], ([1.5, 2.5], [], [3.5, 4.5]))])]
+    for m in msgs:
+        want, got = decode_joint_state(m), dec.decode(m)
+        assert want[0] == got[0] and want[1] == got[1]
+        for a, b in zip(want[2:], got[2:]):
+            np.testing.assert_array_equal(a, b)

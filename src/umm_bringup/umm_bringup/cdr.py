@@ -62,6 +62,56 @@ def decode_joint_state(data: bytes):
     return sec * 1_000_000_000 + nsec, names, arrays[0], arrays[1], arrays[2]
 
 
+class JointStateDecoder:
+    """decode_joint_state with the layout of the last message remembered: a message of the
+    same length whose frame id and names are the same bytes as the previous one's (every
+    message of a topic, in practice) is read from the known offsets without parsing it again.
+    Its arrays are read-only views of ``data`` (copy one before writing to it, or before
+    handing it to a compiled kernel that needs writable arrays)."""
+
+    def __init__(self):
+        self._prefix = None
+        self._length = -1
+        self._names = None
+        self._layout = ()
+
+    def decode(self, data: bytes):
+        if len(data) == self._length and data[12:self._names_end] == self._prefix:
+            sec, nsec = _STAMP.unpack_from(data, 4)
+            frombuffer = np.frombuffer
+            a, b, c = [frombuffer(data, "<f8", count, offset) for offset, count in self._layout]
+            return sec * 1_000_000_000 + nsec, list(self._names), a, b, c
+        out = decode_joint_state(data)
+        self._names = list(out[1])
+        self._names_end = _names_end(data)
+        self._prefix = bytes(data[12:self._names_end])
+        self._length = len(data)
+        layout, p = [], self._names_end
+        for arr in out[2:]:
+            p += _pad(p - 4, 4) + 4
+            if arr.size:
+                p += _pad(p - 4, 8)
+            layout.append((p, arr.size))
+            p += 8 * arr.size
+        self._layout = tuple(layout)
+        return out
+
+
+def _names_end(data: bytes) -> int:
+    """The offset after the names of a JointState's CDR bytes (where position's count is)."""
+    p = 12
+    (length,) = _U32.unpack_from(data, p)
+    p += 4 + length
+    p += _pad(p - 4, 4)
+    (count,) = _U32.unpack_from(data, p)
+    p += 4
+    for _ in range(count):
+        p += _pad(p - 4, 4)
+        (length,) = _U32.unpack_from(data, p)
+        p += 4 + length
+    return p
+
+
 class JointStateEncoder:
     """CDR bytes of JointStates with fixed joint names and frame id (the prefix after the
     stamp is built once)."""

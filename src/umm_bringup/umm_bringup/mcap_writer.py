@@ -12,7 +12,7 @@ import zlib
 
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, MessageIndex, Metadata,
+from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Metadata,
                           MetadataIndex, Schema, Statistics, SummaryOffset)
 from mcap.writer import MCAP0_MAGIC
 
@@ -127,13 +127,17 @@ class McapWriter:
                            chunk_start_offset=start, chunk_length=length, message_index_offsets={},
                            message_index_length=0, compression="", compressed_size=len(data),
                            uncompressed_size=len(data))
-        b = RecordBuilder()
+        parts, size = [], 0
         base = start + length
         for cid, records in self._indexes.items():
-            index.message_index_offsets[cid] = base + b.count
-            MessageIndex(channel_id=cid, records=records).write(b)
-        index.message_index_length = b.count
-        self._stream.write(b.end())
+            index.message_index_offsets[cid] = base + size
+            # MessageIndex.write, packed at once: channel, byte length, (log time, offset) pairs
+            flat = [v for pair in records for v in pair]
+            parts.append(struct.pack(f"<BQHI{len(flat)}Q", Opcode.MESSAGE_INDEX, 6 + 8 * len(flat), cid,
+                                     8 * len(flat), *flat))
+            size += 9 + 6 + 8 * len(flat)
+        index.message_index_length = size
+        self._stream.write(b"".join(parts))
         self._chunk_indexes.append(index)
         self._new_chunk()
 

@@ -53,6 +53,42 @@ def _integrate(a0, a1, f0, f1, x0, N, h, K, g_star, phi, sign_variant):
     return x, w_sum
 
 
+@njit(cache=True)
+def _detector_step(num, den, above, below, level, first_detection, f, D_hat, lam, t, judge, thr, hold_off,
+                   error_factor):
+    """One sample of FaultDetector.update after lambda and the friction signature f: the
+    forgetting least squares, theta, and (``judge``) the levels with hysteresis and hold-off, in
+    place on the state arrays; returns theta. Compiled: the NumPy expressions it replaces,
+    element by element in the same order."""
+    n = f.shape[0]
+    theta = np.zeros(n)
+    for i in range(n):
+        fd = f[i] * D_hat[i]
+        ff = f[i] * f[i]
+        if np.isfinite(fd) and np.isfinite(ff):      # an absurd speed (1e300 rad/s) is not evidence
+            num[i] = lam * num[i] + fd
+            den[i] = lam * den[i] + ff
+        theta[i] = num[i] / max(den[i], 1e-300) if den[i] > 0 else 0.0
+    if not judge:
+        return theta
+    for i in range(n):
+        above[i] = above[i] + 1 if theta[i] > thr else 0
+        below[i] = below[i] + 1 if theta[i] < 0.8 * thr else 0
+        raise_ = level[i] == 0 and above[i] >= hold_off
+        clear = level[i] > 0 and below[i] >= hold_off
+        new = level[i]
+        if raise_:
+            new = 1
+        if clear:
+            new = 0
+        if new > 0:
+            new = 2 if theta[i] > error_factor * thr else 1
+        if raise_ and np.isnan(first_detection[i]):
+            first_detection[i] = t
+        level[i] = new
+    return theta
+
+
 @dataclass(frozen=True)
 class ObserverParams:
     """Observer tuning (same on every joint). Paper: K = 10, g* = 7000, no filter constant."""
@@ -91,9 +127,11 @@ class SlidingModeObserver:
         self.switching = np.zeros(n)
         self.estimate = np.zeros(n)
         self._prev = None   # (alpha_dot, motor_torque, P) of the previous sample
+        self._f_prev = None  # the model acceleration at the previous sample
 
     def reset(self) -> None:
         self._prev = None
+        self._f_prev = None
         self.w_filtered[:] = 0.0
         self.estimate[:] = 0.0
 
@@ -107,6 +145,7 @@ class SlidingModeObserver:
         P1 = np.asarray(P, dtype=float)
         if self._prev is None or not dt > MIN_SAMPLE_INTERVAL:   # dt = 0 or denormal: restart here
             self._prev = (a1.copy(), m1.copy(), P1.copy())
+            self._f_prev = None
             self.x = a1.copy()
             self.residual[:] = 0.0
             self.switching[:] = 0.0
@@ -114,8 +153,9 @@ class SlidingModeObserver:
         a0, m0, P0 = self._prev
         N = self.params.substeps
         h = dt / N
-        f0 = self.model_acceleration(a0, m0, P0)
+        f0 = self._f_prev if self._f_prev is not None else self.model_acceleration(a0, m0, P0)
         f1 = self.model_acceleration(a1, m1, P1)
+        self._f_prev = f1          # the next interval's f0: the same inputs, the same drives
         p = self.params
         phi = p.boundary if p.boundary > 0 else 2.0 * p.g_star * h
         x, w_sum = _integrate(a0, a1, f0, f1, self.x, N, h, p.K, p.g_star, phi, p.variant == "sign")
@@ -179,31 +219,14 @@ class FaultDetector:
             self._t0 = self._t_prev = t
         dt = max(t - self._t_prev, 0.0)
         self._t_prev = t
-        lam = np.exp(-dt / p.window)
-        f = d.kv * np.asarray(alpha_dot, float) + d.coulomb(alpha_dot)
-        fd, ff = f * np.asarray(D_hat, float), f * f
-        ok = np.isfinite(fd) & np.isfinite(ff)      # an absurd speed (1e300 rad/s) is not evidence
-        self._num = np.where(ok, lam * self._num + fd, self._num)
-        self._den = np.where(ok, lam * self._den + ff, self._den)
-        self.theta = np.where(self._den > 0, self._num / np.maximum(self._den, 1e-300), 0.0)
-        if t - self._t0 < p.ignore_before:
-            return self.level.copy()
-        thr = p.threshold
-        above = self.theta > thr
-        below = self.theta < 0.8 * thr
-        self._above = np.where(above, self._above + 1, 0)
-        self._below = np.where(below, self._below + 1, 0)
-        raise_ = (self.level == self.OK) & (self._above >= p.hold_off)
-        clear = (self.level > self.OK) & (self._below >= p.hold_off)
-        new = self.level.copy()
-        new[raise_] = self.WARN
-        new[clear] = self.OK
-        flagged = new > self.OK
-        new[flagged] = np.where(self.theta[flagged] > p.error_factor * thr, self.ERROR, self.WARN)
-        newly = raise_ & np.isnan(self.first_detection)
-        self.first_detection[newly] = t
-        self.level = new
-        return new.copy()
+        lam = float(np.exp(-dt / p.window))
+        a = np.asarray(alpha_dot, dtype=float)
+        f = d.kv * a + d.coulomb(a)
+        self.theta = _detector_step(self._num, self._den, self._above, self._below, self.level,
+                                    self.first_detection, f, np.asarray(D_hat, dtype=float), lam, float(t),
+                                    t - self._t0 >= p.ignore_before, float(p.threshold), int(p.hold_off),
+                                    float(p.error_factor))
+        return self.level.copy()
 
 
 @dataclass

@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import bisect
 import json
+import math
 import os
 import shutil
 import sys
@@ -97,11 +98,19 @@ def parse_override(text: str) -> tuple[str, object]:
         raise ConfigError("command line", f"-p {key}", f"value is not YAML: {exc}") from None
 
 
+_Loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+def _load(path: str):
+    with open(path, encoding="utf-8") as f:
+        return yaml.load(f, Loader=_Loader)
+
+
 def _launch_record(bag: str) -> dict:
     path = os.path.join(bag, "launch.yaml")
     if not os.path.isfile(path):
         return {}
-    data = yaml.safe_load(open(path, encoding="utf-8")) or {}
+    data = _load(path) or {}
     return data if isinstance(data, dict) else {}
 
 
@@ -152,7 +161,7 @@ def replay_parameters(bag: str, overrides: dict | None = None) -> dict:
 def _bag_files(bag: str) -> list:
     meta = os.path.join(bag, "metadata.yaml")
     if os.path.isfile(meta):
-        info = (yaml.safe_load(open(meta, encoding="utf-8")) or {}).get("rosbag2_bagfile_information") or {}
+        info = (_load(meta) or {}).get("rosbag2_bagfile_information") or {}
         files = [os.path.join(bag, p) for p in info.get("relative_file_paths") or []]
         if files:
             return files
@@ -166,7 +175,7 @@ def _custom_data(bag: str) -> dict:
     meta = os.path.join(bag, "metadata.yaml")
     if not os.path.isfile(meta):
         return {}
-    info = (yaml.safe_load(open(meta, encoding="utf-8")) or {}).get("rosbag2_bagfile_information") or {}
+    info = (_load(meta) or {}).get("rosbag2_bagfile_information") or {}
     return dict(info.get("custom_data") or {})
 
 
@@ -189,15 +198,18 @@ def read_messages(bag: str):
 
 
 # ------------------------------------------------------------------ replay
+_FIELDS = {"position": 0, "velocity": 1, "effort": 2}
+
+
 class _States:
     """JointState bytes -> arrays in joint order (names permutation cached), validated like
     umm_common.messages.joint_state_to_arrays (BadMessage)."""
 
     def __init__(self, joint_names):
-        from umm_bringup.cdr import CdrError, decode_joint_state
+        from umm_bringup.cdr import CdrError, JointStateDecoder
         self.joint_names = list(joint_names)
         self.n = len(joint_names)
-        self._decode, self._error = decode_joint_state, CdrError
+        self._decode, self._error = JointStateDecoder().decode, CdrError
         self._perm = {}
 
     def arrays(self, data, fields):
@@ -211,10 +223,10 @@ class _States:
         perm = self._perm[key]
         out = []
         for f in fields:
-            a = values[("position", "velocity", "effort").index(f)]
-            if a.shape != (self.n,):
+            a = values[_FIELDS[f]]
+            if a.shape[0] != self.n:
                 raise BadMessage(f"{f} has {a.shape[0]} values, expected {self.n}")
-            if not np.isfinite(a).all():
+            if not math.isfinite(a.sum()) and not np.isfinite(a).all():    # (a sum is finite: all are)
                 raise BadMessage(f"{f} has non-finite values")
             out.append(a if perm is None else a[perm])
         return stamp, out
@@ -337,7 +349,7 @@ def replay(bag: str, out: str, overrides: dict | None = None, overwrite: bool = 
                 continue
             if verdict == StampPolicy.NEW_RUN:
                 idp.new_run()
-            P = idp.step(s, q, qd)
+            P = idp.step(s, q.copy(), qd.copy())      # (the compiled kernels take writable arrays)
             if np.isfinite(P).all():
                 perm = permutation(idp_names, joint_names)
                 P_by_stamp[s] = P if perm is None else P[perm]
@@ -462,7 +474,7 @@ def _write(bag, out, channels, messages, new, p, res, record, overwrite) -> None
         order = list(meta) + [t for t in new if t not in meta]
         for topic in order:
             type_name, m = meta.get(topic, (DIAGNOSTIC_ARRAY if topic == topics.DIAGNOSTICS else JOINT_STATE, {}))
-            qos = yaml.safe_load(m.get("offered_qos_profiles", "")) if m.get("offered_qos_profiles") else None
+            qos = yaml.load(m["offered_qos_profiles"], Loader=_Loader) if m.get("offered_qos_profiles") else None
             if not qos:
                 qos = [qos_profile(depth=100)]
             writer.add_topic(topic, type_name, qos, m.get("topic_type_hash"))
