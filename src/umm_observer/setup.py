@@ -19,6 +19,7 @@ setup(
     entry_points={
         "console_scripts": [
             "observer_node = umm_observer.observer_node:main",
+            "replay = umm_observer.replay:main",
         ],
     },
 )

@@ -45,9 +45,9 @@ def test_the_file_is_mcaps_writers_byte_for_byte(messages, chunk_size):
 
 def joint_state(stamp, names, p, v, e, frame="base"):
     T = TS.types
+    time = T["builtin_interfaces/msg/Time"](sec=stamp // 10**9, nanosec=stamp % 10**9)
     return T["sensor_msgs/msg/JointState"](
-        header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=stamp // 10**9, nanosec=stamp % 10**9),
-                                        frame_id=frame),
+        header=T["std_msgs/msg/Header"](stamp=time, frame_id=frame),
         name=names, position=np.array(p, float), velocity=np.array(v, float), effort=np.array(e, float))
 
 

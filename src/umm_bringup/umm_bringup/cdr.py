@@ -128,17 +128,27 @@ class JointStateEncoder:
             out += _U32.pack(len(b)) + b
         self._prefix = bytes(out)
         self._start = 8 + len(out)      # offset (after the encapsulation header) of position's count
+        self._structs = {}
+
+    def _struct(self, sizes) -> struct.Struct:
+        """The whole message as one struct format, for these array lengths (explicit padding)."""
+        fmt = ["<4siI", f"{len(self._prefix)}s"]
+        p = self._start
+        for n in sizes:
+            pad = _pad(p, 4)
+            fmt.append("x" * pad + "I")
+            p += pad + 4
+            if n:
+                pad = _pad(p, 8)
+                fmt.append("x" * pad + f"{n}d")
+                p += pad + 8 * n
+        return struct.Struct("".join(fmt))
 
     def encode(self, stamp_ns: int, position=(), velocity=(), effort=()) -> bytes:
-        parts = [ENCAPSULATION, _STAMP.pack(stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000), self._prefix]
-        p = self._start
-        for values in (position, velocity, effort):
-            a = np.ascontiguousarray(values, dtype="<f8")
-            pad = _pad(p, 4)
-            parts.append(b"\x00" * pad + _U32.pack(a.size))
-            p += pad + 4
-            if a.size:
-                pad = _pad(p, 8)
-                parts.append(b"\x00" * pad + a.tobytes())
-                p += pad + 8 * a.size
-        return b"".join(parts)
+        arrays = [np.asarray(a, dtype=float).ravel().tolist() for a in (position, velocity, effort)]
+        sizes = tuple(len(a) for a in arrays)
+        s = self._structs.get(sizes)
+        if s is None:
+            s = self._structs[sizes] = self._struct(sizes)
+        return s.pack(ENCAPSULATION, stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000, self._prefix,
+                      sizes[0], *arrays[0], sizes[1], *arrays[1], sizes[2], *arrays[2])

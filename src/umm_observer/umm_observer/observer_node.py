@@ -115,7 +115,8 @@ class ObserverNode(Node):
 
     def _on_change(self, changed: dict) -> None:
         """``ros2 param set`` of a gain or threshold: the observers keep their state."""
-        self.core.set_params(PARAMETERS.build(ObserverParams, self.params), PARAMETERS.build(DetectorParams, self.params))
+        self.core.set_params(PARAMETERS.build(ObserverParams, self.params),
+                             PARAMETERS.build(DetectorParams, self.params))
         self.get_logger().info(f"parameters changed: {changed}")
 
     # ------------------------------------------------------------------ inputs
