@@ -82,6 +82,6 @@ def test_the_remembering_decoder_reads_what_the_plain_one_reads():
         (["ba", "b"], ([1.5, 2.5], [], [3.5, 4.5]))])]
     for m in msgs:
         want, got = decode_joint_state(m), dec.decode(m)
-        assert want[0] == got[0] and want[1] == got[1]
+        assert want[0] == got[0] and want[1] == list(got[1])
         for a, b in zip(want[2:], got[2:]):
             np.testing.assert_array_equal(a, b)

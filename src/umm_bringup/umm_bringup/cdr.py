@@ -66,7 +66,7 @@ class JointStateDecoder:
     """decode_joint_state with the layout of the last message remembered: a message of the
     same length whose frame id and names are the same bytes as the previous one's (every
     message of a topic, in practice) is read from the known offsets without parsing it again.
-    Its arrays are read-only views of ``data`` (copy one before writing to it, or before
+    Its names are a tuple (the same object while the layout holds), its arrays read-only views of ``data`` (copy one before writing to it, or before
     handing it to a compiled kernel that needs writable arrays)."""
 
     def __init__(self):
@@ -80,9 +80,9 @@ class JointStateDecoder:
             sec, nsec = _STAMP.unpack_from(data, 4)
             frombuffer = np.frombuffer
             a, b, c = [frombuffer(data, "<f8", count, offset) for offset, count in self._layout]
-            return sec * 1_000_000_000 + nsec, list(self._names), a, b, c
+            return sec * 1_000_000_000 + nsec, self._names, a, b, c
         out = decode_joint_state(data)
-        self._names = list(out[1])
+        self._names = tuple(out[1])
         self._names_end = _names_end(data)
         self._prefix = bytes(data[12:self._names_end])
         self._length = len(data)
@@ -94,7 +94,7 @@ class JointStateDecoder:
             layout.append((p, arr.size))
             p += 8 * arr.size
         self._layout = tuple(layout)
-        return out
+        return (out[0], self._names) + tuple(out[2:])
 
 
 def _names_end(data: bytes) -> int:

@@ -193,7 +193,7 @@ def read_messages(bag: str):
             channels[(f, cid)] = ch
         base = len(messages)
         messages.extend((lt, base + k, (f, cid), pt, data) for k, (cid, lt, pt, data) in enumerate(msgs))
-    messages.sort(key=lambda m: (m[0], m[1]))
+    messages.sort()     # by receive time, then file order (unique: nothing further is compared)
     return channels, messages
 
 
@@ -211,16 +211,21 @@ class _States:
         self.n = len(joint_names)
         self._decode, self._error = JointStateDecoder().decode, CdrError
         self._perm = {}
+        self._names = self._last = None
 
     def arrays(self, data, fields):
         try:
             stamp, names, *values = self._decode(data)
         except self._error as exc:
             raise BadMessage(str(exc)) from None
-        key = tuple(names)
-        if key not in self._perm:
-            self._perm[key] = permutation(names, self.joint_names)     # BadMessage on other names
-        perm = self._perm[key]
+        if names is self._names:
+            perm = self._last
+        else:
+            key = tuple(names)
+            if key not in self._perm:
+                self._perm[key] = permutation(list(names), self.joint_names)     # BadMessage on other names
+            perm = self._last = self._perm[key]
+            self._names = names
         out = []
         for f in fields:
             a = values[_FIELDS[f]]
@@ -441,6 +446,8 @@ def _diagnostic_bytes(ts, stamp: int, statuses) -> bytes:
 
 def _observer_diagnostics(ts, data) -> bool:
     """Whether a recorded /diagnostics message is observer_node's (the replay writes its own)."""
+    if NODE.encode() not in data:
+        return False
     msg = ts.deserialize_cdr(bytes(data), DIAGNOSTIC_ARRAY)
     return bool(msg.status) and all(st.name.split(":")[0].strip().split("/")[-1] == NODE for st in msg.status)
 
@@ -461,7 +468,7 @@ def _write(bag, out, channels, messages, new, p, res, record, overwrite) -> None
         for k, (lt, s, payload) in enumerate(items):
             data = _diagnostic_bytes(ts, s, payload) if topic == topics.DIAGNOSTICS else payload
             rows.append((lt, 1, k, topic, s, data))
-    rows.sort(key=lambda r: (r[0], r[1], r[2]))
+    rows.sort()         # by receive time; the input's before the replay's; then their order (unique)
     meta = {}
     for key, (topic, type_name, m) in channels.items():
         meta.setdefault(topic, (type_name, m))
@@ -478,8 +485,9 @@ def _write(bag, out, channels, messages, new, p, res, record, overwrite) -> None
             if not qos:
                 qos = [qos_profile(depth=100)]
             writer.add_topic(topic, type_name, qos, m.get("topic_type_hash"))
+        write = writer.write
         for lt, _new, _k, topic, pt, data in rows:
-            writer.write(topic, data, log_time=lt, publish_time=pt)
+            write(topic, data, lt, pt)
     finally:
         custom = _custom_data(bag)
         custom.update({"umm.replay_of": os.path.abspath(bag), "umm.replay_parameters": json.dumps(_plain(p))})
