@@ -66,8 +66,9 @@ class JointStateDecoder:
     """decode_joint_state with the layout of the last message remembered: a message of the
     same length whose frame id and names are the same bytes as the previous one's (every
     message of a topic, in practice) is read from the known offsets without parsing it again.
-    Its names are a tuple (the same object while the layout holds), its arrays read-only views of ``data`` (copy one before writing to it, or before
-    handing it to a compiled kernel that needs writable arrays)."""
+    Its names are a tuple (the same object while the layout holds), its arrays read-only views
+    of ``data`` (copy one before writing to it, or before handing it to a compiled kernel that
+    needs writable arrays)."""
 
     def __init__(self):
         self._prefix = None
