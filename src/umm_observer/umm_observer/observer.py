@@ -19,6 +19,7 @@ K e + v over the sample interval. No rclpy here.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -229,7 +230,12 @@ class FaultDetector:
         return self.level.copy()
 
 
-@dataclass
+def _all_finite(a) -> bool:
+    """np.isfinite(a).all(), cheaper for the common case (a finite sum: every value finite)."""
+    return math.isfinite(a.sum()) or bool(np.isfinite(a).all())
+
+
+@dataclass(slots=True)
 class ObserverStep:
     """What one state gives (``ObserverBank.step``): D^ rotor side and ip D^ output shaft (N m),
     the residual e (rad/s), the mean K e + v (rad/s^2), the detector's theta and levels, and
@@ -246,8 +252,7 @@ class ObserverStep:
 
     @property
     def residual_finite(self) -> bool:
-        return bool(np.isfinite(self.residual).all() and np.isfinite(self.switching).all()
-                    and np.isfinite(self.theta).all())
+        return _all_finite(self.residual) and _all_finite(self.switching) and _all_finite(self.theta)
 
 
 class ObserverBank:
@@ -285,14 +290,14 @@ class ObserverBank:
     def step(self, stamp: int, alpha_dot, motor_torque, P) -> ObserverStep | None:
         dt = 0.0 if self.last_stamp is None else (stamp - self.last_stamp) * 1e-9
         D_hat = self.observer.update(dt, alpha_dot, motor_torque, P)
-        if not np.isfinite(D_hat).all():
+        if not _all_finite(D_hat):
             self.nonfinite += 1
             self.observer.reset()
             self.last_stamp = None
             return None
         levels = self.detector.update(stamp * 1e-9, D_hat, alpha_dot)
         self.last_stamp = stamp
-        changed = bool(np.any(levels != self.levels))
+        changed = bool((levels != self.levels).any())
         self.levels = levels
         o = self.observer
         return ObserverStep(stamp, D_hat, self.drives.ip * D_hat, o.residual, o.switching, self.detector.theta,
