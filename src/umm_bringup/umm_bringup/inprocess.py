@@ -129,6 +129,7 @@ def run_in_process(scenario: str, mode: str, run_dir: str | None = None, executo
             write_launch_record(run_dir, scenario, mode, timing="realtime" if sim.realtime else "lockstep",
                                 deployment="composed, recorder in the process" if intra_process else "one process",
                                 period=sim.sim.dt, sim_summary=sim.summary_line,
+                                command_interface=nodes["controller_node"].params["command_interface"],
                                 parameters=launcher.node_parameters(specs))
         if keep is not None:
             keep(nodes)
