@@ -46,6 +46,8 @@ from umm_common.messages import BadMessage, permutation, trajectory_to_arrays
 from umm_common.stamps import StampPolicy
 from umm_dynamics import load_drives
 
+from umm_bringup.cdr import JointStateEncoder
+
 from .observer import DetectorParams, ObserverBank, ObserverParams
 from .observer_node import PARAMETERS   # the node's table (imports rclpy's module; no node, no middleware)
 
@@ -180,21 +182,34 @@ def _custom_data(bag: str) -> dict:
 
 
 def read_messages(bag: str):
-    """(channels {(file, id): (topic, type, metadata)}, messages [(log_time, order, key, publish_time,
-    data)] sorted by receive time, then file order)."""
+    """(channels {key: (topic, type, metadata)}, messages [(key, log_time, publish_time, data)] in
+    the order they were recorded: the bag's files in order, each front to back; by_topic {topic:
+    indices into messages, in that order}). A key is the channel id (one file) or (file, id)."""
     from umm_bringup.bag import BagError, read_raw
+    files = _bag_files(bag)
     channels, messages = {}, []
-    for f in _bag_files(bag):
+    for f in files:
         try:
             chs, msgs = read_raw(f)
         except (BagError, OSError) as exc:
             raise ReplayError(str(exc)) from None
+        if len(files) == 1:
+            channels, messages = chs, msgs
+            break
         for cid, ch in chs.items():
             channels[(f, cid)] = ch
-        base = len(messages)
-        messages.extend((lt, base + k, (f, cid), pt, data) for k, (cid, lt, pt, data) in enumerate(msgs))
-    messages.sort()     # by receive time, then file order (unique: nothing further is compared)
-    return channels, messages
+        messages.extend(((f, cid), lt, pt, data) for cid, lt, pt, data in msgs)
+    by_key = {}
+    for i, m in enumerate(messages):
+        lst = by_key.get(m[0])
+        if lst is None:
+            lst = by_key[m[0]] = []
+        lst.append(i)
+    by_topic = {}
+    for key, idx in by_key.items():
+        by_topic.setdefault(channels[key][0], []).append(idx)
+    by_topic = {t: (v[0] if len(v) == 1 else sorted(i for lst in v for i in lst)) for t, v in by_topic.items()}
+    return channels, messages, by_topic
 
 
 # ------------------------------------------------------------------ replay
@@ -284,21 +299,15 @@ def replay(bag: str, out: str, overrides: dict | None = None, overwrite: bool = 
     p = replay_parameters(bag, overrides)
     drives = load_drives(p["drives"], p["joint_names"] or None)
     joint_names = list(drives.joint_names)
-    channels, messages = read_messages(bag)
-    by_topic = {}
-    for key, (topic, _type, _meta) in channels.items():
-        by_topic.setdefault(topic, []).append(key)
-    counts = {}
-    for m in messages:
-        counts[channels[m[2]][0]] = counts.get(channels[m[2]][0], 0) + 1
+    channels, messages, by_topic = read_messages(bag)
     state_topic = topics.DRIVE_STATES if p["use_drive_states"] else topics.JOINT_STATES
-    if not counts.get(state_topic):
+    if not by_topic.get(state_topic):
         raise ReplayError(f"{bag}: no {state_topic} messages in the bag: the replay needs the drive states "
                           f"(observer_node use_drive_states: {str(p['use_drive_states']).lower()})")
-    recorded_P = bool(counts.get(topics.IDP_TORQUES))
+    recorded_P = bool(by_topic.get(topics.IDP_TORQUES))
     record = _launch_record(bag)
     if not recorded_P:
-        missing = [t for t in (topics.JOINT_STATES, topics.REFERENCE_TRAJECTORY) if not counts.get(t)]
+        missing = [t for t in (topics.JOINT_STATES, topics.REFERENCE_TRAJECTORY) if not by_topic.get(t)]
         if missing:
             raise ReplayError(f"{bag}: no {topics.IDP_TORQUES} and no {' and no '.join(missing)} in the bag: "
                               f"the replay needs P (recorded {topics.IDP_TORQUES}, or computed from "
@@ -306,115 +315,115 @@ def replay(bag: str, out: str, overrides: dict | None = None, overwrite: bool = 
         arm = _inputs_arm(bag)
         if sorted(arm.joint_names) != sorted(joint_names):
             raise ReplayError(f"{bag}: the arm in inputs/ has joints {arm.joint_names}, the drives {joint_names}")
-    keys = {t: set(by_topic.get(t, ())) for t in (state_topic, topics.JOINT_STATES, topics.IDP_TORQUES,
-                                                 topics.REFERENCE_TRAJECTORY)}
     states = _States(joint_names)
     res = ReplayResult(out=out, p_source="recorded" if recorded_P else "computed", parameters=p)
+    enc = JointStateEncoder(joint_names)
+    outputs = {}        # message index of a state -> [(topic, publish time, bytes)] written after it
 
     # pass 1: P by stamp, recorded or computed as idp_node does (its own stamp policy and reference)
-    P_by_stamp, idp_out = {}, []
+    P_by_stamp = {}
     if recorded_P:
-        for lt, _o, key, _pt, data in messages:
-            if key in keys[topics.IDP_TORQUES]:
-                try:
-                    s, (P,) = states.arrays(data, ("effort",))
-                except BadMessage:
-                    continue
-                P_by_stamp[s] = P
-    else:
-        from umm_dynamics.idp import InverseDynamicsCalculator
-        from umm_dynamics.trajectory import JointReference
-        idp = InverseDynamicsCalculator(arm, _idp_evaluation(bag, record))
-        idp_names = list(arm.joint_names)
-        idp_states = _States(idp_names)
-        idp_stamps = StampPolicy()
-        ts = _typestore()
-        refs = [m for m in messages if m[2] in keys[topics.REFERENCE_TRAJECTORY]]
-        first_ref = refs[0][0] if refs else None
-        for lt, _o, key, _pt, data in messages:
-            if key in keys[topics.REFERENCE_TRAJECTORY] or (first_ref is not None and key in keys[topics.JOINT_STATES]
-                                                             and not idp.reference.ready):
-                # a latched reference logged after the first states was there before them online
-                src = data if key in keys[topics.REFERENCE_TRAJECTORY] else refs[0][4]
-                msg = ts.deserialize_cdr(bytes(src), "trajectory_msgs/msg/JointTrajectory")
-                try:
-                    t, q, qd, qdd = trajectory_to_arrays(msg, idp_names)
-                    idp.set_reference(JointReference(idp_names, t, q, qd, qdd),
-                                      relative=msg.header.stamp.sec == 0 and msg.header.stamp.nanosec == 0)
-                except (BadMessage, ValueError):
-                    pass
-                if key in keys[topics.REFERENCE_TRAJECTORY]:
-                    continue
-            if key not in keys[topics.JOINT_STATES]:
-                continue
+        for i in by_topic[topics.IDP_TORQUES]:
             try:
-                s, (q, qd) = idp_states.arrays(data, ("position", "velocity"))
-                verdict = idp_stamps.check(s)
+                s_, (P,) = states.arrays(messages[i][3], ("effort",))
             except BadMessage:
                 continue
-            if verdict == StampPolicy.NEW_RUN:
-                idp.new_run()
-            P = idp.step(s, q.copy(), qd.copy())      # (the compiled kernels take writable arrays)
-            if np.isfinite(P).all():
-                perm = permutation(idp_names, joint_names)
-                P_by_stamp[s] = P if perm is None else P[perm]
-                idp_out.append((lt, s, P))
+            P_by_stamp[s_] = P
+    else:
+        _compute_P(arm, _idp_evaluation(bag, record), messages, by_topic, joint_names, P_by_stamp, outputs, enc)
     P_stamps = sorted(P_by_stamp)
 
     # pass 2: the observers, state by state in the order they were recorded
-    from umm_bringup.cdr import JointStateEncoder
     bank = ObserverBank(drives, PARAMETERS.build(ObserverParams, p), PARAMETERS.build(DetectorParams, p))
     policy = StampPolicy()
-    enc = JointStateEncoder(joint_names)
-    new = {topics.DISTURBANCE: [], topics.RESIDUAL: [], topics.DIAGNOSTICS: []}
-    dist, resid, diag = new[topics.DISTURBANCE], new[topics.RESIDUAL], new[topics.DIAGNOSTICS]
     zeros = np.zeros(drives.n)
     publish_residual = p["publish_residual"]
+    from_joint_states = state_topic == topics.JOINT_STATES
     first = last = None
-    for lt, _o, key, _pt, data in messages:
-        if key not in keys[state_topic]:
-            continue
+    ts = _typestore()
+    for i in by_topic[state_topic]:
         try:
-            s, (v, e) = states.arrays(data, ("velocity", "effort"))
-            verdict = policy.check(s)
+            s_, (v, e) = states.arrays(messages[i][3], ("velocity", "effort"))
+            verdict = policy.check(s_)
         except BadMessage:
             res.dropped += 1
             continue
         if verdict == StampPolicy.NEW_RUN:
             bank.new_run()
-        if state_topic == topics.JOINT_STATES:
-            alpha_dot, motor_torque = drives.rotor_state(v, e)
-        else:
-            alpha_dot, motor_torque = v, e
-        P = P_by_stamp.get(s)
+        alpha_dot, motor_torque = drives.rotor_state(v, e) if from_joint_states else (v, e)
+        P = P_by_stamp.get(s_)
         if P is None:
             res.p_fallbacks += 1
-            k = bisect.bisect_left(P_stamps, s)
+            k = bisect.bisect_left(P_stamps, s_)
             P = P_by_stamp[P_stamps[k - 1]] if k > 0 else zeros
-        r = bank.step(s, alpha_dot, motor_torque, P)
+        r = bank.step(s_, alpha_dot, motor_torque, P)
         if r is None:
             continue
         res.states += 1
-        first = s if first is None else first
-        last = s
-        dist.append((lt, s, enc.encode(s, (), (), r.ip_D_hat)))
+        if first is None:
+            first = s_
+        last = s_
+        out_i = outputs.get(i)
+        if out_i is None:
+            out_i = outputs[i] = []
+        out_i.append((topics.DISTURBANCE, s_, enc.encode(s_, (), (), r.ip_D_hat)))
         if publish_residual and r.residual_finite:
-            resid.append((lt, s, enc.encode(s, r.residual, r.switching, r.theta)))
+            out_i.append((topics.RESIDUAL, s_, enc.encode(s_, r.residual, r.switching, r.theta)))
         if r.levels_changed:
-            diag.append((lt, s, _statuses(bank, joint_names)))
+            out_i.append((topics.DIAGNOSTICS, s_, _diagnostic_bytes(ts, s_, _statuses(bank, joint_names))))
     res.nonfinite = bank.nonfinite
     res.duration = 0.0 if first is None else (last - first) * 1e-9
-    if first is not None:
-        diag.append((messages[-1][0], last, _statuses(bank, joint_names, res)))
-    if not recorded_P:
-        new[topics.IDP_TORQUES] = [(lt, s, enc.encode(s, (), (), P)) for lt, s, P in idp_out]
-    _write(bag, out, channels, messages, new, p, res, record, overwrite)
+    final = [] if first is None else [(topics.DIAGNOSTICS, last, _diagnostic_bytes(ts, last, _statuses(
+        bank, joint_names, res)))]
+    _write(bag, out, channels, messages, outputs, final, recorded_P, p, res, record, overwrite)
     res.wall_time = time.perf_counter() - t_start
     if log is not None:
         log(f"replay: {res.states} states of {bag} ({res.duration:.3f} s, P {res.p_source}) -> {out} in "
             f"{res.wall_time:.3f} s ({res.real_time_factor:.0f}x real time); {res.dropped} dropped, "
             f"{res.p_fallbacks} P fallbacks, {res.nonfinite} non-finite")
     return res
+
+
+def _compute_P(arm, evaluation, messages, by_topic, joint_names, P_by_stamp, outputs, enc) -> None:
+    """P of every /joint_states as idp_node computes it (umm_dynamics.idp, its stamp policy, the
+    bag's /reference_trajectory), into P_by_stamp, and the /idp/torques messages into outputs. A
+    latched reference the recorder logged after the first states was there before them online,
+    so the first reference is in force from the first state."""
+    from umm_dynamics.idp import InverseDynamicsCalculator
+    from umm_dynamics.trajectory import JointReference
+    idp = InverseDynamicsCalculator(arm, evaluation)
+    names = list(arm.joint_names)
+    states = _States(names)
+    stamps = StampPolicy()
+    ts = _typestore()
+    perm = permutation(names, joint_names)
+    refs = by_topic[topics.REFERENCE_TRAJECTORY]
+
+    def set_reference(data) -> None:
+        msg = ts.deserialize_cdr(bytes(data), "trajectory_msgs/msg/JointTrajectory")
+        try:
+            t, q, qd, qdd = trajectory_to_arrays(msg, names)
+            idp.set_reference(JointReference(names, t, q, qd, qdd),
+                              relative=msg.header.stamp.sec == 0 and msg.header.stamp.nanosec == 0)
+        except (BadMessage, ValueError):
+            pass
+
+    set_reference(messages[refs[0]][3])
+    later = list(refs[1:])
+    for i in by_topic[topics.JOINT_STATES]:
+        while later and later[0] < i:
+            set_reference(messages[later.pop(0)][3])
+        try:
+            s_, (q, qd) = states.arrays(messages[i][3], ("position", "velocity"))
+            verdict = stamps.check(s_)
+        except BadMessage:
+            continue
+        if verdict == StampPolicy.NEW_RUN:
+            idp.new_run()
+        P = idp.step(s_, q.copy(), qd.copy())      # (the compiled kernels take writable arrays)
+        if np.isfinite(P).all():
+            P_by_stamp[s_] = P if perm is None else P[perm]
+            outputs.setdefault(i, []).append((topics.IDP_TORQUES, s_, enc.encode(s_, (), (), P_by_stamp[s_])))
 
 
 def _statuses(bank: ObserverBank, joint_names, final: ReplayResult | None = None) -> list:
@@ -452,23 +461,14 @@ def _observer_diagnostics(ts, data) -> bool:
     return bool(msg.status) and all(st.name.split(":")[0].strip().split("/")[-1] == NODE for st in msg.status)
 
 
-def _write(bag, out, channels, messages, new, p, res, record, overwrite) -> None:
+def _write(bag, out, channels, messages, outputs, final, recorded_P, p, res, record, overwrite) -> None:
+    """The new bag: the input's messages in their order, each state followed by what the replay
+    made of it, the replayed topics (and observer_node's /diagnostics) of the input left out."""
     from umm_bringup.bag import BagWriter, qos_profile
     ts = _typestore()
-    replaced = set(REPLACED) | ({topics.IDP_TORQUES} if topics.IDP_TORQUES in new else set())
-    rows = []
-    for lt, o, key, pt, data in messages:
-        topic = channels[key][0]
-        if topic in replaced:
-            continue
-        if topic == topics.DIAGNOSTICS and _observer_diagnostics(ts, data):
-            continue
-        rows.append((lt, 0, o, topic, pt, data))
-    for topic, items in new.items():
-        for k, (lt, s, payload) in enumerate(items):
-            data = _diagnostic_bytes(ts, s, payload) if topic == topics.DIAGNOSTICS else payload
-            rows.append((lt, 1, k, topic, s, data))
-    rows.sort()         # by receive time; the input's before the replay's; then their order (unique)
+    replaced = set(REPLACED) | (set() if recorded_P else {topics.IDP_TORQUES})
+    skip = {k for k, (topic, _t, _m) in channels.items() if topic in replaced}
+    diagnostics = {k for k, (topic, _t, _m) in channels.items() if topic == topics.DIAGNOSTICS}
     meta = {}
     for key, (topic, type_name, m) in channels.items():
         meta.setdefault(topic, (type_name, m))
@@ -478,16 +478,26 @@ def _write(bag, out, channels, messages, new, p, res, record, overwrite) -> None
         shutil.rmtree(out) if os.path.isdir(out) and not os.path.islink(out) else os.remove(out)
     writer = BagWriter(out)
     try:
-        order = list(meta) + [t for t in new if t not in meta]
+        new_topics = [topics.DISTURBANCE, topics.RESIDUAL, topics.DIAGNOSTICS, topics.IDP_TORQUES]
+        order = list(meta) + [t for t in new_topics if t not in meta]
         for topic in order:
             type_name, m = meta.get(topic, (DIAGNOSTIC_ARRAY if topic == topics.DIAGNOSTICS else JOINT_STATE, {}))
             qos = yaml.load(m["offered_qos_profiles"], Loader=_Loader) if m.get("offered_qos_profiles") else None
-            if not qos:
-                qos = [qos_profile(depth=100)]
-            writer.add_topic(topic, type_name, qos, m.get("topic_type_hash"))
+            writer.add_topic(topic, type_name, qos or [qos_profile(depth=100)], m.get("topic_type_hash"))
+        topic_of = {k: ch[0] for k, ch in channels.items()}
         write = writer.write
-        for lt, _new, _k, topic, pt, data in rows:
-            write(topic, data, lt, pt)
+        lt = 0
+        for i, (key, lt, pt, data) in enumerate(messages):
+            if key in skip or (key in diagnostics and _observer_diagnostics(ts, data)):
+                pass
+            else:
+                write(topic_of[key], data, lt, pt)
+            made = outputs.get(i)
+            if made is not None:
+                for topic, stamp, payload in made:
+                    write(topic, payload, lt, stamp)
+        for topic, stamp, payload in final:
+            write(topic, payload, lt, stamp)
     finally:
         custom = _custom_data(bag)
         custom.update({"umm.replay_of": os.path.abspath(bag), "umm.replay_parameters": json.dumps(_plain(p))})
