@@ -15,14 +15,24 @@ from umm_bringup.mcap_writer import McapWriter
 TS = get_typestore(Stores.ROS2_JAZZY)
 
 
-def write(make, messages, chunk_size):
+def write(make, messages, chunk_size, bulk=False):
     s = io.BytesIO()
     w = make(s, chunk_size)
     w.start(profile="ros2", library="test")
     w.add_metadata("rosbag2", {"serialized_metadata": ""})
     sid = w.register_schema(name="a/msg/A", encoding="ros2msg", data=b"float64 x")
     channels = {}
-    for topic, log_time, data in messages:
+    for topic in sorted({m[0] for m in messages}) if bulk else []:
+        channels[topic] = w.register_channel(topic=topic, message_encoding="cdr", schema_id=sid,
+                                             metadata={"offered_qos_profiles": "[]", "k": topic})
+    if bulk:
+        items = ((channels[topic], log_time, data, log_time + 1) for topic, log_time, data in messages)
+        if hasattr(w, "add_messages"):
+            w.add_messages(items)
+        else:
+            for c, log_time, data, publish_time in items:
+                w.add_message(channel_id=c, log_time=log_time, data=data, publish_time=publish_time, sequence=0)
+    for topic, log_time, data in [] if bulk else messages:
         if topic not in channels:
             if topic == "/late":
                 w.register_schema(name="b/msg/B", encoding="ros2msg", data=b"int8 y")
@@ -41,6 +51,10 @@ def write(make, messages, chunk_size):
 def test_the_file_is_mcaps_writers_byte_for_byte(messages, chunk_size):
     reference = write(lambda s, c: Writer(s, chunk_size=c, compression=CompressionType.NONE), messages, chunk_size)
     assert write(McapWriter, messages, chunk_size) == reference
+    # add_messages in one call: the file of add_message one by one (channels registered first)
+    one_by_one = write(lambda s, c: Writer(s, chunk_size=c, compression=CompressionType.NONE), messages, chunk_size,
+                       bulk=True)
+    assert write(McapWriter, messages, chunk_size, bulk=True) == one_by_one
 
 
 def joint_state(stamp, names, p, v, e, frame="base"):

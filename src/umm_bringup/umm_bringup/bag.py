@@ -309,6 +309,33 @@ class BagWriter:
         elif log_time > self.end_ns:
             self.end_ns = log_time
 
+    def write_many(self, items) -> None:
+        """write(topic, data, log_time, publish_time) for each tuple of ``items``, in one loop
+        (offline tools writing a whole bag: ~1 us a message)."""
+        topics = self._topics
+        seen = {}
+
+        def records():
+            for topic, data, log_time, publish_time in items:
+                t = seen.get(topic)
+                if t is None:
+                    t = topics.get(topic)
+                    if t is None:
+                        raise BagError(f"{topic}: write before add_topic")
+                    seen[topic] = t
+                t.count += 1
+                yield t.channel, log_time, data, publish_time
+                if self.start_ns is None:
+                    self.start_ns = self.end_ns = log_time
+                elif log_time < self.start_ns:
+                    self.start_ns = log_time
+                elif log_time > self.end_ns:
+                    self.end_ns = log_time
+
+        before = self._writer._message_count
+        self._writer.add_messages(records())
+        self.message_count += self._writer._message_count - before
+
     def counts(self) -> dict:
         return {name: t.count for name, t in self._topics.items()}
 

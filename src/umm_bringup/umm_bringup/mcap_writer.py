@@ -108,6 +108,35 @@ class McapWriter:
         if self._size > self._chunk_size:
             self._finalize_chunk()
 
+    def add_messages(self, items) -> None:
+        """add_message for each (channel_id, log_time, data, publish_time) of ``items`` (sequence
+        0), in one loop: the same file as calling add_message one by one."""
+        pack, opcode, fixed = _MESSAGE.pack, Opcode.MESSAGE, _MESSAGE_FIXED
+        counts, limit = self._counts, self._chunk_size
+        for channel_id, log_time, data, publish_time in items:
+            if self._message_count == 0 or log_time < self._start:
+                self._start = log_time
+            if log_time > self._end:
+                self._end = log_time
+            counts[channel_id] = counts.get(channel_id, 0) + 1
+            self._message_count += 1
+            if self._chunk_messages == 0 or log_time < self._chunk_start:
+                self._chunk_start = log_time
+            if log_time > self._chunk_end:
+                self._chunk_end = log_time
+            index = self._indexes.get(channel_id)
+            if index is None:
+                index = self._indexes[channel_id] = []
+            index.append((log_time, self._size))
+            self._chunk_messages += 1
+            n = len(data)
+            parts = self._parts
+            parts.append(pack(opcode, fixed + n, channel_id, 0, log_time, publish_time))
+            parts.append(data)
+            self._size += 9 + fixed + n
+            if self._size > limit:
+                self._finalize_chunk()
+
     def add_metadata(self, name: str, data: dict) -> None:
         offset = self._stream.tell()
         self._metadata_count += 1

@@ -485,19 +485,20 @@ def _write(bag, out, channels, messages, outputs, final, recorded_P, p, res, rec
             qos = yaml.load(m["offered_qos_profiles"], Loader=_Loader) if m.get("offered_qos_profiles") else None
             writer.add_topic(topic, type_name, qos or [qos_profile(depth=100)], m.get("topic_type_hash"))
         topic_of = {k: ch[0] for k, ch in channels.items()}
-        write = writer.write
-        lt = 0
-        for i, (key, lt, pt, data) in enumerate(messages):
-            if key in skip or (key in diagnostics and _observer_diagnostics(ts, data)):
-                pass
-            else:
-                write(topic_of[key], data, lt, pt)
-            made = outputs.get(i)
-            if made is not None:
-                for topic, stamp, payload in made:
-                    write(topic, payload, lt, stamp)
-        for topic, stamp, payload in final:
-            write(topic, payload, lt, stamp)
+        end = messages[-1][1] if messages else 0
+
+        def rows():
+            for i, (key, lt, pt, data) in enumerate(messages):
+                if key not in skip and not (key in diagnostics and _observer_diagnostics(ts, data)):
+                    yield topic_of[key], data, lt, pt
+                made = outputs.get(i)
+                if made is not None:
+                    for topic, stamp, payload in made:
+                        yield topic, payload, lt, stamp
+            for topic, stamp, payload in final:
+                yield topic, payload, end, stamp
+
+        writer.write_many(rows())
     finally:
         custom = _custom_data(bag)
         custom.update({"umm.replay_of": os.path.abspath(bag), "umm.replay_parameters": json.dumps(_plain(p))})
