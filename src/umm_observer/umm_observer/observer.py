@@ -26,6 +26,7 @@ import numpy as np
 from numba import njit
 
 from umm_common.timing import MIN_SAMPLE_INTERVAL
+from umm_dynamics.drive import coulomb_torque
 
 VARIANTS = ("sign", "boundary_layer")
 
@@ -55,17 +56,39 @@ def _integrate(a0, a1, f0, f1, x0, N, h, K, g_star, phi, sign_variant):
 
 
 @njit(cache=True)
-def _detector_step(num, den, above, below, level, first_detection, f, D_hat, lam, t, judge, thr, hold_off,
-                   error_factor):
-    """One sample of FaultDetector.update after lambda and the friction signature f: the
-    forgetting least squares, theta, and (``judge``) the levels with hysteresis and hold-off, in
-    place on the state arrays; returns theta. Compiled: the NumPy expressions it replaces,
-    element by element in the same order."""
-    n = f.shape[0]
+def _observer_interval(a0, a1, f0, f1, x0, N, h, K, g_star, phi, sign_variant, w_filtered, k, J):
+    """One sample interval of eq. 17 (``_integrate``), then e at the sample, the mean K e + v,
+    the first-order filter with gain k and D^ = -J LPF(K e + v): (x, residual, switching,
+    w_filtered, estimate). Compiled: the NumPy expressions it replaces, element by element in
+    the same order (bit-identical)."""
+    x, w_sum = _integrate(a0, a1, f0, f1, x0, N, h, K, g_star, phi, sign_variant)
+    n = x.shape[0]
+    residual = np.empty(n)
+    switching = np.empty(n)
+    wf = np.empty(n)
+    estimate = np.empty(n)
+    for i in range(n):
+        residual[i] = a1[i] - x[i]
+        switching[i] = w_sum[i] / N
+        wf[i] = w_filtered[i] + k * (switching[i] - w_filtered[i])
+        estimate[i] = (-J[i]) * wf[i]
+    return x, residual, switching, wf, estimate
+
+
+@njit(cache=True)
+def _detector_step(num, den, above, below, level, first_detection, kv, Mfr, alpha_dot, D_hat, lam, t, judge, thr,
+                   hold_off, error_factor):
+    """One sample of FaultDetector.update after lambda: the nominal friction signature
+    f = kv alpha' + Mc(alpha') (eq. 1's, ``coulomb_torque`` of umm_dynamics.drive), the forgetting
+    least squares, theta, and (``judge``) the levels with hysteresis and hold-off, in place on
+    the state arrays; returns theta. Compiled: the NumPy expressions it replaces, element by
+    element in the same order."""
+    n = alpha_dot.shape[0]
     theta = np.zeros(n)
     for i in range(n):
-        fd = f[i] * D_hat[i]
-        ff = f[i] * f[i]
+        f = kv[i] * alpha_dot[i] + coulomb_torque(Mfr[i], alpha_dot[i], 0.0)
+        fd = f * D_hat[i]
+        ff = f * f
         if np.isfinite(fd) and np.isfinite(ff):      # an absurd speed (1e300 rad/s) is not evidence
             num[i] = lam * num[i] + fd
             den[i] = lam * den[i] + ff
@@ -159,14 +182,11 @@ class SlidingModeObserver:
         self._f_prev = f1          # the next interval's f0: the same inputs, the same drives
         p = self.params
         phi = p.boundary if p.boundary > 0 else 2.0 * p.g_star * h
-        x, w_sum = _integrate(a0, a1, f0, f1, self.x, N, h, p.K, p.g_star, phi, p.variant == "sign")
-        self.x = x
-        self.residual = a1 - x
-        self.switching = w_sum / N
         tau = self.params.filter_tau
-        k = 1.0 - np.exp(-dt / tau) if tau > 0 else 1.0
-        self.w_filtered = self.w_filtered + k * (self.switching - self.w_filtered)
-        self.estimate = -self.drives.J * self.w_filtered
+        k = float(1.0 - np.exp(-dt / tau)) if tau > 0 else 1.0
+        self.x, self.residual, self.switching, self.w_filtered, self.estimate = _observer_interval(
+            a0, a1, f0, f1, self.x, N, h, p.K, p.g_star, phi, p.variant == "sign", self.w_filtered, k,
+            self.drives.J)
         self._prev = (a1.copy(), m1.copy(), P1.copy())
         return self.estimate.copy()
 
@@ -221,10 +241,10 @@ class FaultDetector:
         dt = max(t - self._t_prev, 0.0)
         self._t_prev = t
         lam = float(np.exp(-dt / p.window))
-        a = np.asarray(alpha_dot, dtype=float)
-        f = d.kv * a + d.coulomb(a)
+        a = np.ascontiguousarray(alpha_dot, dtype=float)
         self.theta = _detector_step(self._num, self._den, self._above, self._below, self.level,
-                                    self.first_detection, f, np.asarray(D_hat, dtype=float), lam, float(t),
+                                    self.first_detection, d.kv, d.Mfr, a, np.asarray(D_hat, dtype=float), lam,
+                                    float(t),
                                     t - self._t0 >= p.ignore_before, float(p.threshold), int(p.hold_off),
                                     float(p.error_factor))
         return self.level.copy()
