@@ -146,8 +146,9 @@ class JointStateEncoder:
         return struct.Struct("".join(fmt))
 
     def encode(self, stamp_ns: int, position=(), velocity=(), effort=()) -> bytes:
-        arrays = [np.asarray(a, dtype=float).ravel().tolist() for a in (position, velocity, effort)]
-        sizes = tuple(len(a) for a in arrays)
+        arrays = [a.tolist() if type(a) is np.ndarray and a.ndim == 1 else np.asarray(a, dtype=float).ravel().tolist()
+                  for a in (position, velocity, effort)]
+        sizes = (len(arrays[0]), len(arrays[1]), len(arrays[2]))
         s = self._structs.get(sizes)
         if s is None:
             s = self._structs[sizes] = self._struct(sizes)

@@ -110,32 +110,40 @@ class McapWriter:
 
     def add_messages(self, items) -> None:
         """add_message for each (channel_id, log_time, data, publish_time) of ``items`` (sequence
-        0), in one loop: the same file as calling add_message one by one."""
-        pack, opcode, fixed = _MESSAGE.pack, Opcode.MESSAGE, _MESSAGE_FIXED
-        counts, limit = self._counts, self._chunk_size
+        0), in one loop with the counters in local variables: the same file as calling
+        add_message one by one (a test)."""
+        pack, opcode, fixed, limit = _MESSAGE.pack, Opcode.MESSAGE, _MESSAGE_FIXED, self._chunk_size
+        counts = self._counts
+        count, start, end = self._message_count, self._start, self._end
+        parts, indexes, size = self._parts, self._indexes, self._size
+        c_count, c_start, c_end = self._chunk_messages, self._chunk_start, self._chunk_end
         for channel_id, log_time, data, publish_time in items:
-            if self._message_count == 0 or log_time < self._start:
-                self._start = log_time
-            if log_time > self._end:
-                self._end = log_time
+            if count == 0 or log_time < start:
+                start = log_time
+            if log_time > end:
+                end = log_time
             counts[channel_id] = counts.get(channel_id, 0) + 1
-            self._message_count += 1
-            if self._chunk_messages == 0 or log_time < self._chunk_start:
-                self._chunk_start = log_time
-            if log_time > self._chunk_end:
-                self._chunk_end = log_time
-            index = self._indexes.get(channel_id)
+            count += 1
+            if c_count == 0 or log_time < c_start:
+                c_start = log_time
+            if log_time > c_end:
+                c_end = log_time
+            index = indexes.get(channel_id)
             if index is None:
-                index = self._indexes[channel_id] = []
-            index.append((log_time, self._size))
-            self._chunk_messages += 1
+                index = indexes[channel_id] = []
+            index.append((log_time, size))
+            c_count += 1
             n = len(data)
-            parts = self._parts
             parts.append(pack(opcode, fixed + n, channel_id, 0, log_time, publish_time))
             parts.append(data)
-            self._size += 9 + fixed + n
-            if self._size > limit:
+            size += 9 + fixed + n
+            if size > limit:
+                self._size, self._chunk_messages, self._chunk_start, self._chunk_end = size, c_count, c_start, c_end
                 self._finalize_chunk()
+                parts, indexes, size = self._parts, self._indexes, self._size
+                c_count, c_start, c_end = self._chunk_messages, self._chunk_start, self._chunk_end
+        self._message_count, self._start, self._end = count, start, end
+        self._size, self._chunk_messages, self._chunk_start, self._chunk_end = size, c_count, c_start, c_end
 
     def add_metadata(self, name: str, data: dict) -> None:
         offset = self._stream.tell()

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import bisect
+import functools
 import gc
 import json
 import math
@@ -104,9 +105,24 @@ def parse_override(text: str) -> tuple[str, object]:
 _Loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
-def _load(path: str):
+_Dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+
+
+@functools.lru_cache(maxsize=16)
+def _load_once(path: str, stamp: tuple):
     with open(path, encoding="utf-8") as f:
         return yaml.load(f, Loader=_Loader)
+
+
+def _load(path: str):
+    """A YAML file of the bag, parsed once per replay (launch.yaml and metadata.yaml are read
+    twice; the cache is cleared when a replay starts). Do not modify what it returns."""
+    st = os.stat(path)
+    return _load_once(path, (st.st_mtime_ns, st.st_size))
+
+
+def _dump(data, f) -> None:
+    yaml.dump(data, f, Dumper=_Dumper, sort_keys=False, default_flow_style=False)
 
 
 def _launch_record(bag: str) -> dict:
@@ -253,7 +269,10 @@ class _States:
         return stamp, out
 
 
+@functools.lru_cache(maxsize=1)
 def _typestore():
+    """rosbags' Jazzy type store (for the few DiagnosticArray and JointTrajectory messages), built
+    once: it compiles its (de)serializers on first use."""
     from rosbags.typesys import Stores, get_typestore
     return get_typestore(Stores.ROS2_JAZZY)
 
@@ -290,6 +309,7 @@ def replay(bag: str, out: str, overrides: dict | None = None, overwrite: bool = 
     """Replay ``bag`` into the new bag ``out`` (see the module's text). ReplayError or ConfigError
     before anything is written when the bag or the parameters cannot be used. The cyclic garbage
     collector is paused meanwhile (tens of thousands of short-lived objects, no cycles: ~10 %)."""
+    _load_once.cache_clear()
     enabled = gc.isenabled()
     gc.disable()
     try:
@@ -529,7 +549,7 @@ def _write(bag, out, channels, messages, outputs, final, recorded_P, p, res, rec
         params["drives"] = os.path.abspath(copy)
     with open(os.path.join(dst_inputs, f"{NODE}.yaml"), "w", encoding="utf-8") as f:
         f.write(f"# the parameters {NODE} was replayed with (umm_observer.replay of {os.path.abspath(bag)})\n")
-        yaml.safe_dump({NODE: {"ros__parameters": params}}, f, sort_keys=False)
+        _dump({NODE: {"ros__parameters": params}}, f)
     how = {"of": os.path.abspath(bag), "p_source": res.p_source, "states": res.states, "dropped": res.dropped,
            "p_fallbacks": res.p_fallbacks, "nonfinite": res.nonfinite}
     launch = dict(record)
@@ -539,9 +559,9 @@ def _write(bag, out, channels, messages, outputs, final, recorded_P, p, res, rec
                                   "overrides": {}}
     launch["replay"] = how
     with open(os.path.join(out, "launch.yaml"), "w", encoding="utf-8") as f:
-        yaml.safe_dump(launch, f, sort_keys=False)
+        _dump(launch, f)
     with open(os.path.join(out, "replay.yaml"), "w", encoding="utf-8") as f:
-        yaml.safe_dump({**how, "parameters": params}, f, sort_keys=False)
+        _dump({**how, "parameters": params}, f)
 
 
 def _plain(p: dict) -> dict:
