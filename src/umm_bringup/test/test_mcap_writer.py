@@ -99,3 +99,22 @@ def test_the_remembering_decoder_reads_what_the_plain_one_reads():
         assert want[0] == got[0] and want[1] == list(got[1])
         for a, b in zip(want[2:], got[2:]):
             np.testing.assert_array_equal(a, b)
+
+
+def test_bag_write_records_is_write_one_by_one(tmp_path):
+    from umm_bringup.bag import BagWriter
+    msgs = [("/a" if k % 3 else "/b", 1000 * k, bytes([k % 256]) * (k % 50), 1000 * k + 1) for k in range(3000)]
+
+    def bag(parent, bulk):
+        d = tmp_path / parent / "run"
+        with BagWriter(str(d), chunk_size=4096) as w:
+            w.add_topic("/a", "std_msgs/msg/Float64MultiArray", [])
+            w.add_topic("/b", "std_msgs/msg/Float64MultiArray", [])
+            if bulk:
+                w.write_records((w.channel_id(t), lt, data, pt) for t, lt, data, pt in msgs)
+            else:
+                for t, lt, data, pt in msgs:
+                    w.write(t, data, lt, pt)
+        return (d / "run_0.mcap").read_bytes(), (d / "metadata.yaml").read_text()
+
+    assert bag("one", False) == bag("many", True)

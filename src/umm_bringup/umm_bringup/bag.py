@@ -310,32 +310,27 @@ class BagWriter:
         elif log_time > self.end_ns:
             self.end_ns = log_time
 
-    def write_many(self, items) -> None:
-        """write(topic, data, log_time, publish_time) for each tuple of ``items``, in one loop
-        (offline tools writing a whole bag: ~1 us a message)."""
-        topics = self._topics
-        seen = {}
+    def channel_id(self, topic: str) -> int:
+        """The MCAP channel of an added topic (for write_records)."""
+        t = self._topics.get(topic)
+        if t is None:
+            raise BagError(f"{topic}: write before add_topic")
+        return t.channel
 
-        def records():
-            for topic, data, log_time, publish_time in items:
-                t = seen.get(topic)
-                if t is None:
-                    t = topics.get(topic)
-                    if t is None:
-                        raise BagError(f"{topic}: write before add_topic")
-                    seen[topic] = t
-                t.count += 1
-                yield t.channel, log_time, data, publish_time
-                if self.start_ns is None:
-                    self.start_ns = self.end_ns = log_time
-                elif log_time < self.start_ns:
-                    self.start_ns = log_time
-                elif log_time > self.end_ns:
-                    self.end_ns = log_time
-
-        before = self._writer._message_count
-        self._writer.add_messages(records())
-        self.message_count += self._writer._message_count - before
+    def write_records(self, items) -> None:
+        """write() for each (channel id, log_time, data, publish_time) of ``items``, in one loop
+        (offline tools writing a whole bag: ~1 us a message); ids from channel_id()."""
+        w = self._writer
+        before = dict(w._counts)
+        had = w._message_count
+        w.add_messages(items)
+        if w._message_count == had:
+            return
+        for t in self._topics.values():
+            t.count += w._counts.get(t.channel, 0) - before.get(t.channel, 0)
+        self.message_count += w._message_count - had
+        self.start_ns = w._start if self.start_ns is None else min(self.start_ns, w._start)
+        self.end_ns = w._end if self.end_ns is None else max(self.end_ns, w._end)
 
     def counts(self) -> dict:
         return {name: t.count for name, t in self._topics.items()}

@@ -516,21 +516,23 @@ def _write(bag, out, channels, messages, outputs, final, recorded_P, p, res, rec
             type_name, m = meta.get(topic, (DIAGNOSTIC_ARRAY if topic == topics.DIAGNOSTICS else JOINT_STATE, {}))
             qos = yaml.load(m["offered_qos_profiles"], Loader=_Loader) if m.get("offered_qos_profiles") else None
             writer.add_topic(topic, type_name, qos or [qos_profile(depth=100)], m.get("topic_type_hash"))
-        topic_of = {k: ch[0] for k, ch in channels.items()}
+        channel = {k: writer.channel_id(ch[0]) for k, ch in channels.items() if k not in skip}
+        new_channel = {t: writer.channel_id(t) for t in new_topics}
         end = messages[-1][1] if messages else 0
 
-        def rows():
+        def records():
+            get = outputs.get
             for i, (key, lt, pt, data) in enumerate(messages):
                 if key not in skip and not (key in diagnostics and _observer_diagnostics(ts, data)):
-                    yield topic_of[key], data, lt, pt
-                made = outputs.get(i)
+                    yield channel[key], lt, data, pt
+                made = get(i)
                 if made is not None:
                     for topic, stamp, payload in made:
-                        yield topic, payload, lt, stamp
+                        yield new_channel[topic], lt, payload, stamp
             for topic, stamp, payload in final:
-                yield topic, payload, end, stamp
+                yield new_channel[topic], end, payload, stamp
 
-        writer.write_many(rows())
+        writer.write_records(records())
     finally:
         custom = _custom_data(bag)
         custom.update({"umm.replay_of": os.path.abspath(bag), "umm.replay_parameters": json.dumps(_plain(p))})
