@@ -187,8 +187,9 @@ class SlidingModeObserver:
         self.x, self.residual, self.switching, self.w_filtered, self.estimate = _observer_interval(
             a0, a1, f0, f1, self.x, N, h, p.K, p.g_star, phi, p.variant == "sign", self.w_filtered, k,
             self.drives.J)
-        self._prev = (a1.copy(), m1.copy(), P1.copy())
-        return self.estimate.copy()
+        # m0, P0 are needed only while f0 is not known (after a restart, which stores copies)
+        self._prev = (a1.copy(), None, None)
+        return self.estimate        # a new array of the kernel's, every interval
 
 
 @dataclass(frozen=True)
