@@ -252,8 +252,9 @@ class FaultDetector:
 
 
 def _all_finite(a) -> bool:
-    """np.isfinite(a).all(), cheaper for the common case (a finite sum: every value finite)."""
-    return math.isfinite(a.sum()) or bool(np.isfinite(a).all())
+    """np.isfinite(a).all(), cheaper for the common case of a few values (a finite sum: every
+    value finite; an overflowing sum of finite values falls back to the full check)."""
+    return math.isfinite(sum(a.tolist())) or bool(np.isfinite(a).all())
 
 
 @dataclass(slots=True)

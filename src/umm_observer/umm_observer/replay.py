@@ -263,7 +263,7 @@ class _States:
             a = values[_FIELDS[f]]
             if a.shape[0] != self.n:
                 raise BadMessage(f"{f} has {a.shape[0]} values, expected {self.n}")
-            if not math.isfinite(a.sum()) and not np.isfinite(a).all():    # (a sum is finite: all are)
+            if not math.isfinite(sum(a.tolist())) and not np.isfinite(a).all():   # (a finite sum: all are)
                 raise BadMessage(f"{f} has non-finite values")
             out.append(a if perm is None else a[perm])
         return stamp, out
