@@ -35,11 +35,16 @@ from umm_observer.replay import replay  # noqa: E402
 
 
 def record_circle(tmp: str) -> str:
-    from umm_bringup.inprocess import run_in_process
+    """The run recorded in a child process: this one must hold no middleware threads, whose CPU
+    would count in the replay's process time."""
+    import subprocess
     bag = os.path.join(tmp, "circle")
-    print("recording 4.2 s of the paper circle (acd_observer, lockstep, in-process) ...", flush=True)
-    run_in_process(os.path.join(ROOT, "config/scenarios/paper_circle.yaml"), "acd_observer", run_dir=bag,
-                   executor="events", domain_id=46)
+    print("recording 4.2 s of the paper circle (acd_observer, lockstep, in-process, in a child) ...", flush=True)
+    code = ("import sys; sys.path[:0] = sys.argv[3:]; from umm_bringup.inprocess import run_in_process; "
+            "run_in_process(sys.argv[1], 'acd_observer', run_dir=sys.argv[2], executor='events', domain_id=46)")
+    paths = [os.path.join(ROOT, "src", p) for p in os.listdir(os.path.join(ROOT, "src"))]
+    subprocess.run([sys.executable, "-c", code, os.path.join(ROOT, "config/scenarios/paper_circle.yaml"), bag]
+                   + paths, check=True)
     return bag
 
 
