@@ -59,7 +59,7 @@ def test_replay_reproduces_the_online_estimates(recorded, tmp_path):
     out = tmp_path / "replayed"
     res = RP.replay(str(recorded), str(out))
     assert res.p_source == "recorded" and res.states == 2301 and res.p_fallbacks == 0 and res.dropped == 0
-    for topic in ("/observer/disturbance", "/observer/residual"):
+    for topic in ("/observer/disturbance", "/observer/diagnosis", "/observer/residual"):
         assert max_difference(joint_series(recorded, topic), joint_series(out, topic)) <= 1e-9, topic
     # the detector's alarms: the same rising edges as the node's statuses on /diagnostics
     online, offline = alarm_edges(recorded), alarm_edges(out)
@@ -76,14 +76,15 @@ def test_replay_reproduces_the_online_estimates(recorded, tmp_path):
 
 def test_replay_without_idp_torques_computes_P_as_idp_node_did(recorded, tmp_path):
     bare = tmp_path / "no_idp"
-    copy_bag(str(recorded), str(bare), exclude=("/idp/torques", "/observer/disturbance", "/observer/residual"))
+    copy_bag(str(recorded), str(bare), exclude=("/idp/torques", "/observer/disturbance", "/observer/diagnosis",
+                                                "/observer/residual"))
     out = tmp_path / "replayed"
     res = RP.replay(str(bare), str(out))
     assert res.p_source == "computed" and res.p_fallbacks == 0
     # P against the one idp_node published online; the estimates against the node's
     assert max_difference(joint_series(recorded, "/idp/torques"), joint_series(out, "/idp/torques")) <= 1e-9
-    assert max_difference(joint_series(recorded, "/observer/disturbance"),
-                          joint_series(out, "/observer/disturbance")) <= 1e-9
+    for topic in ("/observer/disturbance", "/observer/diagnosis"):
+        assert max_difference(joint_series(recorded, topic), joint_series(out, topic)) <= 1e-9, topic
 
 
 def test_replay_with_other_gains_gives_a_bag_the_report_reads(recorded, tmp_path, capsys):

@@ -3,7 +3,10 @@
 In: the drive state, from ``joint_states`` (alpha' = ip q', km I = effort / ip, the drives
 file's conversion) or from ``drive_states`` (rotor speed and km I measured by the drive) when
 ``use_drive_states``; and ``idp/torques`` (P). Out, one per state, with its stamp:
-  observer/disturbance  JointState, effort = ip D^ (output-shaft N m)
+  observer/disturbance  JointState, effort = ip D^ (output-shaft N m), the control estimate
+  observer/diagnosis    JointState, effort = ip D^ of the diagnosis observer (tracking filter
+                        matched to the measured noise), position = the noise std it leaves
+                        (output N m), velocity = its bandwidth (rad/s); the detector's input
   observer/residual     (``publish_residual``) JointState, position = e = alpha' - x (rad/s),
                         velocity = mean K e + v over the step (rad/s^2, unfiltered),
                         effort = theta (relative friction rise of the detector, 0.2 = +20 %)
@@ -34,7 +37,8 @@ from umm_common.stamps import StampPolicy
 from umm_common.timing import LatencyStats
 from umm_dynamics import load_drives
 
-from .observer import VARIANTS, DetectorParams, ObserverBank, ObserverParams
+from .observer import (DETECTOR_METHODS, DIAGNOSIS, ESTIMATE_FILTERS, FRICTION_SPEEDS, VARIANTS, DetectorParams,
+                       ObserverBank, ObserverParams, diagnosis_params)
 
 TIMINGS = ("lockstep", "realtime")
 PARAMETERS = ParameterTable(
@@ -51,6 +55,20 @@ PARAMETERS = ParameterTable(
     Param("substeps", "internal Euler steps per sample", target=(ObserverParams, "substeps"), min=1, max=1000),
     Param("boundary", "rad/s, boundary layer phi; 0 = 2 g* dt / substeps", target=(ObserverParams, "boundary"),
           min=0.0, read_only=False),
+    Param("friction_at", "speed of the nominal friction: measured | estimate (x)",
+          target=(ObserverParams, "friction_at"), choices=FRICTION_SPEEDS),
+    Param("estimate_filter", "control estimate: lowpass (filter_tau) | tracking (type 2, matched to the noise)",
+          target=(ObserverParams, "estimate_filter"), choices=ESTIMATE_FILTERS),
+    Param("diagnosis_boundary", "rad/s, boundary layer phi of the diagnosis observer (g*/phi = 500 1/s)",
+          DIAGNOSIS["boundary"], min=0.0),
+    Param("noise_target", "rotor N m, noise std allowed on D^ (sets the tracking bandwidth)",
+          target=(ObserverParams, "noise_target"), min=0.0, above=True, read_only=False),
+    Param("bandwidth_min", "rad/s, least tracking bandwidth", target=(ObserverParams, "bandwidth_min"),
+          min=0.0, above=True, read_only=False),
+    Param("bandwidth_max", "rad/s, largest tracking bandwidth (no noise)", target=(ObserverParams, "bandwidth_max"),
+          min=0.0, above=True, read_only=False),
+    Param("noise_window", "s, forgetting window of the noise estimate", target=(ObserverParams, "noise_window"),
+          min=0.0, above=True),
     Param("detect_threshold", "relative friction rise that raises WARN (0.1 = +10 %)",
           target=(DetectorParams, "threshold"), min=0.0, above=True, read_only=False),
     Param("detect_window", "s, forgetting window of the friction-rise estimate",
@@ -59,6 +77,20 @@ PARAMETERS = ParameterTable(
           target=(DetectorParams, "hold_off"), min=1),
     Param("detect_error_factor", "ERROR above this times the threshold", target=(DetectorParams, "error_factor"),
           min=1.0, read_only=False),
+    Param("detect_method", "cusum (CUSUM of the friction-rise likelihood ratio) | window (theta > threshold)",
+          target=(DetectorParams, "method"), choices=DETECTOR_METHODS),
+    Param("detect_rise", "relative friction rise the CUSUM is tuned to", target=(DetectorParams, "rise"),
+          min=0.0, above=True),
+    Param("detect_arl0", "s, mean time between false alarms the CUSUM threshold h = ln(arl0 / Tc) gives",
+          target=(DetectorParams, "arl0"), min=0.0, above=True),
+    Param("detect_learn", "s of healthy run after detect_ignore_before measuring sigma and Tc",
+          target=(DetectorParams, "learn"), min=0.0, above=True),
+    Param("detect_sigma_min", "rotor N m, floor of the learnt sigma", target=(DetectorParams, "sigma_min"),
+          min=0.0, above=True),
+    Param("detect_reversal_hold", "s after a speed reversal not counted as evidence",
+          target=(DetectorParams, "reversal_hold"), min=0.0),
+    Param("detect_lag_weight", "weight of the electrical-lag term (L/R) d(P/ip)/dt in the CUSUM's sigma",
+          target=(DetectorParams, "lag_weight"), min=0.0),
     Param("detect_ignore_before", "s, start-up transient not judged", target=(DetectorParams, "ignore_before"),
           min=0.0),
     Param("timing", "lockstep: pair each state with its own P; realtime: never wait, use the freshest P",
@@ -69,6 +101,14 @@ PARAMETERS = ParameterTable(
           min=0.0, above=True),
     Param("diagnostics_period", "s of wall time between /diagnostics reports", 1.0, min=0.0, above=True),
 )
+
+
+def core_params(values: dict) -> tuple:
+    """(control observer, diagnosis observer, detector) parameters of the ObserverBank from the
+    node's validated parameter values (node and offline replay)."""
+    observer = PARAMETERS.build(ObserverParams, values)
+    return (observer, diagnosis_params(observer, boundary=values["diagnosis_boundary"]),
+            PARAMETERS.build(DetectorParams, values))
 
 
 def validate_parameters(s) -> dict:
@@ -88,7 +128,7 @@ class ObserverNode(ManagedNode):
         self.params = p = declare_parameters(self, PARAMETERS, validate_parameters, self._on_change)
         self.drives = load_drives(p["drives"], p["joint_names"] or None)
         self.joint_names = list(self.drives.joint_names)
-        self.core = ObserverBank(self.drives, PARAMETERS.build(ObserverParams, p), PARAMETERS.build(DetectorParams, p))
+        self.core = ObserverBank(self.drives, *core_params(p))   # the per-state maths (ObserverBank)
         self.drives.coulomb(np.zeros(self.drives.n))   # load the compiled eq. 1 helpers before the first state
         self.realtime = p["timing"] == "realtime"
         self.inactive_dropped = 0
@@ -105,6 +145,7 @@ class ObserverNode(ManagedNode):
         out_qos = topics.state_qos()
         qos = topics.freshest_qos() if self.realtime else out_qos
         self.pub = self.create_publisher(JointState, topics.DISTURBANCE, out_qos)
+        self.diag_est_pub = self.create_publisher(JointState, topics.DIAGNOSIS_ESTIMATE, out_qos)
         self.res_pub = self.create_publisher(JointState, topics.RESIDUAL, out_qos) if p["publish_residual"] else None
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         if p["use_drive_states"]:
@@ -119,8 +160,7 @@ class ObserverNode(ManagedNode):
 
     def _on_change(self, changed: dict) -> None:
         """``ros2 param set`` of a gain or threshold: the observers keep their state."""
-        self.core.set_params(PARAMETERS.build(ObserverParams, self.params),
-                             PARAMETERS.build(DetectorParams, self.params))
+        self.core.set_params(*core_params(self.params))
         self.get_logger().info(f"parameters changed: {changed}")
 
     # ------------------------------------------------------------------ inputs
@@ -225,6 +265,8 @@ class ObserverNode(ManagedNode):
                                    f"({self.nonfinite} so far)")
             return
         self.pub.publish(messages.arrays_to_joint_state(stamp, self.joint_names, effort=r.ip_D_hat))
+        self.diag_est_pub.publish(messages.arrays_to_joint_state(
+            stamp, self.joint_names, r.ip_estimate_noise, r.bandwidth, r.ip_D_diagnosis))
         if self.res_pub is not None and r.residual_finite:
             self.res_pub.publish(messages.arrays_to_joint_state(stamp, self.joint_names, r.residual, r.switching,
                                                                 r.theta))
@@ -233,18 +275,6 @@ class ObserverNode(ManagedNode):
             self._report(stamp)
 
     # ------------------------------------------------------------------ diagnostics
-    @property
-    def nonfinite(self) -> int:
-        return self.core.nonfinite
-
-    @property
-    def observer(self):
-        return self.core.observer
-
-    @property
-    def detector(self):
-        return self.core.detector
-
     def statuses(self) -> list:
         name = diagnostics.status_prefix(self)
         out = [diagnostics.diagnostic_status(name, joint, diagnostics.LEVELS[lvl], text, joint, values)
@@ -267,6 +297,16 @@ class ObserverNode(ManagedNode):
         out.append(diagnostics.diagnostic_status(name, "inputs", level, "; ".join(problems) or "ok",
                                                  "umm_observer", values))
         return out
+
+    def noise_values(self, j: int) -> dict:
+        """The observer's own noise figures of joint j (output-shaft N m, rad/s)."""
+        return self.core.noise_values(j)
+
+    # the core's state, as before the per-state logic moved into ObserverBank
+    nonfinite = property(lambda self: self.core.nonfinite)
+    observer = property(lambda self: self.core.observer)
+    diagnosis = property(lambda self: self.core.diagnosis)
+    detector = property(lambda self: self.core.detector)
 
     def _report(self, stamp: int | None = None) -> None:
         if stamp is None:

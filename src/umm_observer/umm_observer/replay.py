@@ -50,8 +50,8 @@ from umm_dynamics import load_drives
 
 from umm_bringup.cdr import JointStateEncoder
 
-from .observer import DetectorParams, ObserverBank, ObserverParams
-from .observer_node import PARAMETERS   # the node's table (imports rclpy's module; no node, no middleware)
+from .observer import ObserverBank
+from .observer_node import PARAMETERS, core_params   # the node's table (imports rclpy's module; no node)
 
 NODE = "observer_node"
 
@@ -61,10 +61,11 @@ class topics:
     JOINT_STATES, DRIVE_STATES = "/joint_states", "/drive_states"
     IDP_TORQUES, REFERENCE_TRAJECTORY = "/idp/torques", "/reference_trajectory"
     DISTURBANCE, RESIDUAL, DIAGNOSTICS = "/observer/disturbance", "/observer/residual", "/diagnostics"
+    DIAGNOSIS_ESTIMATE = "/observer/diagnosis"
 
 EXIT_BAD_INPUT = 2
 #: the topics the replay writes itself (the input's are not copied)
-REPLACED = (topics.DISTURBANCE, topics.RESIDUAL)
+REPLACED = (topics.DISTURBANCE, topics.DIAGNOSIS_ESTIMATE, topics.RESIDUAL)
 JOINT_STATE = "sensor_msgs/msg/JointState"
 DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
 
@@ -366,7 +367,7 @@ def _replay(bag, out, overrides, overwrite, log) -> ReplayResult:
     P_stamps = sorted(P_by_stamp)
 
     # pass 2: the observers, state by state in the order they were recorded
-    bank = ObserverBank(drives, PARAMETERS.build(ObserverParams, p), PARAMETERS.build(DetectorParams, p))
+    bank = ObserverBank(drives, *core_params(p))
     policy = StampPolicy()
     zeros = np.zeros(drives.n)
     publish_residual = p["publish_residual"]
@@ -399,6 +400,8 @@ def _replay(bag, out, overrides, overwrite, log) -> ReplayResult:
         if out_i is None:
             out_i = outputs[i] = []
         out_i.append((topics.DISTURBANCE, s_, enc.encode(s_, (), (), r.ip_D_hat)))
+        out_i.append((topics.DIAGNOSIS_ESTIMATE, s_, enc.encode(s_, r.ip_estimate_noise, r.bandwidth,
+                                                                r.ip_D_diagnosis)))
         if publish_residual and r.residual_finite:
             out_i.append((topics.RESIDUAL, s_, enc.encode(s_, r.residual, r.switching, r.theta)))
         if r.levels_changed:
@@ -510,7 +513,8 @@ def _write(bag, out, channels, messages, outputs, final, recorded_P, p, res, rec
         shutil.rmtree(out) if os.path.isdir(out) and not os.path.islink(out) else os.remove(out)
     writer = BagWriter(out)
     try:
-        new_topics = [topics.DISTURBANCE, topics.RESIDUAL, topics.DIAGNOSTICS, topics.IDP_TORQUES]
+        new_topics = [topics.DISTURBANCE, topics.DIAGNOSIS_ESTIMATE, topics.RESIDUAL, topics.DIAGNOSTICS,
+                      topics.IDP_TORQUES]
         order = list(meta) + [t for t in new_topics if t not in meta]
         for topic in order:
             type_name, m = meta.get(topic, (DIAGNOSTIC_ARRAY if topic == topics.DIAGNOSTICS else JOINT_STATE, {}))
