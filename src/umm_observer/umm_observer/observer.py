@@ -145,9 +145,12 @@ class SlidingModeObserver:
         self._samples = 0
         self._prev_w = None
         self._prev = None   # (alpha_dot, motor_torque, P) of the previous sample
+        self._f_prev = None  # (params, model acceleration) at the previous sample
+        self._per_J = None
 
     def reset(self) -> None:
         self._prev = None
+        self._f_prev = None
         self._prev_w = None
         self.w_filtered[:] = 0.0
         self.estimate[:] = 0.0
@@ -172,6 +175,7 @@ class SlidingModeObserver:
         P1 = np.asarray(P, dtype=float)
         if self._prev is None or not dt > MIN_SAMPLE_INTERVAL:   # dt = 0 or denormal: restart here
             self._prev = (a1.copy(), m1.copy(), P1.copy())
+            self._f_prev = None
             self.x = a1.copy()
             self.residual[:] = 0.0
             self.switching[:] = 0.0
@@ -179,14 +183,19 @@ class SlidingModeObserver:
         a0, m0, P0 = self._prev
         N = self.params.substeps
         h = dt / N
-        f0 = self.model_acceleration(a0, m0, P0)
-        f1 = self.model_acceleration(a1, m1, P1)
         p = self.params
+        # f0 is the previous interval's f1 (the same inputs) while the parameters are the same
+        f0 = self._f_prev[1] if self._f_prev is not None and self._f_prev[0] is p else \
+            self.model_acceleration(a0, m0, P0)
+        f1 = self.model_acceleration(a1, m1, P1)
+        self._f_prev = (p, f1)
         d = self.drives
         phi = p.boundary if p.boundary > 0 else 2.0 * p.g_star * h
+        if self._per_J is None or self._per_J[0].shape != a1.shape:      # kv / J, Mfr / J (constant drives)
+            self._per_J = (np.broadcast_to(d.kv / d.J, a1.shape).astype(float),
+                           np.broadcast_to(d.Mfr / d.J, a1.shape).astype(float))
         x, w_sum = _integrate(a0, a1, f0, f1, self.x, N, h, p.K, p.g_star, phi, p.variant == "sign",
-                              np.broadcast_to(d.kv / d.J, a1.shape).astype(float),
-                              np.broadcast_to(d.Mfr / d.J, a1.shape).astype(float), p.friction_at == "estimate")
+                              self._per_J[0], self._per_J[1], p.friction_at == "estimate")
         self.x = x
         self.residual = a1 - x
         self.switching = w_sum / N
