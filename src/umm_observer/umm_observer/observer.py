@@ -145,9 +145,12 @@ class SlidingModeObserver:
         self._samples = 0
         self._prev_w = None
         self._prev = None   # (alpha_dot, motor_torque, P) of the previous sample
+        self._f_prev = None  # (params, model acceleration) at the previous sample
+        self._per_J = None
 
     def reset(self) -> None:
         self._prev = None
+        self._f_prev = None
         self._prev_w = None
         self.w_filtered[:] = 0.0
         self.estimate[:] = 0.0
@@ -172,6 +175,7 @@ class SlidingModeObserver:
         P1 = np.asarray(P, dtype=float)
         if self._prev is None or not dt > MIN_SAMPLE_INTERVAL:   # dt = 0 or denormal: restart here
             self._prev = (a1.copy(), m1.copy(), P1.copy())
+            self._f_prev = None
             self.x = a1.copy()
             self.residual[:] = 0.0
             self.switching[:] = 0.0
@@ -179,14 +183,19 @@ class SlidingModeObserver:
         a0, m0, P0 = self._prev
         N = self.params.substeps
         h = dt / N
-        f0 = self.model_acceleration(a0, m0, P0)
-        f1 = self.model_acceleration(a1, m1, P1)
         p = self.params
+        # f0 is the previous interval's f1 (the same inputs) while the parameters are the same
+        f0 = self._f_prev[1] if self._f_prev is not None and self._f_prev[0] is p else \
+            self.model_acceleration(a0, m0, P0)
+        f1 = self.model_acceleration(a1, m1, P1)
+        self._f_prev = (p, f1)
         d = self.drives
         phi = p.boundary if p.boundary > 0 else 2.0 * p.g_star * h
+        if self._per_J is None or self._per_J[0].shape != a1.shape:      # kv / J, Mfr / J (constant drives)
+            self._per_J = (np.broadcast_to(d.kv / d.J, a1.shape).astype(float),
+                           np.broadcast_to(d.Mfr / d.J, a1.shape).astype(float))
         x, w_sum = _integrate(a0, a1, f0, f1, self.x, N, h, p.K, p.g_star, phi, p.variant == "sign",
-                              np.broadcast_to(d.kv / d.J, a1.shape).astype(float),
-                              np.broadcast_to(d.Mfr / d.J, a1.shape).astype(float), p.friction_at == "estimate")
+                              self._per_J[0], self._per_J[1], p.friction_at == "estimate")
         self.x = x
         self.residual = a1 - x
         self.switching = w_sum / N
@@ -419,3 +428,109 @@ class FaultDetector:
         self.first_detection[newly] = t
         self.level = new
         return new.copy()
+
+
+@dataclass
+class ObserverStep:
+    """What one state gives (``ObserverBank.step``): the control estimate D^ (rotor side) and
+    ip D^ (output shaft, N m); the diagnosis observer's ip D^, the noise std it leaves (output
+    N m) and its bandwidth (rad/s); the control observer's residual e (rad/s) and mean K e + v
+    (rad/s^2); the detector's theta and levels, and whether the levels changed with this state."""
+
+    stamp: int
+    D_hat: np.ndarray
+    ip_D_hat: np.ndarray
+    ip_D_diagnosis: np.ndarray
+    ip_estimate_noise: np.ndarray
+    bandwidth: np.ndarray
+    residual: np.ndarray
+    switching: np.ndarray
+    theta: np.ndarray
+    levels: np.ndarray
+    levels_changed: bool
+
+    @property
+    def residual_finite(self) -> bool:
+        return bool(np.isfinite(self.residual).all() and np.isfinite(self.switching).all()
+                    and np.isfinite(self.theta).all())
+
+
+class ObserverBank:
+    """observer_node's per-state logic without middleware, so the node and the offline replay
+    (umm_observer.replay) run the same code: the n control observers of eq. 17 (their D^ goes to
+    the controller), the n diagnosis observers (``diagnosis_params``: the detector's input) and
+    the fault detector.
+
+    ``step(stamp_ns, alpha_dot, motor_torque, P)``: dt from the previous processed stamp (0 at
+    the first: the observers start there), both observers' update, then the detector at
+    t = stamp s on the diagnosis estimate. Returns an :class:`ObserverStep`, or None when an
+    estimate is not finite (inputs finite but absurd, |alpha'| ~ 1e300): the observers restart
+    from the next state and nothing is to be published for this one (``nonfinite`` counts them).
+    ``new_run()`` when the states' time base restarts."""
+
+    def __init__(self, drives, observer: ObserverParams = ObserverParams(), diagnosis: ObserverParams | None = None,
+                 detector: DetectorParams = DetectorParams()):
+        self.drives = drives
+        self.observer = SlidingModeObserver(drives, observer)
+        self.diagnosis = SlidingModeObserver(drives, diagnosis if diagnosis is not None
+                                             else diagnosis_params(observer))
+        self.detector = FaultDetector(drives, detector)
+        self.levels = np.zeros(drives.n, dtype=int)
+        self.last_stamp = None
+        self.nonfinite = 0
+
+    def set_params(self, observer: ObserverParams, diagnosis: ObserverParams, detector: DetectorParams) -> None:
+        """New gains while running: the observers and the detector keep their state."""
+        self.observer.params = observer
+        self.diagnosis.params = diagnosis
+        self.detector.params = detector
+
+    def new_run(self) -> None:
+        self.observer.reset()
+        self.diagnosis.reset()
+        self.detector = FaultDetector(self.drives, self.detector.params)
+        self.last_stamp = None
+        self.levels = np.zeros(self.drives.n, dtype=int)
+
+    def step(self, stamp: int, alpha_dot, motor_torque, P) -> ObserverStep | None:
+        dt = 0.0 if self.last_stamp is None else (stamp - self.last_stamp) * 1e-9
+        D_hat = self.observer.update(dt, alpha_dot, motor_torque, P)
+        D_diag = self.diagnosis.update(dt, alpha_dot, motor_torque, P)
+        if not (np.isfinite(D_hat).all() and np.isfinite(D_diag).all()):
+            self.nonfinite += 1
+            self.observer.reset()
+            self.diagnosis.reset()
+            self.last_stamp = None
+            return None
+        levels = self.detector.update(stamp * 1e-9, D_diag, alpha_dot, P)
+        self.last_stamp = stamp
+        changed = bool(np.any(levels != self.levels))
+        self.levels = levels
+        o, ip = self.observer, self.drives.ip
+        return ObserverStep(stamp, D_hat, ip * D_hat, ip * D_diag, ip * self.diagnosis.estimate_noise,
+                            self.diagnosis.bandwidth, o.residual, o.switching, self.detector.theta, levels, changed)
+
+    def noise_values(self, j: int) -> dict:
+        """The observer's own noise figures of joint j (output-shaft N m, rad/s)."""
+        o, ip = self.diagnosis, float(self.drives.ip[j])
+        d = self.detector
+        return {"noise_level_Nm": ip * float(o.noise_level[j]), "estimate_noise_Nm": ip * float(o.estimate_noise[j]),
+                "bandwidth_rad_s": float(o.bandwidth[j]), "cusum": float(d.statistic[j]),
+                "cusum_h": float(d.threshold_h[j]), "healthy_sigma_Nm": ip * float(d.sigma[j]),
+                "healthy_tc_s": float(d.tc[j])}
+
+    def joint_statuses(self, joint_names) -> list:
+        """Per joint (joint, level 0/1/2, text, values) of the detector's state: what
+        observer_node reports on /diagnostics as ``observer_node: <joint>``."""
+        out = []
+        Dout = self.drives.ip * self.diagnosis.estimate
+        for j, joint in enumerate(joint_names):
+            lvl = int(self.levels[j])
+            rise = 100.0 * float(self.detector.theta[j])
+            text = ("ok" if lvl == 0 else f"unmodelled torque on {joint}: friction {rise:+.0f} % "
+                    f"(ip D^ = {Dout[j]:.3g} N m)")
+            out.append((joint, lvl, text, {"ip_D_hat_Nm": float(Dout[j]),
+                                           "friction_rise": float(self.detector.theta[j]),
+                                           "first_detection_s": float(self.detector.first_detection[j]),
+                                           **self.noise_values(j)}))
+        return out

@@ -38,7 +38,7 @@ from umm_common.timing import LatencyStats
 from umm_dynamics import load_drives
 
 from .observer import (DETECTOR_METHODS, DIAGNOSIS, ESTIMATE_FILTERS, FRICTION_SPEEDS, VARIANTS, DetectorParams,
-                       FaultDetector, ObserverParams, SlidingModeObserver, diagnosis_params)
+                       ObserverBank, ObserverParams, diagnosis_params)
 
 TIMINGS = ("lockstep", "realtime")
 PARAMETERS = ParameterTable(
@@ -103,6 +103,14 @@ PARAMETERS = ParameterTable(
 )
 
 
+def core_params(values: dict) -> tuple:
+    """(control observer, diagnosis observer, detector) parameters of the ObserverBank from the
+    node's validated parameter values (node and offline replay)."""
+    observer = PARAMETERS.build(ObserverParams, values)
+    return (observer, diagnosis_params(observer, boundary=values["diagnosis_boundary"]),
+            PARAMETERS.build(DetectorParams, values))
+
+
 def validate_parameters(s) -> dict:
     """observer_node's parameters (Section or dict), validated; ConfigError naming the field."""
     return PARAMETERS.validate(s)
@@ -120,9 +128,7 @@ class ObserverNode(ManagedNode):
         self.params = p = declare_parameters(self, PARAMETERS, validate_parameters, self._on_change)
         self.drives = load_drives(p["drives"], p["joint_names"] or None)
         self.joint_names = list(self.drives.joint_names)
-        self.observer = SlidingModeObserver(self.drives, PARAMETERS.build(ObserverParams, p))
-        self.diagnosis = SlidingModeObserver(self.drives, self._diagnosis_params())
-        self.detector = FaultDetector(self.drives, PARAMETERS.build(DetectorParams, p))
+        self.core = ObserverBank(self.drives, *core_params(p))   # the per-state maths (ObserverBank)
         self.drives.coulomb(np.zeros(self.drives.n))   # load the compiled eq. 1 helpers before the first state
         self.realtime = p["timing"] == "realtime"
         self.inactive_dropped = 0
@@ -130,15 +136,12 @@ class ObserverNode(ManagedNode):
         self.published = 0
         self.p_fallbacks = 0
         self.new_runs = 0
-        self.nonfinite = 0
         self.p_age = LatencyStats()
         self.stamps = StampPolicy()
         self._pending = {}       # stamp_ns -> (alpha_dot, motor_torque, wall time)
         self._torques = {}       # stamp_ns -> P
         self._latest_P = None
         self._latest_P_stamp = None
-        self._last_stamp = None
-        self._levels = np.zeros(self.drives.n, dtype=int)
         out_qos = topics.state_qos()
         qos = topics.freshest_qos() if self.realtime else out_qos
         self.pub = self.create_publisher(JointState, topics.DISTURBANCE, out_qos)
@@ -157,14 +160,8 @@ class ObserverNode(ManagedNode):
 
     def _on_change(self, changed: dict) -> None:
         """``ros2 param set`` of a gain or threshold: the observers keep their state."""
-        self.observer.params = PARAMETERS.build(ObserverParams, self.params)
-        self.diagnosis.params = self._diagnosis_params()
-        self.detector.params = PARAMETERS.build(DetectorParams, self.params)
+        self.core.set_params(*core_params(self.params))
         self.get_logger().info(f"parameters changed: {changed}")
-
-    def _diagnosis_params(self) -> ObserverParams:
-        return diagnosis_params(PARAMETERS.build(ObserverParams, self.params),
-                                boundary=self.params["diagnosis_boundary"])
 
     # ------------------------------------------------------------------ inputs
     def _on_joint_state(self, msg: JointState) -> None:
@@ -235,12 +232,8 @@ class ObserverNode(ManagedNode):
     def _new_run(self) -> None:
         """A new run (stamp 0 again, or a new time base): observers and detector restart."""
         self.new_runs += 1
-        self.observer.reset()
-        self.diagnosis.reset()
-        self.detector = FaultDetector(self.drives, self.detector.params)
-        self._last_stamp = None
+        self.core.new_run()
         self._pending.clear()
-        self._levels[:] = 0
 
     def _flush(self) -> None:
         for s in sorted(self._pending):
@@ -264,49 +257,28 @@ class ObserverNode(ManagedNode):
             self.p_fallbacks += 1
             warn_throttled(self, "p_fallback", f"no {topics.IDP_TORQUES} for stamp {stamp * 1e-9:.3f} s: latest P used "
                                    f"({self.p_fallbacks} so far)")
-        dt = 0.0 if self._last_stamp is None else (stamp - self._last_stamp) * 1e-9
-        D_hat = self.observer.update(dt, alpha_dot, motor_torque, P)
-        D_diag = self.diagnosis.update(dt, alpha_dot, motor_torque, P)
-        if not (np.isfinite(D_hat).all() and np.isfinite(D_diag).all()):
+        r = self.core.step(stamp, alpha_dot, motor_torque, P)   # ObserverBank: the per-state maths
+        if r is None:
             # inputs finite but absurd (|alpha'| ~ 1e300): the estimate overflowed. Start the
             # observers again from the next state; nothing is published for this one
-            self.nonfinite += 1
             warn_throttled(self, "nonfinite", f"D^ not finite at {stamp * 1e-9:.3f} s: observers restarted "
                                    f"({self.nonfinite} so far)")
-            self.observer.reset()
-            self.diagnosis.reset()
-            self._last_stamp = None
             return
-        levels = self.detector.update(stamp * 1e-9, D_diag, alpha_dot, P)
-        self._last_stamp = stamp
-        self.pub.publish(messages.arrays_to_joint_state(stamp, self.joint_names, effort=self.drives.ip * D_hat))
+        self.pub.publish(messages.arrays_to_joint_state(stamp, self.joint_names, effort=r.ip_D_hat))
         self.diag_est_pub.publish(messages.arrays_to_joint_state(
-            stamp, self.joint_names, self.drives.ip * self.diagnosis.estimate_noise, self.diagnosis.bandwidth,
-            self.drives.ip * D_diag))
-        if self.res_pub is not None and np.isfinite(self.observer.residual).all() and \
-                np.isfinite(self.observer.switching).all() and np.isfinite(self.detector.theta).all():
-            self.res_pub.publish(messages.arrays_to_joint_state(
-                stamp, self.joint_names, self.observer.residual, self.observer.switching, self.detector.theta))
+            stamp, self.joint_names, r.ip_estimate_noise, r.bandwidth, r.ip_D_diagnosis))
+        if self.res_pub is not None and r.residual_finite:
+            self.res_pub.publish(messages.arrays_to_joint_state(stamp, self.joint_names, r.residual, r.switching,
+                                                                r.theta))
         self.published += 1
-        if np.any(levels != self._levels):
-            self._levels = levels
+        if r.levels_changed:
             self._report(stamp)
 
     # ------------------------------------------------------------------ diagnostics
     def statuses(self) -> list:
         name = diagnostics.status_prefix(self)
-        out = []
-        Dout = self.drives.ip * self.diagnosis.estimate
-        for j, joint in enumerate(self.joint_names):
-            lvl = int(self._levels[j])
-            rise = 100.0 * float(self.detector.theta[j])
-            text = ("ok" if lvl == 0 else f"unmodelled torque on {joint}: friction {rise:+.0f} % "
-                    f"(ip D^ = {Dout[j]:.3g} N m)")
-            out.append(diagnostics.diagnostic_status(
-                name, joint, diagnostics.LEVELS[lvl], text, joint,
-                {"ip_D_hat_Nm": float(Dout[j]), "friction_rise": float(self.detector.theta[j]),
-                 "first_detection_s": float(self.detector.first_detection[j]),
-                 **self.noise_values(j)}))
+        out = [diagnostics.diagnostic_status(name, joint, diagnostics.LEVELS[lvl], text, joint, values)
+               for joint, lvl, text, values in self.core.joint_statuses(self.joint_names)]
         problems = []
         if self.dropped:
             problems.append(f"{self.dropped} dropped")
@@ -328,16 +300,17 @@ class ObserverNode(ManagedNode):
 
     def noise_values(self, j: int) -> dict:
         """The observer's own noise figures of joint j (output-shaft N m, rad/s)."""
-        o, ip = self.diagnosis, float(self.drives.ip[j])
-        d = self.detector
-        return {"noise_level_Nm": ip * float(o.noise_level[j]), "estimate_noise_Nm": ip * float(o.estimate_noise[j]),
-                "bandwidth_rad_s": float(o.bandwidth[j]), "cusum": float(d.statistic[j]),
-                "cusum_h": float(d.threshold_h[j]), "healthy_sigma_Nm": ip * float(d.sigma[j]),
-                "healthy_tc_s": float(d.tc[j])}
+        return self.core.noise_values(j)
+
+    # the core's state, as before the per-state logic moved into ObserverBank
+    nonfinite = property(lambda self: self.core.nonfinite)
+    observer = property(lambda self: self.core.observer)
+    diagnosis = property(lambda self: self.core.diagnosis)
+    detector = property(lambda self: self.core.detector)
 
     def _report(self, stamp: int | None = None) -> None:
         if stamp is None:
-            stamp = self._last_stamp if self._last_stamp is not None else 0
+            stamp = self.core.last_stamp if self.core.last_stamp is not None else 0
         self.diag_pub.publish(diagnostics.diagnostic_array(stamp, self.statuses()))
 
 

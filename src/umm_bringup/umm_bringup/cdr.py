@@ -1,0 +1,156 @@
+"""sensor_msgs/msg/JointState <-> CDR bytes without rclpy, fast (offline tools: umm_observer.replay).
+
+The byte layout is the one rmw_fastrtps puts on the wire and the recorder writes into bags
+(little-endian CDR, encapsulation header ``00 01 00 00``, alignment counted from the end of
+that header): header.stamp (int32 sec, uint32 nanosec), header.frame_id (uint32 length with
+the NUL, bytes, NUL), name (uint32 count, then per name: align 4, uint32 length, bytes, NUL),
+then position, velocity, effort (each: align 4, uint32 count, align 8 when not empty, float64
+values). Checked byte for byte against the bags' recorded messages and against rosbags'
+serializer (test_cdr.py). A generic decoder costs ~25 us a message; this one ~3 us.
+"""
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+
+ENCAPSULATION = b"\x00\x01\x00\x00"
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+
+
+class CdrError(ValueError):
+    """Bytes that are not a little-endian CDR JointState."""
+
+
+def _pad(pos: int, align: int) -> int:
+    return (-pos) % align
+
+
+def decode_joint_state(data: bytes):
+    """(stamp_ns, names, position, velocity, effort) of a JointState's CDR bytes; the arrays are
+    float64 NumPy arrays (copies, writable). CdrError when the bytes are not one."""
+    try:
+        if data[1] != 1:
+            raise CdrError("not little-endian CDR")
+        sec, nsec = _STAMP.unpack_from(data, 4)
+        p = 12
+        (length,) = _U32.unpack_from(data, p)
+        p += 4 + length
+        p += _pad(p - 4, 4)
+        (count,) = _U32.unpack_from(data, p)
+        p += 4
+        names = []
+        for _ in range(count):
+            p += _pad(p - 4, 4)
+            (length,) = _U32.unpack_from(data, p)
+            names.append(bytes(data[p + 4:p + 3 + length]).decode("utf-8"))
+            p += 4 + length
+        arrays = []
+        for _ in range(3):
+            p += _pad(p - 4, 4)
+            (count,) = _U32.unpack_from(data, p)
+            p += 4
+            if count:
+                p += _pad(p - 4, 8)
+            if p + 8 * count > len(data):
+                raise CdrError("truncated")
+            arrays.append(np.frombuffer(data, dtype="<f8", count=count, offset=p).copy())
+            p += 8 * count
+    except (struct.error, IndexError, UnicodeDecodeError) as exc:
+        raise CdrError(f"not a JointState: {exc}") from None
+    return sec * 1_000_000_000 + nsec, names, arrays[0], arrays[1], arrays[2]
+
+
+class JointStateDecoder:
+    """decode_joint_state with the layout of the last message remembered: a message of the
+    same length whose frame id and names are the same bytes as the previous one's (every
+    message of a topic, in practice) is read from the known offsets without parsing it again.
+    Its names are a tuple (the same object while the layout holds), its arrays read-only views
+    of ``data`` (copy one before writing to it, or before handing it to a compiled kernel that
+    needs writable arrays)."""
+
+    def __init__(self):
+        self._prefix = None
+        self._length = -1
+        self._names = None
+        self._layout = ()
+
+    def decode(self, data: bytes):
+        if len(data) == self._length and data[12:self._names_end] == self._prefix:
+            sec, nsec = _STAMP.unpack_from(data, 4)
+            frombuffer = np.frombuffer
+            a, b, c = [frombuffer(data, "<f8", count, offset) for offset, count in self._layout]
+            return sec * 1_000_000_000 + nsec, self._names, a, b, c
+        out = decode_joint_state(data)
+        self._names = tuple(out[1])
+        self._names_end = _names_end(data)
+        self._prefix = bytes(data[12:self._names_end])
+        self._length = len(data)
+        layout, p = [], self._names_end
+        for arr in out[2:]:
+            p += _pad(p - 4, 4) + 4
+            if arr.size:
+                p += _pad(p - 4, 8)
+            layout.append((p, arr.size))
+            p += 8 * arr.size
+        self._layout = tuple(layout)
+        return (out[0], self._names) + tuple(out[2:])
+
+
+def _names_end(data: bytes) -> int:
+    """The offset after the names of a JointState's CDR bytes (where position's count is)."""
+    p = 12
+    (length,) = _U32.unpack_from(data, p)
+    p += 4 + length
+    p += _pad(p - 4, 4)
+    (count,) = _U32.unpack_from(data, p)
+    p += 4
+    for _ in range(count):
+        p += _pad(p - 4, 4)
+        (length,) = _U32.unpack_from(data, p)
+        p += 4 + length
+    return p
+
+
+class JointStateEncoder:
+    """CDR bytes of JointStates with fixed joint names and frame id (the prefix after the
+    stamp is built once)."""
+
+    def __init__(self, names, frame_id: str = ""):
+        out = bytearray()
+        fid = frame_id.encode("utf-8") + b"\x00"
+        out += _U32.pack(len(fid)) + fid
+        out += b"\x00" * _pad(8 + len(out), 4)
+        out += _U32.pack(len(names))
+        for n in names:
+            out += b"\x00" * _pad(8 + len(out), 4)
+            b = n.encode("utf-8") + b"\x00"
+            out += _U32.pack(len(b)) + b
+        self._prefix = bytes(out)
+        self._start = 8 + len(out)      # offset (after the encapsulation header) of position's count
+        self._structs = {}
+
+    def _struct(self, sizes) -> struct.Struct:
+        """The whole message as one struct format, for these array lengths (explicit padding)."""
+        fmt = ["<4siI", f"{len(self._prefix)}s"]
+        p = self._start
+        for n in sizes:
+            pad = _pad(p, 4)
+            fmt.append("x" * pad + "I")
+            p += pad + 4
+            if n:
+                pad = _pad(p, 8)
+                fmt.append("x" * pad + f"{n}d")
+                p += pad + 8 * n
+        return struct.Struct("".join(fmt))
+
+    def encode(self, stamp_ns: int, position=(), velocity=(), effort=()) -> bytes:
+        arrays = [a.tolist() if type(a) is np.ndarray and a.ndim == 1 else np.asarray(a, dtype=float).ravel().tolist()
+                  for a in (position, velocity, effort)]
+        sizes = (len(arrays[0]), len(arrays[1]), len(arrays[2]))
+        s = self._structs.get(sizes)
+        if s is None:
+            s = self._structs[sizes] = self._struct(sizes)
+        return s.pack(ENCAPSULATION, stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000, self._prefix,
+                      sizes[0], *arrays[0], sizes[1], *arrays[1], sizes[2], *arrays[2])
