@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import threading
 import time
@@ -25,19 +26,24 @@ COMMANDS = "/forward_command_controller/commands"
 
 
 class Ros2ControlStandIn(Node):
-    """``update()`` every ``sim.dt`` s of wall time: read (state -> /joint_states, effort =
-    the measured current in A, as a current-mode amplifier reports it), write (the last command
-    in A, joint order of the controller's ``joints`` parameter = the message's positions)."""
+    """The controller_manager's cycle every ``sim.dt`` s of wall time: read the hardware, the
+    controllers' update, write: ``forward_command_controller`` writes the last command it got
+    (A, joint order of its ``joints`` parameter = the message's positions), held for the cycle;
+    ``joint_state_broadcaster`` publishes /joint_states (effort = the measured current in A, as
+    a current-mode amplifier reports it) every ``broadcast_every`` cycles (its own, lower
+    ``update_rate``, as ros2_control allows per controller)."""
 
-    def __init__(self, sim, q0, **kwargs):
+    def __init__(self, sim, q0, broadcast_every: int = 1, **kwargs):
         super().__init__("ros2_control_node", **kwargs)
         self.sim = sim
+        self.broadcast_every = int(broadcast_every)
         self.q0 = np.asarray(q0, dtype=float)
         self.names = list(sim.joint_names)
         self.command = np.zeros(sim.n)
         self.commands_received = 0
         self.bad_commands = 0
         self.missed = 0            # periods integrated late (the update loop overran)
+        self.realtime_priority = None
         self.states = []           # (stamp ns, q) of every published state, for the test's own analysis
         self.done = threading.Event()
         self.pub = self.create_publisher(JointState, "/joint_states", 10)
@@ -70,6 +76,13 @@ class Ros2ControlStandIn(Node):
         self.pub.publish(msg)
 
     def _loop(self) -> None:
+        # as ros2_control's controller_manager does when it may: its update thread at
+        # SCHED_FIFO priority 50 (else it stays a normal thread)
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+            self.realtime_priority = True
+        except (AttributeError, PermissionError, OSError):
+            self.realtime_priority = False
         dt = self.sim.dt
         t0 = time.monotonic()
         k = 0
@@ -81,8 +94,9 @@ class Ros2ControlStandIn(Node):
             periods = max(1, min(int((time.monotonic() - t0) / dt) - k, self.sim.steps - k))
             self.missed += periods - 1
             self.sim.step_held([(periods * self.sim.steps_per_period, self.command.copy())], periods)
-            k += periods
-            self._publish()
+            before, k = k, k + periods
+            if k // self.broadcast_every > before // self.broadcast_every or self.sim.finished:
+                self._publish()
         self.done.set()
 
 
@@ -93,7 +107,8 @@ def main(argv=None) -> int:
     and a publisher of the commands), runs the scenario once in real time, writes the states
     it published and its counters to ``--out``."""
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+
+    from umm_common.runtime import make_executor
 
     from umm_scenario.scenario import load_scenario
     from umm_sim.simulation import Simulation
@@ -104,11 +119,13 @@ def main(argv=None) -> int:
     ap.add_argument("--q0", required=True)
     ap.add_argument("--out", required=True)
     ap.add_argument("--subscribers", type=int, default=3)
+    ap.add_argument("--broadcast-every", type=int, default=1)
     a = ap.parse_args(argv)
+    sys.setswitchinterval(2e-4)      # the update thread waits at most 0.2 ms for the GIL
     sim = Simulation(load_scenario(a.scenario), drives_file=a.drives, command_interface="current")
     rclpy.init(args=[])
-    node = Ros2ControlStandIn(sim, [float(x) for x in a.q0.split(",")])
-    ex = SingleThreadedExecutor()
+    node = Ros2ControlStandIn(sim, [float(x) for x in a.q0.split(",")], broadcast_every=a.broadcast_every)
+    ex = make_executor("events")
     ex.add_node(node)
     end = time.monotonic() + 60
     while time.monotonic() < end and not (node.count_subscribers("/joint_states") >= a.subscribers
@@ -122,7 +139,7 @@ def main(argv=None) -> int:
     with open(a.out, "w", encoding="utf-8") as f:
         json.dump({"stamps": [s for s, _ in node.states], "q": [q.tolist() for _, q in node.states],
                    "missed": node.missed, "commands": node.commands_received, "bad": node.bad_commands,
-                   "done": node.done.is_set()}, f)
+                   "done": node.done.is_set(), "realtime_priority": node.realtime_priority}, f)
     node.destroy_node()
     rclpy.try_shutdown()
     return 0

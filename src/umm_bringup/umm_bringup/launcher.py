@@ -118,7 +118,7 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         ros_parameters(ctrl.params_file, ctrl.name).data.get("command_interface") or "voltage"
     how = {"timing": "realtime" if realtime else "lockstep",
            "deployment": "composed" if composed else "separate processes", "period": sc.control_period,
-           "command_interface": interface}
+           "command_interface": interface, "parameters": node_parameters(specs)}
     launched = [s for s in specs if s.name not in group]
     if composed:
         composed_params = os.path.join(run_dir, "logs", "composed.yaml")
@@ -337,7 +337,7 @@ def recovery_hint(run_dir: str) -> str:
 
 #: reliable topics with exactly one message per state in a lockstep run (/clock is best effort)
 PER_STEP_TOPICS = ("/joint_states", "/sim/ground_truth", "/idp/torques",
-                   "/observer/disturbance", "/observer/residual", "/drive_commands")
+                   "/observer/disturbance", "/observer/diagnosis", "/observer/residual", "/drive_commands")
 
 
 def _bag_info(run_dir: str) -> dict | None:
@@ -405,6 +405,12 @@ def _summary_int(summary: str, key: str) -> int | None:
 def _main_thread() -> bool:
     import threading
     return threading.current_thread() is threading.main_thread()
+
+
+def node_parameters(specs) -> dict:
+    """launch.yaml's ``parameters``: per node its parameter file and the run's overrides
+    (what the node ran with, beside the copies in inputs/; umm_observer.replay starts from it)."""
+    return {s.name: {"params_file": s.params_file, "overrides": dict(s.overrides)} for s in specs}
 
 
 def _write_launch_record(run_dir, scenario, mode, argvs, result, error, **how) -> None:

@@ -26,8 +26,8 @@ import yaml
 from umm_common.messages import permutation
 
 from .analysis import (NRMS_GOAL, OBS_SKIP, SKIP, STAMP_TOL, RunData, alarm_levels, bag_latency,  # noqa: F401
-                       detection_summary, error_stats, fault_time, interpolate, last_status, observer_stats,
-                       true_disturbance)
+                       detection_summary, error_stats, estimate_stats, fault_time, forward_kinematics, interpolate,
+                       last_status, observer_stats, true_disturbance)
 
 PAPER_MAX_MM = {"sine": {"pid": 32.0, "acd": 15.0, "acd_observer": 4.0},
                 "circle": {"pid": 24.0, "acd": 12.0, "acd_observer": 3.0}}
@@ -36,7 +36,7 @@ MODE_STYLE = {"pid": ("k", "pid (no compensator)"), "acd": ("g", "acd (computed 
               "acd_observer": ("r", "acd_observer (P + observers)"),
               "acd_observer_ff": ("b", "acd_observer_ff (drive inverted along the reference)")}
 TOPICS = ("/sim/ground_truth", "/reference_path", "/joint_states", "/drive_states", "/idp/torques",
-          "/observer/disturbance", "/diagnostics", "/drive_commands")
+          "/observer/disturbance", "/observer/diagnosis", "/diagnostics", "/drive_commands")
 
 
 def bag_files(directory: str) -> list:
@@ -93,15 +93,22 @@ def read_bag(directory: str, label: str | None = None) -> RunData:
         run.tool = np.column_stack([run.truth["tool_x"], run.truth["tool_y"], run.truth["tool_z"]])
         run.tool_source = "ground_truth"
     elif rec["/joint_states"]:
+        # a real drive stack: no ground truth; the tool from the measured joints (Pinocchio, the
+        # URDF recorded with the run), on the states' clock (real time: from the first state)
         arm = arm_from_inputs(directory)
-        run.t = np.array([stamp(m) for m in rec["/joint_states"]])
-        run.tool = np.array([arm.tool_position(_ordered(m, arm.joint_names)) for m in rec["/joint_states"]])
+        t = np.array([stamp(m) for m in rec["/joint_states"]])
+        run.t = t - t[0] if run.timing == "realtime" else t
+        run.tool = forward_kinematics(arm, np.array([_ordered(m, arm.joint_names) for m in rec["/joint_states"]]))
         run.tool_source = "forward_kinematics"
     else:
         raise ValueError(f"{directory}: neither /sim/ground_truth nor /joint_states: no tool position")
     # real time: stamps are wall time; the plant's t (ground truth) counts from the first state
     origin = stamp(rec["/joint_states"][0]) if run.timing == "realtime" and rec["/joint_states"] else 0.0
-    run.d_hat = _shift(_joint_series(rec["/observer/disturbance"], "effort", run.joint_names), origin)
+    # the observer's diagnosis estimate (docs/observer.md, "Noise") where the bag has it, else the
+    # control estimate (bags of before the diagnosis observer)
+    run.d_hat_control = _shift(_joint_series(rec["/observer/disturbance"], "effort", run.joint_names), origin)
+    diag = rec["/observer/diagnosis"]
+    run.d_hat = _shift(_joint_series(diag, "effort", run.joint_names), origin) if diag else run.d_hat_control
     run.drive_states = _shift(_joint_series(rec["/drive_states"], "velocity", run.joint_names), origin)
     run.idp = _shift(_joint_series(rec["/idp/torques"], "effort", run.joint_names), origin)
     for m in rec["/diagnostics"]:
@@ -218,19 +225,21 @@ def figures(runs: list, out: str) -> list:
         r = next((r for r in runs if r.path == p and r.mode == "acd_observer"), None) or \
             next((r for r in runs if r.path == p and r.d_hat is not None), None)
         truth = true_disturbance(r) if r is not None else None
-        if r is None or truth is None or r.d_hat is None:
+        if r is None or r.d_hat is None:
             continue
         n = len(r.joint_names)
         fig, axes = plt.subplots(n, 1, figsize=(8, 2.3 * n), sharex=True, squeeze=False)
         tf = fault_time(r)
         for j, ax in enumerate(axes[:, 0]):
-            ax.plot(truth[0], truth[1][:, j], "k", lw=1.0, label="true ip D (ground truth)")
+            if truth is not None:       # a real drive stack has no ground truth: the estimate alone
+                ax.plot(truth[0], truth[1][:, j], "k", lw=1.0, label="true ip D (ground truth)")
             ax.plot(r.d_hat[0], r.d_hat[1][:, j], "r", lw=0.8, alpha=0.8, label="observer ip D^")
             if tf is not None:
                 ax.axvline(tf, color="0.4", ls=":", lw=1, label=f"fault at {tf:.2f} s")
             ax.set_ylabel(f"{r.joint_names[j]}, N m"), ax.grid(True, alpha=0.3)
         axes[0, 0].legend(fontsize=7, loc="upper left")
-        axes[0, 0].set_title(f"{p}, {r.mode}: observers' disturbance estimates vs ground truth")
+        axes[0, 0].set_title(f"{p}, {r.mode}: observers' disturbance estimates "
+                             + ("vs ground truth" if truth is not None else "(no ground truth in the bag)"))
         axes[-1, 0].set_xlabel("t, s")
         fig.tight_layout()
         made.append(_save(fig, out, f"observer_{p}.png"))
@@ -429,6 +438,30 @@ def observer_table(runs: list) -> list:
             "|---|---|---|---|---|---|---|---|---|---|"] + rows
 
 
+def estimate_table(runs: list) -> list:
+    """Markdown lines per joint of the runs with /observer/disturbance but no /sim/ground_truth
+    (real drives, or a bag without it): the estimate alone (nothing to score it against, so no
+    NRMS) and the alarm episodes of the detector."""
+    paths, _ = _order(runs)
+    rows = []
+    for r in sorted(runs, key=lambda r: (paths.index(r.path) if r.path in paths else 99, _mode_key(r))):
+        if r.truth is not None:
+            continue
+        st = estimate_stats(r)
+        if st is None:
+            continue
+        for j, name in enumerate(r.joint_names):
+            edges = st["alarms"][name]
+            alarms = ("none" if not edges else f"{len(edges)} (at " + ", ".join(f"{t:.3f}" for t in edges[:3])
+                      + (" ..." if len(edges) > 3 else "") + " s)")
+            rows.append(f"| {r.path} | {r.mode} | {name} | {st['rms'][j]:.3f} | {st['max'][j]:.3f} "
+                        f"({st['t_max'][j]:.3f} s) | {alarms} |")
+    if not rows:
+        return []
+    return ["| path | mode | joint | RMS ip D^, N m | max abs ip D^, N m (at t) | alarm episodes |",
+            "|---|---|---|---|---|---|"] + rows
+
+
 def markdown(runs: list, pictures: list, extra_lines: list | None = None) -> str:
     lines = ["# umm: the paper's experiment (section 6), reproduced from the bags", ""]
     lines += ["Generated by `umm_bringup.report` from the recorded bags only (`bags/<run>/`).",
@@ -458,7 +491,8 @@ def markdown(runs: list, pictures: list, extra_lines: list | None = None) -> str
     if obs:
         tf = next((fault_time(r) for r in runs if fault_time(r) is not None), None)
         lines += ["## Observers", "",
-                  "Estimate ip D^ (/observer/disturbance) against the true ip D reconstructed from /sim/ground_truth:",
+                  "Estimate ip D^ (/observer/diagnosis, the diagnosis observer; /observer/disturbance in older bags)",
+                  "against the true ip D reconstructed from /sim/ground_truth:",
                   "the plant's friction minus the nominal model's kv alpha' + Mfr sign(alpha') (NOTES.md eq. 1), plus",
                   "the error of the computed P of /idp/torques; N m on the output shaft,",
                   f"over t >= {OBS_SKIP:g} s (after the first {1e3 * OBS_SKIP:.0f} ms).",
@@ -468,6 +502,13 @@ def markdown(runs: list, pictures: list, extra_lines: list | None = None) -> str
                   "instant" + (f" (t = {tf:.3f} s, the friction rise)" if tf is not None else "")
                   + "; latency: from the fault instant to the first rising edge at or after it;",
                   "\"already flagged\" when a false alarm is still in force at the fault instant.", ""] + obs + [""]
+    est = estimate_table(runs)
+    if est:
+        lines += ["## Observers without ground truth", "",
+                  "Bags without /sim/ground_truth (real drives): the estimate ip D^ (/observer/disturbance, N m on the",
+                  f"output shaft, over t >= {OBS_SKIP:g} s) and the alarm episodes (rising edges OK -> WARN/ERROR of",
+                  "`observer_node: <joint>` on /diagnostics); without the truth there is no NRMS and no fault instant.",
+                  ""] + est + [""]
     lines += ["## Figures", ""]
     for pic in pictures:
         lines.append(f"![{os.path.basename(pic)}]({os.path.basename(pic)})")

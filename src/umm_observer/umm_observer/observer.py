@@ -19,21 +19,29 @@ K e + v over the sample interval. No rclpy here.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numba import njit
 
 from umm_common.timing import MIN_SAMPLE_INTERVAL
+from umm_dynamics.drive import coulomb_torque
 
 VARIANTS = ("sign", "boundary_layer")
+#: the speed the nominal friction kv alpha' + Mc(alpha') of eq. 17 is evaluated at
+FRICTION_SPEEDS = ("measured", "estimate")
+ESTIMATE_FILTERS = ("lowpass", "tracking")
+#: samples after a (re)start not used for the noise estimate (the observer's own convergence)
+NOISE_SKIP = 20
 
 
 @njit(cache=True)
-def _integrate(a0, a1, f0, f1, x0, N, h, K, g_star, phi, sign_variant):
+def _integrate(a0, a1, f0, f1, x0, N, h, K, g_star, phi, sign_variant, kv_J, Mfr_J, at_estimate):
     """The ``N`` explicit Euler substeps of eq. 17 between two samples (inputs first-order
     held): returns x at the new sample and the sum over the substeps of K e + v. Compiled, the
-    same arithmetic in the same order as the NumPy expressions it replaces (bit-identical)."""
+    same arithmetic in the same order as the NumPy expressions it replaces (bit-identical).
+    ``at_estimate``: f0, f1 exclude the friction, which is evaluated at the estimate x
+    (-(kv x + Mc(x)) / J, ``kv_J`` = kv / J, ``Mfr_J`` = Mfr / J)."""
     n = x0.shape[0]
     x = x0.copy()
     w_sum = np.zeros(n)
@@ -48,28 +56,64 @@ def _integrate(a0, a1, f0, f1, x0, N, h, K, g_star, phi, sign_variant):
                 r = e / phi
                 v = g_star * (-1.0 if r < -1.0 else (1.0 if r > 1.0 else r))
             w = K * e + v
-            x[i] = x[i] + h * ((f0[i] + c * (f1[i] - f0[i])) + w)
+            f = f0[i] + c * (f1[i] - f0[i])
+            if at_estimate:
+                f = f - (kv_J[i] * x[i] + coulomb_torque(Mfr_J[i], x[i], 0.0))
+            x[i] = x[i] + h * (f + w)
             w_sum[i] += w
     return x, w_sum
 
 
 @dataclass(frozen=True)
 class ObserverParams:
-    """Observer tuning (same on every joint). Paper: K = 10, g* = 7000, no filter constant."""
+    """Observer tuning (same on every joint). Paper: K = 10, g* = 7000, no filter constant.
+
+    ``estimate_filter``: ``lowpass`` = first order, ``filter_tau`` (the former default);
+    ``tracking`` = the type-2 filter D^' = v + 2 wc (z - D^), v' = wc^2 (z - D^) on
+    z = -J (K e + v): no lag on a ramp of D, its bandwidth wc matched to the measured noise
+    (docs/observer.md, "Noise"): wc = noise_target^2 / (1.25 sigma_w^2 dt) within
+    [bandwidth_min, bandwidth_max], sigma_w the estimated std of the per-sample noise of z
+    (``noise_window`` s of forgetting), 1.25 wc dt the filter's noise gain, so that the noise
+    left on D^ is about ``noise_target`` (rotor N m)."""
 
     K: float = 10.0                # 1/s
     g_star: float = 7000.0         # rad/s^2
-    filter_tau: float = 0.001      # s, LPF on the injection
+    filter_tau: float = 0.001      # s, LPF on the injection (estimate_filter: lowpass)
     variant: str = "boundary_layer"
     substeps: int = 10             # internal Euler steps per sample
-    boundary: float = 0.0          # rad/s, phi of the boundary layer; 0 = 2 g* h (loop gain 1/2 per substep)
+    boundary: float = 0.0          # rad/s, phi of the boundary layer; 0 = 2 g* h
+    friction_at: str = "measured"  # measured | estimate: the speed of the nominal friction
+    estimate_filter: str = "lowpass"    # lowpass | tracking
+    noise_target: float = 0.006    # rotor N m, std of the noise allowed on D^ (0.1 Mfr of the paper drives)
+    bandwidth_min: float = 50.0    # rad/s
+    bandwidth_max: float = 400.0   # rad/s
+    noise_window: float = 0.5      # s, forgetting of the noise estimate
 
     def __post_init__(self):
         if self.variant not in VARIANTS:
             raise ValueError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
+        if self.friction_at not in FRICTION_SPEEDS:
+            raise ValueError(f"friction_at must be one of {FRICTION_SPEEDS}, got {self.friction_at!r}")
+        if self.estimate_filter not in ESTIMATE_FILTERS:
+            raise ValueError(f"estimate_filter must be one of {ESTIMATE_FILTERS}, got {self.estimate_filter!r}")
         if not (self.K >= 0 and self.g_star > 0 and self.filter_tau >= 0 and self.substeps >= 1
-                and self.boundary >= 0):
+                and self.boundary >= 0 and self.noise_target > 0 and 0 < self.bandwidth_min <= self.bandwidth_max
+                and self.noise_window > 0):
             raise ValueError(f"bad observer parameters {self}")
+
+
+#: the diagnosis observer (docs/observer.md, "Noise"): the same eq. 17 on the same inputs, a
+#: boundary layer of g*/phi = 500 1/s and the tracking filter matched to the measured noise. The
+#: control estimate (ObserverParams defaults) stays fast: the compensator's loop through the
+#: arm does not tolerate the narrower filter (measured: 11.5 mm on the circle with the nominal
+#: sensors in acd_observer, against 2.9 mm).
+DIAGNOSIS = dict(boundary=14.0, estimate_filter="tracking")
+
+
+def diagnosis_params(params: ObserverParams, **changes) -> ObserverParams:
+    """The diagnosis observer's parameters: ``params`` (gains, substeps, noise settings) with
+    the DIAGNOSIS boundary layer and filter, then ``changes``."""
+    return replace(params, **{**DIAGNOSIS, **changes})
 
 
 class SlidingModeObserver:
@@ -78,7 +122,10 @@ class SlidingModeObserver:
     ``update(dt, alpha_dot, motor_torque, P)`` with the samples of one step (rotor speed
     rad/s, km I rotor-side N m, P output-shaft N m) returns D^ (rotor side, N m).
     After an update: ``residual`` = e at the sample (rad/s), ``switching`` = mean K e + v
-    over the interval (rad/s^2, unfiltered), ``estimate`` = D^.
+    over the interval (rad/s^2, unfiltered), ``estimate`` = D^, ``noise_level`` = the
+    estimated std of the per-sample noise of J (K e + v) (rotor N m), ``bandwidth`` = the
+    filter's wc in force (rad/s; lowpass: 1/filter_tau), ``estimate_noise`` = the noise std it
+    leaves on D^ (rotor N m).
     """
 
     def __init__(self, drives, params: ObserverParams = ObserverParams()):
@@ -90,16 +137,37 @@ class SlidingModeObserver:
         self.residual = np.zeros(n)
         self.switching = np.zeros(n)
         self.estimate = np.zeros(n)
+        self.noise_level = np.zeros(n)
+        self.estimate_noise = np.zeros(n)
+        self.bandwidth = np.zeros(n)
+        self._rate = np.zeros(n)     # v of the tracking filter (rad/s^3)
+        self._mad = np.zeros(n)      # forgetting mean of |first difference of J (K e + v)|
+        self._samples = 0
+        self._prev_w = None
         self._prev = None   # (alpha_dot, motor_torque, P) of the previous sample
+        self._f_prev = None  # (params, model acceleration) at the previous sample
+        self._per_J = None
 
     def reset(self) -> None:
         self._prev = None
+        self._f_prev = None
+        self._prev_w = None
         self.w_filtered[:] = 0.0
         self.estimate[:] = 0.0
+        self._mad[:] = 0.0
+        self._samples = 0
+        self.noise_level[:] = 0.0
+        self.estimate_noise[:] = 0.0
+        self._rate[:] = 0.0
 
     def model_acceleration(self, alpha_dot, motor_torque, P) -> np.ndarray:
-        """The nominal drive's alpha'' with D = 0 (eq. 1, ``Drives.rotor_acceleration``)."""
-        return self.drives.rotor_acceleration(motor_torque, alpha_dot, P)
+        """The nominal drive's alpha'' with D = 0 (eq. 1, ``Drives.rotor_acceleration``); with
+        ``friction_at: estimate`` without the friction, which the kernel evaluates at x."""
+        acc = self.drives.rotor_acceleration(motor_torque, alpha_dot, P)
+        if self.params.friction_at == "estimate":
+            d = self.drives
+            acc = acc + (d.kv * alpha_dot + d.coulomb(alpha_dot)) / d.J
+        return acc
 
     def update(self, dt: float, alpha_dot, motor_torque, P) -> np.ndarray:
         a1 = np.asarray(alpha_dot, dtype=float)
@@ -107,6 +175,7 @@ class SlidingModeObserver:
         P1 = np.asarray(P, dtype=float)
         if self._prev is None or not dt > MIN_SAMPLE_INTERVAL:   # dt = 0 or denormal: restart here
             self._prev = (a1.copy(), m1.copy(), P1.copy())
+            self._f_prev = None
             self.x = a1.copy()
             self.residual[:] = 0.0
             self.switching[:] = 0.0
@@ -114,47 +183,126 @@ class SlidingModeObserver:
         a0, m0, P0 = self._prev
         N = self.params.substeps
         h = dt / N
-        f0 = self.model_acceleration(a0, m0, P0)
-        f1 = self.model_acceleration(a1, m1, P1)
         p = self.params
+        # f0 is the previous interval's f1 (the same inputs) while the parameters are the same
+        f0 = self._f_prev[1] if self._f_prev is not None and self._f_prev[0] is p else \
+            self.model_acceleration(a0, m0, P0)
+        f1 = self.model_acceleration(a1, m1, P1)
+        self._f_prev = (p, f1)
+        d = self.drives
         phi = p.boundary if p.boundary > 0 else 2.0 * p.g_star * h
-        x, w_sum = _integrate(a0, a1, f0, f1, self.x, N, h, p.K, p.g_star, phi, p.variant == "sign")
+        if self._per_J is None or self._per_J[0].shape != a1.shape:      # kv / J, Mfr / J (constant drives)
+            self._per_J = (np.broadcast_to(d.kv / d.J, a1.shape).astype(float),
+                           np.broadcast_to(d.Mfr / d.J, a1.shape).astype(float))
+        x, w_sum = _integrate(a0, a1, f0, f1, self.x, N, h, p.K, p.g_star, phi, p.variant == "sign",
+                              self._per_J[0], self._per_J[1], p.friction_at == "estimate")
         self.x = x
         self.residual = a1 - x
         self.switching = w_sum / N
-        tau = self.params.filter_tau
-        k = 1.0 - np.exp(-dt / tau) if tau > 0 else 1.0
-        self.w_filtered = self.w_filtered + k * (self.switching - self.w_filtered)
+        self._update_noise(dt)
+        if p.estimate_filter == "tracking":
+            wc = self.bandwidth
+            n_sub = int(np.ceil(np.max(wc) * dt / 0.5))    # explicit Euler, wc h <= 0.5: stable at any dt
+            h = dt / n_sub
+            for _ in range(n_sub):
+                r = self.switching - self.w_filtered
+                self._rate = self._rate + h * wc * wc * r
+                self.w_filtered = self.w_filtered + h * (self._rate + 2.0 * wc * r)
+        else:
+            k = 1.0 - np.exp(-dt / p.filter_tau) if p.filter_tau > 0 else 1.0
+            self.w_filtered = self.w_filtered + k * (self.switching - self.w_filtered)
         self.estimate = -self.drives.J * self.w_filtered
         self._prev = (a1.copy(), m1.copy(), P1.copy())
         return self.estimate.copy()
 
+    def _update_noise(self, dt: float) -> None:
+        """noise_level: sigma of the per-sample noise of z = J (K e + v), from the forgetting
+        mean of the magnitude of its first difference (robust to the rare jumps of D at
+        reversals; for white noise E|z_k - z_k-1| = 2 sigma / sqrt(pi); z is the boundary
+        layer's low-passed view of the inputs' noise, so this is a lower bound of the noise z
+        carries, calibrated by the noise_target default, docs/observer.md). From 0 at a start,
+        so the filter starts at bandwidth_max and narrows as the noise shows. Not fed back
+        from the filter's output: measured on the filter's input only (a level measured after
+        the filter would include its own lag and narrow it further). Then the bandwidth
+        matched to it (ObserverParams)."""
+        p = self.params
+        Jw = self.drives.J * self.switching
+        self._samples += 1
+        if self._prev_w is not None and self._samples > NOISE_SKIP:
+            lam = np.exp(-dt / p.noise_window)
+            diff = np.abs(Jw - self._prev_w)
+            ok = np.isfinite(diff)
+            self._mad = np.where(ok, lam * self._mad + (1.0 - lam) * diff, self._mad)
+            self.noise_level = (np.sqrt(np.pi) / 2.0) * self._mad
+        self._prev_w = Jw
+        if p.estimate_filter == "tracking":
+            sigma2 = np.maximum(self.noise_level ** 2, 1e-300)
+            self.bandwidth = np.clip(p.noise_target ** 2 / (1.25 * sigma2 * dt), p.bandwidth_min, p.bandwidth_max)
+            gain = 1.25 * self.bandwidth * dt
+        else:
+            self.bandwidth = np.full(self.switching.shape, 1.0 / p.filter_tau if p.filter_tau > 0 else np.inf)
+            gain = dt / (2.0 * p.filter_tau) if p.filter_tau > 0 else 1.0
+        self.estimate_noise = self.noise_level * np.sqrt(np.minimum(gain, 1.0))
+
+
+DETECTOR_METHODS = ("cusum", "window")
+
 
 @dataclass(frozen=True)
 class DetectorParams:
-    """Detection of a friction defect from D^ (docs/observer.md has the numbers).
+    """Detection of a friction defect from D^ (docs/observer.md, "Detection", has the numbers).
 
-    theta = the relative rise of the drive's friction that best explains D^ over an
-    exponential window ``window`` (s): theta = sum(f D^) / sum(f^2), f = kv alpha' + Mc(alpha')
-    the nominal friction (least squares with forgetting). WARN when theta > ``threshold`` for
-    ``hold_off`` samples in a row, cleared when below 0.8 threshold as long; ERROR above
-    ``error_factor`` * threshold. Nothing is flagged during the first ``ignore_before`` s
-    (observer and tracking start-up)."""
+    theta, the degree of defect = the relative rise of the drive's friction that best explains
+    D^ over an exponential window ``window`` (s): theta = sum(f D^) / sum(f^2), f = kv alpha' +
+    Mc(alpha') the nominal friction (least squares with forgetting). ERROR while flagged and
+    theta > ``error_factor`` * ``threshold``. Nothing is judged during the first
+    ``ignore_before`` s (observer and tracking start-up).
 
-    threshold: float = 0.1         # relative friction rise (0.1 = +10 %)
+    ``method: cusum`` (default): Page's CUSUM of the log-likelihood ratio "friction +rise" against
+    "nominal" on the regression D^ = theta f + n, n ~ N(0, sigma^2) with correlation time Tc:
+    per sample s = (rise f / sigma^2)(D^ - rise f / 2) dt / Tc (the dt / Tc counts correlated
+    samples as the independent ones they are worth), g = max(0, g + s), WARN when g > h with
+    h = ln(arl0 / Tc) (Lorden: mean time between false alarms >= Tc e^h = arl0 under the
+    model). The healthy D^ is not stationary: where the torque demand changes fast, the drive's
+    electrical lag L/R, which eq. 23 leaves out (eq. 22's L P'/ip term), shows in D^, so
+    sigma_k^2 = sigma_0^2 + (``lag_weight`` (L/R) d(P/ip)/dt)^2 (heteroscedastic, from the P
+    the observer has anyway). sigma_0 (at least ``sigma_min``; mean of D^2 minus the lag term)
+    and Tc (AR(1): -dt / ln rho_1, at least dt) are measured on D^ of the healthy run during
+    the ``learn`` s after ``ignore_before``. The same
+    test the other way round (nominal against +rise) clears the flag. Samples within
+    ``reversal_hold`` s after a speed reversal of the joint are not evidence (the reversal
+    transient of the loop correlates with the Coulomb sign of f).
+
+    ``method: window``: WARN when theta > ``threshold`` for ``hold_off`` samples in a row,
+    cleared below 0.8 threshold as long (the former detector)."""
+
+    threshold: float = 0.1         # relative friction rise (0.1 = +10 %), window method and ERROR
     window: float = 0.1            # s
-    hold_off: int = 20             # samples (20 ms at 1 kHz)
+    hold_off: int = 20             # samples (20 ms at 1 kHz), window method
     error_factor: float = 3.0
     ignore_before: float = 0.3     # s after the first sample
+    method: str = "cusum"
+    rise: float = 0.2              # the relative friction rise the CUSUM is tuned to (the paper's fault)
+    arl0: float = 600.0            # s, mean time between false alarms the threshold is set for
+    learn: float = 1.5             # s of healthy run after ignore_before that measure sigma and Tc
+    sigma_min: float = 0.001       # rotor N m, floor of sigma (perfect measurements)
+    reversal_hold: float = 0.07    # s after a speed reversal not counted as evidence
+    lag_weight: float = 3.0        # weight of the electrical-lag term (L/R) d(P/ip)/dt in sigma
 
     def __post_init__(self):
+        if self.method not in DETECTOR_METHODS:
+            raise ValueError(f"method must be one of {DETECTOR_METHODS}, got {self.method!r}")
         if not (self.threshold > 0 and self.window > 0 and self.hold_off >= 1 and self.error_factor >= 1
-                and self.ignore_before >= 0):
+                and self.ignore_before >= 0 and self.rise > 0 and self.arl0 > 0 and self.learn > 0
+                and self.sigma_min > 0 and self.reversal_hold >= 0 and self.lag_weight >= 0):
             raise ValueError(f"bad detector parameters {self}")
 
 
 class FaultDetector:
-    """The paper's "fact of emergence of defects": a per-joint flag with hysteresis and hold-off."""
+    """The paper's "fact of emergence of defects": a per-joint flag (CUSUM or window, above)
+    and the degree of defect theta. After an update: ``theta``, ``level``, ``statistic`` (g of
+    the CUSUM), ``threshold_h`` (h), ``sigma`` (sigma_0, rotor N m) and ``tc`` (s) once learnt
+    (NaN before), ``first_detection`` (s, NaN until the first raise)."""
 
     OK, WARN, ERROR = 0, 1, 2
 
@@ -169,25 +317,57 @@ class FaultDetector:
         self._above = np.zeros(n, dtype=int)
         self._below = np.zeros(n, dtype=int)
         self.first_detection = np.full(n, np.nan)
+        self.statistic = np.zeros(n)
+        self._clear_stat = np.zeros(n)
+        self.sigma = np.full(n, np.nan)
+        self.tc = np.full(n, np.nan)
+        self.threshold_h = np.full(n, np.nan)
+        self._sums = np.zeros((4, n))      # sum y^2, sum y_k y_k-1, samples, sum (y^2 - lag^2)+ (learning)
+        self._y_prev = None
+        self._P_prev = None
+        self._lag2 = np.zeros(n)           # (lag_weight (L/R) d(P/ip)/dt)^2 of the present sample
+        self._sign = np.zeros(n)
+        self._reversal_t = np.full(n, -np.inf)
         self._t0 = None
         self._t_prev = None
 
-    def update(self, t: float, D_hat, alpha_dot) -> np.ndarray:
-        """New per-joint levels (OK / WARN / ERROR) after the sample at time t (s)."""
+    def update(self, t: float, D_hat, alpha_dot, P=None) -> np.ndarray:
+        """New per-joint levels (OK / WARN / ERROR) after the sample at time t (s); P (output
+        N m, the observer's input) for the lag term of sigma (none without it)."""
         p, d = self.params, self.drives
         if self._t0 is None:
             self._t0 = self._t_prev = t
         dt = max(t - self._t_prev, 0.0)
         self._t_prev = t
+        if P is not None:
+            P = np.asarray(P, float)
+            if self._P_prev is not None and dt > 0:
+                rate = (P - self._P_prev) / (d.ip * dt)
+                lag = p.lag_weight * (d.L / d.R) * rate
+                self._lag2 = np.where(np.isfinite(lag), lag * lag, self._lag2)
+            self._P_prev = P.copy()
         lam = np.exp(-dt / p.window)
-        f = d.kv * np.asarray(alpha_dot, float) + d.coulomb(alpha_dot)
-        fd, ff = f * np.asarray(D_hat, float), f * f
+        a = np.asarray(alpha_dot, float)
+        y = np.asarray(D_hat, float)
+        f = d.kv * a + d.coulomb(a)
+        fd, ff = f * y, f * f
         ok = np.isfinite(fd) & np.isfinite(ff)      # an absurd speed (1e300 rad/s) is not evidence
         self._num = np.where(ok, lam * self._num + fd, self._num)
         self._den = np.where(ok, lam * self._den + ff, self._den)
         self.theta = np.where(self._den > 0, self._num / np.maximum(self._den, 1e-300), 0.0)
+        sign = np.sign(a)
+        flipped = (sign != self._sign) & (self._sign != 0) & (sign != 0)
+        self._reversal_t = np.where(flipped, t, self._reversal_t)
+        self._sign = np.where(sign != 0, sign, self._sign)
         if t - self._t0 < p.ignore_before:
+            self._y_prev = None
             return self.level.copy()
+        if p.method == "window":
+            return self._window()
+        return self._cusum(t, dt, y, f, ok)
+
+    def _window(self) -> np.ndarray:
+        p = self.params
         thr = p.threshold
         above = self.theta > thr
         below = self.theta < 0.8 * thr
@@ -195,12 +375,162 @@ class FaultDetector:
         self._below = np.where(below, self._below + 1, 0)
         raise_ = (self.level == self.OK) & (self._above >= p.hold_off)
         clear = (self.level > self.OK) & (self._below >= p.hold_off)
+        return self._set_levels(raise_, clear, self._t_prev)
+
+    def _cusum(self, t: float, dt: float, y, f, ok) -> np.ndarray:
+        p = self.params
+        learning = t - self._t0 < p.ignore_before + p.learn
+        y_ok = np.where(ok & np.isfinite(y), y, 0.0)
+        if learning:
+            self._sums[0] += y_ok * y_ok
+            self._sums[3] += np.maximum(y_ok * y_ok - self._lag2, 0.0)
+            if self._y_prev is not None:
+                self._sums[1] += y_ok * self._y_prev
+            self._sums[2] += 1.0
+            self._y_prev = y_ok
+            return self.level.copy()
+        if np.isnan(self.threshold_h[0]):
+            self._learnt(dt)
+        evidence = ok & (t - self._reversal_t >= p.reversal_hold) & (dt > 0)
+        nu = p.rise
+        sigma2 = self.sigma ** 2 + self._lag2
+        s = (nu * f / sigma2) * (y_ok - 0.5 * nu * f) * (dt / self.tc)
+        s = np.where(evidence & np.isfinite(s), s, 0.0)
+        self.statistic = np.maximum(0.0, self.statistic + s)
+        self._clear_stat = np.maximum(0.0, self._clear_stat - s)
+        raise_ = (self.level == self.OK) & (self.statistic > self.threshold_h)
+        clear = (self.level > self.OK) & (self._clear_stat > self.threshold_h)
+        self._clear_stat = np.where(raise_, 0.0, self._clear_stat)
+        self.statistic = np.where(clear, 0.0, self.statistic)
+        return self._set_levels(raise_, clear, t)
+
+    def _learnt(self, dt: float) -> None:
+        """sigma, Tc and h from the learning window's sums (healthy run)."""
+        p = self.params
+        n_s = np.maximum(self._sums[2], 1.0)
+        var = self._sums[3] / n_s
+        self.sigma = np.sqrt(np.maximum(var, p.sigma_min ** 2))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rho = np.where(self._sums[0] > 0, self._sums[1] / np.maximum(self._sums[0], 1e-300), 0.0)
+        rho = np.clip(rho, 0.0, 0.999)
+        step = dt if dt > 0 else 1e-3
+        self.tc = np.where(rho > np.exp(-1.0), -step / np.log(np.maximum(rho, 1e-300)), step)
+        self.threshold_h = np.log(np.maximum(p.arl0 / self.tc, 1.0 + 1e-9))
+
+    def _set_levels(self, raise_, clear, t) -> np.ndarray:
+        p = self.params
         new = self.level.copy()
         new[raise_] = self.WARN
         new[clear] = self.OK
         flagged = new > self.OK
-        new[flagged] = np.where(self.theta[flagged] > p.error_factor * thr, self.ERROR, self.WARN)
+        new[flagged] = np.where(self.theta[flagged] > p.error_factor * p.threshold, self.ERROR, self.WARN)
         newly = raise_ & np.isnan(self.first_detection)
         self.first_detection[newly] = t
         self.level = new
         return new.copy()
+
+
+@dataclass
+class ObserverStep:
+    """What one state gives (``ObserverBank.step``): the control estimate D^ (rotor side) and
+    ip D^ (output shaft, N m); the diagnosis observer's ip D^, the noise std it leaves (output
+    N m) and its bandwidth (rad/s); the control observer's residual e (rad/s) and mean K e + v
+    (rad/s^2); the detector's theta and levels, and whether the levels changed with this state."""
+
+    stamp: int
+    D_hat: np.ndarray
+    ip_D_hat: np.ndarray
+    ip_D_diagnosis: np.ndarray
+    ip_estimate_noise: np.ndarray
+    bandwidth: np.ndarray
+    residual: np.ndarray
+    switching: np.ndarray
+    theta: np.ndarray
+    levels: np.ndarray
+    levels_changed: bool
+
+    @property
+    def residual_finite(self) -> bool:
+        return bool(np.isfinite(self.residual).all() and np.isfinite(self.switching).all()
+                    and np.isfinite(self.theta).all())
+
+
+class ObserverBank:
+    """observer_node's per-state logic without middleware, so the node and the offline replay
+    (umm_observer.replay) run the same code: the n control observers of eq. 17 (their D^ goes to
+    the controller), the n diagnosis observers (``diagnosis_params``: the detector's input) and
+    the fault detector.
+
+    ``step(stamp_ns, alpha_dot, motor_torque, P)``: dt from the previous processed stamp (0 at
+    the first: the observers start there), both observers' update, then the detector at
+    t = stamp s on the diagnosis estimate. Returns an :class:`ObserverStep`, or None when an
+    estimate is not finite (inputs finite but absurd, |alpha'| ~ 1e300): the observers restart
+    from the next state and nothing is to be published for this one (``nonfinite`` counts them).
+    ``new_run()`` when the states' time base restarts."""
+
+    def __init__(self, drives, observer: ObserverParams = ObserverParams(), diagnosis: ObserverParams | None = None,
+                 detector: DetectorParams = DetectorParams()):
+        self.drives = drives
+        self.observer = SlidingModeObserver(drives, observer)
+        self.diagnosis = SlidingModeObserver(drives, diagnosis if diagnosis is not None
+                                             else diagnosis_params(observer))
+        self.detector = FaultDetector(drives, detector)
+        self.levels = np.zeros(drives.n, dtype=int)
+        self.last_stamp = None
+        self.nonfinite = 0
+
+    def set_params(self, observer: ObserverParams, diagnosis: ObserverParams, detector: DetectorParams) -> None:
+        """New gains while running: the observers and the detector keep their state."""
+        self.observer.params = observer
+        self.diagnosis.params = diagnosis
+        self.detector.params = detector
+
+    def new_run(self) -> None:
+        self.observer.reset()
+        self.diagnosis.reset()
+        self.detector = FaultDetector(self.drives, self.detector.params)
+        self.last_stamp = None
+        self.levels = np.zeros(self.drives.n, dtype=int)
+
+    def step(self, stamp: int, alpha_dot, motor_torque, P) -> ObserverStep | None:
+        dt = 0.0 if self.last_stamp is None else (stamp - self.last_stamp) * 1e-9
+        D_hat = self.observer.update(dt, alpha_dot, motor_torque, P)
+        D_diag = self.diagnosis.update(dt, alpha_dot, motor_torque, P)
+        if not (np.isfinite(D_hat).all() and np.isfinite(D_diag).all()):
+            self.nonfinite += 1
+            self.observer.reset()
+            self.diagnosis.reset()
+            self.last_stamp = None
+            return None
+        levels = self.detector.update(stamp * 1e-9, D_diag, alpha_dot, P)
+        self.last_stamp = stamp
+        changed = bool(np.any(levels != self.levels))
+        self.levels = levels
+        o, ip = self.observer, self.drives.ip
+        return ObserverStep(stamp, D_hat, ip * D_hat, ip * D_diag, ip * self.diagnosis.estimate_noise,
+                            self.diagnosis.bandwidth, o.residual, o.switching, self.detector.theta, levels, changed)
+
+    def noise_values(self, j: int) -> dict:
+        """The observer's own noise figures of joint j (output-shaft N m, rad/s)."""
+        o, ip = self.diagnosis, float(self.drives.ip[j])
+        d = self.detector
+        return {"noise_level_Nm": ip * float(o.noise_level[j]), "estimate_noise_Nm": ip * float(o.estimate_noise[j]),
+                "bandwidth_rad_s": float(o.bandwidth[j]), "cusum": float(d.statistic[j]),
+                "cusum_h": float(d.threshold_h[j]), "healthy_sigma_Nm": ip * float(d.sigma[j]),
+                "healthy_tc_s": float(d.tc[j])}
+
+    def joint_statuses(self, joint_names) -> list:
+        """Per joint (joint, level 0/1/2, text, values) of the detector's state: what
+        observer_node reports on /diagnostics as ``observer_node: <joint>``."""
+        out = []
+        Dout = self.drives.ip * self.diagnosis.estimate
+        for j, joint in enumerate(joint_names):
+            lvl = int(self.levels[j])
+            rise = 100.0 * float(self.detector.theta[j])
+            text = ("ok" if lvl == 0 else f"unmodelled torque on {joint}: friction {rise:+.0f} % "
+                    f"(ip D^ = {Dout[j]:.3g} N m)")
+            out.append((joint, lvl, text, {"ip_D_hat_Nm": float(Dout[j]),
+                                           "friction_rise": float(self.detector.theta[j]),
+                                           "first_detection_s": float(self.detector.first_detection[j]),
+                                           **self.noise_values(j)}))
+        return out

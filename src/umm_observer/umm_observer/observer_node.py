@@ -3,7 +3,10 @@
 In: the drive state, from ``joint_states`` (alpha' = ip q', km I = effort / ip, the drives
 file's conversion) or from ``drive_states`` (rotor speed and km I measured by the drive) when
 ``use_drive_states``; and ``idp/torques`` (P). Out, one per state, with its stamp:
-  observer/disturbance  JointState, effort = ip D^ (output-shaft N m)
+  observer/disturbance  JointState, effort = ip D^ (output-shaft N m), the control estimate
+  observer/diagnosis    JointState, effort = ip D^ of the diagnosis observer (tracking filter
+                        matched to the measured noise), position = the noise std it leaves
+                        (output N m), velocity = its bandwidth (rad/s); the detector's input
   observer/residual     (``publish_residual``) JointState, position = e = alpha' - x (rad/s),
                         velocity = mean K e + v over the step (rad/s^2, unfiltered),
                         effort = theta (relative friction rise of the detector, 0.2 = +20 %)
@@ -34,7 +37,8 @@ from umm_common.stamps import StampPolicy
 from umm_common.timing import LatencyStats
 from umm_dynamics import load_drives
 
-from .observer import VARIANTS, DetectorParams, FaultDetector, ObserverParams, SlidingModeObserver
+from .observer import (DETECTOR_METHODS, DIAGNOSIS, ESTIMATE_FILTERS, FRICTION_SPEEDS, VARIANTS, DetectorParams,
+                       ObserverBank, ObserverParams, diagnosis_params)
 
 TIMINGS = ("lockstep", "realtime")
 PARAMETERS = ParameterTable(
@@ -51,6 +55,20 @@ PARAMETERS = ParameterTable(
     Param("substeps", "internal Euler steps per sample", target=(ObserverParams, "substeps"), min=1, max=1000),
     Param("boundary", "rad/s, boundary layer phi; 0 = 2 g* dt / substeps", target=(ObserverParams, "boundary"),
           min=0.0, read_only=False),
+    Param("friction_at", "speed of the nominal friction: measured | estimate (x)",
+          target=(ObserverParams, "friction_at"), choices=FRICTION_SPEEDS),
+    Param("estimate_filter", "control estimate: lowpass (filter_tau) | tracking (type 2, matched to the noise)",
+          target=(ObserverParams, "estimate_filter"), choices=ESTIMATE_FILTERS),
+    Param("diagnosis_boundary", "rad/s, boundary layer phi of the diagnosis observer (g*/phi = 500 1/s)",
+          DIAGNOSIS["boundary"], min=0.0),
+    Param("noise_target", "rotor N m, noise std allowed on D^ (sets the tracking bandwidth)",
+          target=(ObserverParams, "noise_target"), min=0.0, above=True, read_only=False),
+    Param("bandwidth_min", "rad/s, least tracking bandwidth", target=(ObserverParams, "bandwidth_min"),
+          min=0.0, above=True, read_only=False),
+    Param("bandwidth_max", "rad/s, largest tracking bandwidth (no noise)", target=(ObserverParams, "bandwidth_max"),
+          min=0.0, above=True, read_only=False),
+    Param("noise_window", "s, forgetting window of the noise estimate", target=(ObserverParams, "noise_window"),
+          min=0.0, above=True),
     Param("detect_threshold", "relative friction rise that raises WARN (0.1 = +10 %)",
           target=(DetectorParams, "threshold"), min=0.0, above=True, read_only=False),
     Param("detect_window", "s, forgetting window of the friction-rise estimate",
@@ -59,6 +77,20 @@ PARAMETERS = ParameterTable(
           target=(DetectorParams, "hold_off"), min=1),
     Param("detect_error_factor", "ERROR above this times the threshold", target=(DetectorParams, "error_factor"),
           min=1.0, read_only=False),
+    Param("detect_method", "cusum (CUSUM of the friction-rise likelihood ratio) | window (theta > threshold)",
+          target=(DetectorParams, "method"), choices=DETECTOR_METHODS),
+    Param("detect_rise", "relative friction rise the CUSUM is tuned to", target=(DetectorParams, "rise"),
+          min=0.0, above=True),
+    Param("detect_arl0", "s, mean time between false alarms the CUSUM threshold h = ln(arl0 / Tc) gives",
+          target=(DetectorParams, "arl0"), min=0.0, above=True),
+    Param("detect_learn", "s of healthy run after detect_ignore_before measuring sigma and Tc",
+          target=(DetectorParams, "learn"), min=0.0, above=True),
+    Param("detect_sigma_min", "rotor N m, floor of the learnt sigma", target=(DetectorParams, "sigma_min"),
+          min=0.0, above=True),
+    Param("detect_reversal_hold", "s after a speed reversal not counted as evidence",
+          target=(DetectorParams, "reversal_hold"), min=0.0),
+    Param("detect_lag_weight", "weight of the electrical-lag term (L/R) d(P/ip)/dt in the CUSUM's sigma",
+          target=(DetectorParams, "lag_weight"), min=0.0),
     Param("detect_ignore_before", "s, start-up transient not judged", target=(DetectorParams, "ignore_before"),
           min=0.0),
     Param("timing", "lockstep: pair each state with its own P; realtime: never wait, use the freshest P",
@@ -69,6 +101,14 @@ PARAMETERS = ParameterTable(
           min=0.0, above=True),
     Param("diagnostics_period", "s of wall time between /diagnostics reports", 1.0, min=0.0, above=True),
 )
+
+
+def core_params(values: dict) -> tuple:
+    """(control observer, diagnosis observer, detector) parameters of the ObserverBank from the
+    node's validated parameter values (node and offline replay)."""
+    observer = PARAMETERS.build(ObserverParams, values)
+    return (observer, diagnosis_params(observer, boundary=values["diagnosis_boundary"]),
+            PARAMETERS.build(DetectorParams, values))
 
 
 def validate_parameters(s) -> dict:
@@ -88,8 +128,7 @@ class ObserverNode(ManagedNode):
         self.params = p = declare_parameters(self, PARAMETERS, validate_parameters, self._on_change)
         self.drives = load_drives(p["drives"], p["joint_names"] or None)
         self.joint_names = list(self.drives.joint_names)
-        self.observer = SlidingModeObserver(self.drives, PARAMETERS.build(ObserverParams, p))
-        self.detector = FaultDetector(self.drives, PARAMETERS.build(DetectorParams, p))
+        self.core = ObserverBank(self.drives, *core_params(p))   # the per-state maths (ObserverBank)
         self.drives.coulomb(np.zeros(self.drives.n))   # load the compiled eq. 1 helpers before the first state
         self.realtime = p["timing"] == "realtime"
         self.inactive_dropped = 0
@@ -97,18 +136,16 @@ class ObserverNode(ManagedNode):
         self.published = 0
         self.p_fallbacks = 0
         self.new_runs = 0
-        self.nonfinite = 0
         self.p_age = LatencyStats()
         self.stamps = StampPolicy()
         self._pending = {}       # stamp_ns -> (alpha_dot, motor_torque, wall time)
         self._torques = {}       # stamp_ns -> P
         self._latest_P = None
         self._latest_P_stamp = None
-        self._last_stamp = None
-        self._levels = np.zeros(self.drives.n, dtype=int)
         out_qos = topics.state_qos()
         qos = topics.freshest_qos() if self.realtime else out_qos
         self.pub = self.create_publisher(JointState, topics.DISTURBANCE, out_qos)
+        self.diag_est_pub = self.create_publisher(JointState, topics.DIAGNOSIS_ESTIMATE, out_qos)
         self.res_pub = self.create_publisher(JointState, topics.RESIDUAL, out_qos) if p["publish_residual"] else None
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         if p["use_drive_states"]:
@@ -123,8 +160,7 @@ class ObserverNode(ManagedNode):
 
     def _on_change(self, changed: dict) -> None:
         """``ros2 param set`` of a gain or threshold: the observers keep their state."""
-        self.observer.params = PARAMETERS.build(ObserverParams, self.params)
-        self.detector.params = PARAMETERS.build(DetectorParams, self.params)
+        self.core.set_params(*core_params(self.params))
         self.get_logger().info(f"parameters changed: {changed}")
 
     # ------------------------------------------------------------------ inputs
@@ -196,11 +232,8 @@ class ObserverNode(ManagedNode):
     def _new_run(self) -> None:
         """A new run (stamp 0 again, or a new time base): observers and detector restart."""
         self.new_runs += 1
-        self.observer.reset()
-        self.detector = FaultDetector(self.drives, self.detector.params)
-        self._last_stamp = None
+        self.core.new_run()
         self._pending.clear()
-        self._levels[:] = 0
 
     def _flush(self) -> None:
         for s in sorted(self._pending):
@@ -224,43 +257,28 @@ class ObserverNode(ManagedNode):
             self.p_fallbacks += 1
             warn_throttled(self, "p_fallback", f"no {topics.IDP_TORQUES} for stamp {stamp * 1e-9:.3f} s: latest P used "
                                    f"({self.p_fallbacks} so far)")
-        dt = 0.0 if self._last_stamp is None else (stamp - self._last_stamp) * 1e-9
-        D_hat = self.observer.update(dt, alpha_dot, motor_torque, P)
-        if not np.isfinite(D_hat).all():
+        r = self.core.step(stamp, alpha_dot, motor_torque, P)   # ObserverBank: the per-state maths
+        if r is None:
             # inputs finite but absurd (|alpha'| ~ 1e300): the estimate overflowed. Start the
             # observers again from the next state; nothing is published for this one
-            self.nonfinite += 1
             warn_throttled(self, "nonfinite", f"D^ not finite at {stamp * 1e-9:.3f} s: observers restarted "
                                    f"({self.nonfinite} so far)")
-            self.observer.reset()
-            self._last_stamp = None
             return
-        levels = self.detector.update(stamp * 1e-9, D_hat, alpha_dot)
-        self._last_stamp = stamp
-        self.pub.publish(messages.arrays_to_joint_state(stamp, self.joint_names, effort=self.drives.ip * D_hat))
-        if self.res_pub is not None and np.isfinite(self.observer.residual).all() and \
-                np.isfinite(self.observer.switching).all() and np.isfinite(self.detector.theta).all():
-            self.res_pub.publish(messages.arrays_to_joint_state(
-                stamp, self.joint_names, self.observer.residual, self.observer.switching, self.detector.theta))
+        self.pub.publish(messages.arrays_to_joint_state(stamp, self.joint_names, effort=r.ip_D_hat))
+        self.diag_est_pub.publish(messages.arrays_to_joint_state(
+            stamp, self.joint_names, r.ip_estimate_noise, r.bandwidth, r.ip_D_diagnosis))
+        if self.res_pub is not None and r.residual_finite:
+            self.res_pub.publish(messages.arrays_to_joint_state(stamp, self.joint_names, r.residual, r.switching,
+                                                                r.theta))
         self.published += 1
-        if np.any(levels != self._levels):
-            self._levels = levels
+        if r.levels_changed:
             self._report(stamp)
 
     # ------------------------------------------------------------------ diagnostics
     def statuses(self) -> list:
         name = diagnostics.status_prefix(self)
-        out = []
-        Dout = self.drives.ip * self.observer.estimate
-        for j, joint in enumerate(self.joint_names):
-            lvl = int(self._levels[j])
-            rise = 100.0 * float(self.detector.theta[j])
-            text = ("ok" if lvl == 0 else f"unmodelled torque on {joint}: friction {rise:+.0f} % "
-                    f"(ip D^ = {Dout[j]:.3g} N m)")
-            out.append(diagnostics.diagnostic_status(
-                name, joint, diagnostics.LEVELS[lvl], text, joint,
-                {"ip_D_hat_Nm": float(Dout[j]), "friction_rise": float(self.detector.theta[j]),
-                 "first_detection_s": float(self.detector.first_detection[j])}))
+        out = [diagnostics.diagnostic_status(name, joint, diagnostics.LEVELS[lvl], text, joint, values)
+               for joint, lvl, text, values in self.core.joint_statuses(self.joint_names)]
         problems = []
         if self.dropped:
             problems.append(f"{self.dropped} dropped")
@@ -280,9 +298,19 @@ class ObserverNode(ManagedNode):
                                                  "umm_observer", values))
         return out
 
+    def noise_values(self, j: int) -> dict:
+        """The observer's own noise figures of joint j (output-shaft N m, rad/s)."""
+        return self.core.noise_values(j)
+
+    # the core's state, as before the per-state logic moved into ObserverBank
+    nonfinite = property(lambda self: self.core.nonfinite)
+    observer = property(lambda self: self.core.observer)
+    diagnosis = property(lambda self: self.core.diagnosis)
+    detector = property(lambda self: self.core.detector)
+
     def _report(self, stamp: int | None = None) -> None:
         if stamp is None:
-            stamp = self._last_stamp if self._last_stamp is not None else 0
+            stamp = self.core.last_stamp if self.core.last_stamp is not None else 0
         self.diag_pub.publish(diagnostics.diagnostic_array(stamp, self.statuses()))
 
 
