@@ -64,6 +64,120 @@ def _integrate(a0, a1, f0, f1, x0, N, h, K, g_star, phi, sign_variant, kv_J, Mfr
     return x, w_sum
 
 
+@njit(cache=True)
+def _model_acceleration(a, m, P, J, kv, Mfr, ip, at_estimate, out):
+    """``SlidingModeObserver.model_acceleration`` compiled, element by element in the same
+    order as Drives.rotor_acceleration (eq. 1, D = 0)."""
+    for i in range(a.shape[0]):
+        mc = coulomb_torque(Mfr[i], a[i], 0.0)
+        acc = (1.0 * m[i] - kv[i] * a[i] - mc) - P[i] / ip[i]
+        acc = acc / J[i]
+        if at_estimate:
+            acc = acc + (kv[i] * a[i] + mc) / J[i]
+        out[i] = acc
+
+
+@njit(cache=True)
+def _noise_and_filter(switching, J, dt, st, noise_on, lam, half_sqrt_pi, tracking, noise_target, bw_min,
+                      bw_max, inv_tau, half_gain_lowpass, k_lowpass):
+    """What follows eq. 17's substeps in one sample, compiled (the same arithmetic as the NumPy
+    it replaced): the noise level of z = J (K e + v) from the forgetting mean of |first
+    difference|, the filter's bandwidth and the noise it leaves, then the estimate filter.
+    ``st`` rows: 0 w_filtered, 1 rate, 2 mad, 3 prev_w, 4 noise_level, 5 bandwidth,
+    6 estimate_noise, 7 estimate (updated in place)."""
+    n = switching.shape[0]
+    wc_max = 0.0
+    for i in range(n):
+        jw = J[i] * switching[i]
+        if noise_on:
+            diff = abs(jw - st[3, i])
+            if np.isfinite(diff):
+                st[2, i] = lam * st[2, i] + (1.0 - lam) * diff
+            st[4, i] = half_sqrt_pi * st[2, i]
+        st[3, i] = jw
+        if tracking:
+            sigma2 = max(st[4, i] ** 2, 1e-300)
+            bw = noise_target ** 2 / (1.25 * sigma2 * dt)
+            bw = bw_min if bw < bw_min else (bw_max if bw > bw_max else bw)
+            st[5, i] = bw
+            gain = 1.25 * bw * dt
+        else:
+            st[5, i] = inv_tau
+            gain = half_gain_lowpass
+        st[6, i] = st[4, i] * np.sqrt(min(gain, 1.0))
+        if st[5, i] > wc_max:
+            wc_max = st[5, i]
+    if tracking:
+        n_sub = max(1, int(np.ceil(wc_max * dt / 0.5)))    # explicit Euler, wc h <= 0.5: stable at any dt
+        h = dt / n_sub
+        for _ in range(n_sub):
+            for i in range(n):
+                wc = st[5, i]
+                r = switching[i] - st[0, i]
+                st[1, i] = st[1, i] + h * wc * wc * r
+                st[0, i] = st[0, i] + h * (st[1, i] + 2.0 * wc * r)
+    else:
+        for i in range(n):
+            st[0, i] = st[0, i] + k_lowpass * (switching[i] - st[0, i])
+    for i in range(n):
+        st[7, i] = -J[i] * st[0, i]
+
+
+@njit(cache=True)
+def _detector_pre(t, dt, y, a, P, use_P, st, kv, Mfr, lag_coef, ip, lam, f, ok):
+    """FaultDetector.update's per-sample part before the test, compiled (the same arithmetic
+    as the NumPy it replaced). ``st`` rows (in place): 0 num, 1 den, 2 theta, 3 lag2, 4 sign,
+    5 reversal_t, 6 P_prev, 7 has_P_prev (1.0 / 0.0). Writes f = kv alpha' + Mc(alpha') and ok."""
+    n = a.shape[0]
+    for i in range(n):
+        if use_P:
+            if st[7, i] > 0.5 and dt > 0:
+                lag = lag_coef[i] * ((P[i] - st[6, i]) / (ip[i] * dt))
+                if np.isfinite(lag):
+                    st[3, i] = lag * lag
+            st[6, i] = P[i]
+            st[7, i] = 1.0
+        fi = kv[i] * a[i] + coulomb_torque(Mfr[i], a[i], 0.0)
+        f[i] = fi
+        fd = fi * y[i]
+        ff = fi * fi
+        good = np.isfinite(fd) and np.isfinite(ff)
+        ok[i] = good
+        if good:
+            st[0, i] = lam * st[0, i] + fd
+            st[1, i] = lam * st[1, i] + ff
+        st[2, i] = st[0, i] / max(st[1, i], 1e-300) if st[1, i] > 0 else 0.0
+        ai = a[i]
+        sg = 1.0 if ai > 0 else (-1.0 if ai < 0 else (0.0 if ai == 0 else np.nan))
+        prev = st[4, i]
+        if sg != prev and prev != 0 and sg != 0:
+            st[5, i] = t
+        if sg != 0:
+            st[4, i] = sg
+
+
+@njit(cache=True)
+def _cusum_step(t, dt, y, f, ok, nu, reversal_hold, sigma, tc, lag2, reversal_t, statistic, clear_stat,
+                threshold_h, level, raise_, clear):
+    """The CUSUM's per-sample update after learning (FaultDetector._cusum), compiled; statistic
+    and clear_stat in place, raise_ / clear written."""
+    for i in range(y.shape[0]):
+        y_ok = y[i] if (ok[i] and np.isfinite(y[i])) else 0.0
+        evidence = ok[i] and (t - reversal_t[i] >= reversal_hold) and dt > 0
+        sigma2 = sigma[i] ** 2 + lag2[i]
+        s = (nu * f[i] / sigma2) * (y_ok - 0.5 * nu * f[i]) * (dt / tc[i])
+        if not (evidence and np.isfinite(s)):
+            s = 0.0
+        statistic[i] = max(0.0, statistic[i] + s)
+        clear_stat[i] = max(0.0, clear_stat[i] - s)
+        raise_[i] = level[i] == 0 and statistic[i] > threshold_h[i]
+        clear[i] = level[i] > 0 and clear_stat[i] > threshold_h[i]
+        if raise_[i]:
+            clear_stat[i] = 0.0
+        if clear[i]:
+            statistic[i] = 0.0
+
+
 @dataclass(frozen=True)
 class ObserverParams:
     """Observer tuning (same on every joint). Paper: K = 10, g* = 7000, no filter constant.
@@ -128,58 +242,62 @@ class SlidingModeObserver:
     leaves on D^ (rotor N m).
     """
 
+    #: rows of the state array the compiled kernel updates in place (_noise_and_filter)
+    _ROWS = ("w_filtered", "_rate", "_mad", "_prev_w", "noise_level", "bandwidth", "estimate_noise", "estimate")
+
     def __init__(self, drives, params: ObserverParams = ObserverParams()):
         self.drives = drives
         self.params = params
         n = drives.n
         self.x = np.zeros(n)
-        self.w_filtered = np.zeros(n)
+        self._st = np.zeros((len(self._ROWS), n))
         self.residual = np.zeros(n)
         self.switching = np.zeros(n)
-        self.estimate = np.zeros(n)
-        self.noise_level = np.zeros(n)
-        self.estimate_noise = np.zeros(n)
-        self.bandwidth = np.zeros(n)
-        self._rate = np.zeros(n)     # v of the tracking filter (rad/s^3)
-        self._mad = np.zeros(n)      # forgetting mean of |first difference of J (K e + v)|
         self._samples = 0
-        self._prev_w = None
+        self._has_prev_w = False
         self._prev = None   # (alpha_dot, motor_torque, P) of the previous sample
         self._f_prev = None  # (params, model acceleration) at the previous sample
-        self._per_J = None
+        d = drives
+        self._drive = tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=float), (n,)))
+                            for v in (d.J, d.kv, d.Mfr, d.ip))
+        self._per_J = (self._drive[1] / self._drive[0], self._drive[2] / self._drive[0])   # kv / J, Mfr / J
+
+    # the filter's state and outputs, rows of _st that the kernel writes in place: read as
+    # copies (a value kept from one sample must not change with the next)
+    w_filtered = property(lambda self: self._st[0].copy())
+    noise_level = property(lambda self: self._st[4].copy())
+    bandwidth = property(lambda self: self._st[5].copy())
+    estimate_noise = property(lambda self: self._st[6].copy())
+    estimate = property(lambda self: self._st[7].copy())
 
     def reset(self) -> None:
         self._prev = None
         self._f_prev = None
-        self._prev_w = None
-        self.w_filtered[:] = 0.0
-        self.estimate[:] = 0.0
-        self._mad[:] = 0.0
+        self._has_prev_w = False
         self._samples = 0
-        self.noise_level[:] = 0.0
-        self.estimate_noise[:] = 0.0
-        self._rate[:] = 0.0
+        self._st[:] = 0.0
 
     def model_acceleration(self, alpha_dot, motor_torque, P) -> np.ndarray:
         """The nominal drive's alpha'' with D = 0 (eq. 1, ``Drives.rotor_acceleration``); with
         ``friction_at: estimate`` without the friction, which the kernel evaluates at x."""
-        acc = self.drives.rotor_acceleration(motor_torque, alpha_dot, P)
-        if self.params.friction_at == "estimate":
-            d = self.drives
-            acc = acc + (d.kv * alpha_dot + d.coulomb(alpha_dot)) / d.J
-        return acc
+        a = np.ascontiguousarray(alpha_dot, dtype=float)
+        out = np.empty(a.shape[0])
+        J, kv, Mfr, ip = self._drive
+        _model_acceleration(a, np.ascontiguousarray(motor_torque, dtype=float), np.ascontiguousarray(P, dtype=float),
+                            J, kv, Mfr, ip, self.params.friction_at == "estimate", out)
+        return out
 
     def update(self, dt: float, alpha_dot, motor_torque, P) -> np.ndarray:
-        a1 = np.asarray(alpha_dot, dtype=float)
-        m1 = np.asarray(motor_torque, dtype=float)
-        P1 = np.asarray(P, dtype=float)
+        a1 = np.array(alpha_dot, dtype=float)
+        m1 = np.array(motor_torque, dtype=float)
+        P1 = np.array(P, dtype=float)
         if self._prev is None or not dt > MIN_SAMPLE_INTERVAL:   # dt = 0 or denormal: restart here
-            self._prev = (a1.copy(), m1.copy(), P1.copy())
+            self._prev = (a1, m1, P1)
             self._f_prev = None
             self.x = a1.copy()
-            self.residual[:] = 0.0
-            self.switching[:] = 0.0
-            return self.estimate.copy()
+            self.residual = np.zeros_like(a1)
+            self.switching = np.zeros_like(a1)
+            return self.estimate
         a0, m0, P0 = self._prev
         N = self.params.substeps
         h = dt / N
@@ -189,33 +307,17 @@ class SlidingModeObserver:
             self.model_acceleration(a0, m0, P0)
         f1 = self.model_acceleration(a1, m1, P1)
         self._f_prev = (p, f1)
-        d = self.drives
         phi = p.boundary if p.boundary > 0 else 2.0 * p.g_star * h
-        if self._per_J is None or self._per_J[0].shape != a1.shape:      # kv / J, Mfr / J (constant drives)
-            self._per_J = (np.broadcast_to(d.kv / d.J, a1.shape).astype(float),
-                           np.broadcast_to(d.Mfr / d.J, a1.shape).astype(float))
         x, w_sum = _integrate(a0, a1, f0, f1, self.x, N, h, p.K, p.g_star, phi, p.variant == "sign",
                               self._per_J[0], self._per_J[1], p.friction_at == "estimate")
         self.x = x
         self.residual = a1 - x
         self.switching = w_sum / N
-        self._update_noise(dt)
-        if p.estimate_filter == "tracking":
-            wc = self.bandwidth
-            n_sub = int(np.ceil(np.max(wc) * dt / 0.5))    # explicit Euler, wc h <= 0.5: stable at any dt
-            h = dt / n_sub
-            for _ in range(n_sub):
-                r = self.switching - self.w_filtered
-                self._rate = self._rate + h * wc * wc * r
-                self.w_filtered = self.w_filtered + h * (self._rate + 2.0 * wc * r)
-        else:
-            k = 1.0 - np.exp(-dt / p.filter_tau) if p.filter_tau > 0 else 1.0
-            self.w_filtered = self.w_filtered + k * (self.switching - self.w_filtered)
-        self.estimate = -self.drives.J * self.w_filtered
-        self._prev = (a1.copy(), m1.copy(), P1.copy())
-        return self.estimate.copy()
+        self._noise_and_filter(dt)
+        self._prev = (a1, m1, P1)
+        return self.estimate
 
-    def _update_noise(self, dt: float) -> None:
+    def _noise_and_filter(self, dt: float) -> None:
         """noise_level: sigma of the per-sample noise of z = J (K e + v), from the forgetting
         mean of the magnitude of its first difference (robust to the rare jumps of D at
         reversals; for white noise E|z_k - z_k-1| = 2 sigma / sqrt(pi); z is the boundary
@@ -224,25 +326,20 @@ class SlidingModeObserver:
         so the filter starts at bandwidth_max and narrows as the noise shows. Not fed back
         from the filter's output: measured on the filter's input only (a level measured after
         the filter would include its own lag and narrow it further). Then the bandwidth
-        matched to it (ObserverParams)."""
+        matched to it (ObserverParams), and the estimate filter; compiled (_noise_and_filter)."""
         p = self.params
-        Jw = self.drives.J * self.switching
         self._samples += 1
-        if self._prev_w is not None and self._samples > NOISE_SKIP:
-            lam = np.exp(-dt / p.noise_window)
-            diff = np.abs(Jw - self._prev_w)
-            ok = np.isfinite(diff)
-            self._mad = np.where(ok, lam * self._mad + (1.0 - lam) * diff, self._mad)
-            self.noise_level = (np.sqrt(np.pi) / 2.0) * self._mad
-        self._prev_w = Jw
-        if p.estimate_filter == "tracking":
-            sigma2 = np.maximum(self.noise_level ** 2, 1e-300)
-            self.bandwidth = np.clip(p.noise_target ** 2 / (1.25 * sigma2 * dt), p.bandwidth_min, p.bandwidth_max)
-            gain = 1.25 * self.bandwidth * dt
-        else:
-            self.bandwidth = np.full(self.switching.shape, 1.0 / p.filter_tau if p.filter_tau > 0 else np.inf)
-            gain = dt / (2.0 * p.filter_tau) if p.filter_tau > 0 else 1.0
-        self.estimate_noise = self.noise_level * np.sqrt(np.minimum(gain, 1.0))
+        noise_on = self._has_prev_w and self._samples > NOISE_SKIP
+        lam = float(np.exp(-dt / p.noise_window)) if noise_on else 0.0
+        tracking = p.estimate_filter == "tracking"
+        tau = p.filter_tau
+        inv_tau = 1.0 / tau if tau > 0 else np.inf
+        half_gain = dt / (2.0 * tau) if tau > 0 else 1.0
+        k = 0.0 if tracking else (float(1.0 - np.exp(-dt / tau)) if tau > 0 else 1.0)
+        _noise_and_filter(np.ascontiguousarray(self.switching), self._drive[0], dt, self._st,
+                          noise_on, lam, float(np.sqrt(np.pi) / 2.0), tracking, p.noise_target, p.bandwidth_min,
+                          p.bandwidth_max, inv_tau, half_gain, k)
+        self._has_prev_w = True
 
 
 DETECTOR_METHODS = ("cusum", "window")
@@ -311,9 +408,6 @@ class FaultDetector:
         self.params = params
         n = drives.n
         self.level = np.zeros(n, dtype=int)
-        self.theta = np.zeros(n)
-        self._num = np.zeros(n)
-        self._den = np.zeros(n)
         self._above = np.zeros(n, dtype=int)
         self._below = np.zeros(n, dtype=int)
         self.first_detection = np.full(n, np.nan)
@@ -324,47 +418,44 @@ class FaultDetector:
         self.threshold_h = np.full(n, np.nan)
         self._sums = np.zeros((4, n))      # sum y^2, sum y_k y_k-1, samples, sum (y^2 - lag^2)+ (learning)
         self._y_prev = None
-        self._P_prev = None
-        self._lag2 = np.zeros(n)           # (lag_weight (L/R) d(P/ip)/dt)^2 of the present sample
-        self._sign = np.zeros(n)
-        self._reversal_t = np.full(n, -np.inf)
+        # per-sample state of the compiled part (_detector_pre): num, den, theta, lag2 = (lag_weight
+        # (L/R) d(P/ip)/dt)^2 of the present sample, sign of alpha', time of the last reversal,
+        # P of the previous sample and whether there is one
+        self._st = np.zeros((8, n))
+        self._st[5] = -np.inf
         self._t0 = None
         self._t_prev = None
+        d = drives
+        self._drive = tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=float), (n,)))
+                            for v in (d.kv, d.Mfr, d.ip, d.L / d.R))
+        self._f = np.zeros(n)
+        self._ok = np.zeros(n, dtype=np.bool_)
+
+    theta = property(lambda self: self._st[2].copy())
+    _lag2 = property(lambda self: self._st[3])
+    _reversal_t = property(lambda self: self._st[5])
 
     def update(self, t: float, D_hat, alpha_dot, P=None) -> np.ndarray:
         """New per-joint levels (OK / WARN / ERROR) after the sample at time t (s); P (output
         N m, the observer's input) for the lag term of sigma (none without it)."""
-        p, d = self.params, self.drives
+        p = self.params
         if self._t0 is None:
             self._t0 = self._t_prev = t
         dt = max(t - self._t_prev, 0.0)
         self._t_prev = t
-        if P is not None:
-            P = np.asarray(P, float)
-            if self._P_prev is not None and dt > 0:
-                rate = (P - self._P_prev) / (d.ip * dt)
-                lag = p.lag_weight * (d.L / d.R) * rate
-                self._lag2 = np.where(np.isfinite(lag), lag * lag, self._lag2)
-            self._P_prev = P.copy()
-        lam = np.exp(-dt / p.window)
-        a = np.asarray(alpha_dot, float)
-        y = np.asarray(D_hat, float)
-        f = d.kv * a + d.coulomb(a)
-        fd, ff = f * y, f * f
-        ok = np.isfinite(fd) & np.isfinite(ff)      # an absurd speed (1e300 rad/s) is not evidence
-        self._num = np.where(ok, lam * self._num + fd, self._num)
-        self._den = np.where(ok, lam * self._den + ff, self._den)
-        self.theta = np.where(self._den > 0, self._num / np.maximum(self._den, 1e-300), 0.0)
-        sign = np.sign(a)
-        flipped = (sign != self._sign) & (self._sign != 0) & (sign != 0)
-        self._reversal_t = np.where(flipped, t, self._reversal_t)
-        self._sign = np.where(sign != 0, sign, self._sign)
+        kv, Mfr, ip, L_R = self._drive
+        y = np.ascontiguousarray(D_hat, dtype=float)
+        a = np.ascontiguousarray(alpha_dot, dtype=float)
+        use_P = P is not None
+        Pa = np.ascontiguousarray(P, dtype=float) if use_P else self._f
+        _detector_pre(t, dt, y, a, Pa, use_P, self._st, kv, Mfr, p.lag_weight * L_R, ip,
+                      float(np.exp(-dt / p.window)), self._f, self._ok)
         if t - self._t0 < p.ignore_before:
             self._y_prev = None
             return self.level.copy()
         if p.method == "window":
             return self._window()
-        return self._cusum(t, dt, y, f, ok)
+        return self._cusum(t, dt, y, self._f, self._ok)
 
     def _window(self) -> np.ndarray:
         p = self.params
@@ -391,17 +482,10 @@ class FaultDetector:
             return self.level.copy()
         if np.isnan(self.threshold_h[0]):
             self._learnt(dt)
-        evidence = ok & (t - self._reversal_t >= p.reversal_hold) & (dt > 0)
-        nu = p.rise
-        sigma2 = self.sigma ** 2 + self._lag2
-        s = (nu * f / sigma2) * (y_ok - 0.5 * nu * f) * (dt / self.tc)
-        s = np.where(evidence & np.isfinite(s), s, 0.0)
-        self.statistic = np.maximum(0.0, self.statistic + s)
-        self._clear_stat = np.maximum(0.0, self._clear_stat - s)
-        raise_ = (self.level == self.OK) & (self.statistic > self.threshold_h)
-        clear = (self.level > self.OK) & (self._clear_stat > self.threshold_h)
-        self._clear_stat = np.where(raise_, 0.0, self._clear_stat)
-        self.statistic = np.where(clear, 0.0, self.statistic)
+        n = y.shape[0]
+        raise_, clear = np.zeros(n, dtype=np.bool_), np.zeros(n, dtype=np.bool_)
+        _cusum_step(t, dt, y, f, ok, p.rise, p.reversal_hold, self.sigma, self.tc, self._st[3], self._st[5],
+                    self.statistic, self._clear_stat, self.threshold_h, self.level, raise_, clear)
         return self._set_levels(raise_, clear, t)
 
     def _learnt(self, dt: float) -> None:
