@@ -223,42 +223,32 @@ def update_readme_robustness(readme: str, lines: list, png: str | None, fig_dir:
 
 #: the command interfaces besides the paper's voltage (docs/controller.md), run in lockstep
 INTERFACES = ("current", "effort")
-#: runs at a time: 1, since a composed lockstep run outpaces its recorder when two share 2 cores
-INTERFACE_WORKERS = 1
 
 
 def interface_runs(paths, modes, a, notes, t_all) -> list:
     """Every (path, mode) in the current and effort command interfaces (an amplifier in current
-    mode: controller and simulator alike), lockstep, composed (deterministic like every lockstep
-    run; 3x faster than separate processes), INTERFACE_WORKERS at a time (each its own ROS domain). A run
-    that fails names itself; the rest go on. Returns the bags."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    todo = [(f"iface_{i}_{p}_{m}", p, m, i) for i in INTERFACES for p in paths for m in modes]
+    mode: controller and simulator alike), lockstep, each run all nodes in one process, through
+    the robustness study's executor (umm_bringup.study.run_points: --study-workers processes,
+    or the Dask cluster; each run its own ROS domain). Lockstep is deterministic, so the
+    deployment does not change the numbers. A run that fails names itself; the rest go on.
+    Returns the bags."""
+    points = [study.Point(name=f"iface_{i}_{p}_{m}", path=p, mode=m, axis="command_interface", value=i,
+                          overrides={"controller_node:command_interface": i, "sim_node:command_interface": i},
+                          duration=a.duration, bags=a.bags, root=ROOT)
+              for i in INTERFACES for p in paths for m in modes]
+    bags = [os.path.join(a.bags, pt.name) for pt in points]
     if a.report_only:
-        return [os.path.join(a.bags, name) for name, *_ in todo]
-    print(f"[experiment] {len(todo)} runs in the current and effort interfaces "
+        return bags
+    print(f"[experiment] {len(points)} runs in the current and effort interfaces, {a.study_workers} at a time "
           f"({time.monotonic() - t_all:.0f} s so far)", flush=True)
-
-    def one(item):
-        name, p, m, iface = item
-        scenario = os.path.join(ROOT, SCENARIOS[p])
-        if a.duration:
-            scenario = short_scenario(scenario, a.duration, os.path.join(a.bags, "scenarios"))
-        try:
-            res = launcher.run(scenario, m, run_name=name, bags_dir=a.bags, overwrite=True, progress=False,
-                               composed=True, extra=[f"controller_node:command_interface:={iface}",
-                                                     f"sim_node:command_interface:={iface}"])
-        except (launcher.LaunchError, ConfigError) as exc:
-            print(f"[experiment] {name} failed: " + (exc.report() if hasattr(exc, "report") else str(exc)),
-                  file=sys.stderr, flush=True)
-            return None
-        notes.append(f"| {p} | {m} (lockstep, composed, {iface}) | {res.wall_time:.1f} | "
-                     f"{_rtf(res.sim_summary) or float('nan'):.2f} |")
-        return os.path.join(a.bags, name)
-
-    with ThreadPoolExecutor(max_workers=INTERFACE_WORKERS) as pool:
-        return [b for b in pool.map(one, todo) if b is not None]
+    t0 = time.monotonic()
+    results = study.run_points(points, a.study_workers, a.dask, a.scheduler)
+    failed = [r for r in results if r.get("error")]
+    for r in failed:
+        print(f"[experiment] {r['error']}", file=sys.stderr, flush=True)
+    notes.append(f"| {', '.join(paths)} | {len(points)} runs in the current and effort interfaces (lockstep, one "
+                 f"process each, {a.study_workers} at a time) | {time.monotonic() - t0:.1f} | - |")
+    return [b for b, r in zip(bags, results) if not r.get("error")]
 
 
 def realtime_scenario(scenario: str, period: float, duration: float | None, out_dir: str) -> str:

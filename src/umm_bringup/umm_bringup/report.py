@@ -68,6 +68,11 @@ def read_bag(directory: str, label: str | None = None) -> RunData:
         launch = yaml.safe_load(open(lp, encoding="utf-8")) or {}
     scenario = os.path.splitext(os.path.basename(launch.get("scenario", "")))[0]
     scenario = re.sub(r"(_[0-9.]+m?s)+$", "", scenario)     # paper_circle_4.2s_2ms: a derived copy
+    if scenario not in ("paper_sine", "paper_circle") and os.path.isfile(launch.get("scenario", "")):
+        try:                                               # a derived copy under another name: its own name
+            scenario = str(yaml.safe_load(open(launch["scenario"], encoding="utf-8")).get("name") or scenario)
+        except (OSError, yaml.YAMLError, AttributeError):
+            pass
     path = launch.get("path") or {"paper_sine": "sine", "paper_circle": "circle"}.get(
         scenario, scenario or os.path.basename(directory))
     mode = launch.get("mode", "")

@@ -194,6 +194,11 @@ def run_nodes(factories, args=None, after_build: Callable | None = None) -> int:
         while rclpy.ok() and code() is None:
             executor.spin_once(timeout_sec=0.1)
         if rclpy.ok():
+            # what is still queued (a composed chain that yielded to the executor: the answers
+            # to the last state) runs before the end, then every reliable subscriber acks it
+            t_end = time.monotonic() + 0.5
+            while time.monotonic() < t_end:
+                executor.spin_once(timeout_sec=0.02)
             for node in nodes:
                 wait_acked(node)
         return int(code() or 0)
