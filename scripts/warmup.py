@@ -36,4 +36,8 @@ if SlidingModeObserver is not None:     # eq. 17's substeps (observer._integrate
         obs = SlidingModeObserver(drives, params)
         obs.update(0.0, z + 1.0, z, z)
         obs.update(0.001, z + 1.0, z, z)
+    from umm_observer.observer import ObserverBank     # the detector's kernels, the CUSUM after its learning
+    bank = ObserverBank(drives)
+    for k in range(40):
+        bank.step(k * 100_000_000, z + 1.0, z, z)
 print(f"[setup] numba kernels compiled for {os.path.dirname(sys.modules['umm_dynamics'].__file__)}")
