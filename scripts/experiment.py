@@ -60,6 +60,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-realtime", action="store_true", help="only the lockstep runs")
     ap.add_argument("--no-sweep", action="store_true", help="without the period sweep")
     ap.add_argument("--no-study", action="store_true", help="without the robustness study")
+    ap.add_argument("--lockstep-workers", type=int, default=1,
+                    help="lockstep runs of the paper's experiment side by side (separate processes each; "
+                         "more than 1 starves the recorders on 2 cores: the bags lose /drive_commands)")
     ap.add_argument("--study-workers", type=int, default=2, help="worker processes of the robustness study")
     ap.add_argument("--dask", action="store_true", help="the study's points on a dask.distributed LocalCluster")
     ap.add_argument("--scheduler", help="the study's points on the Dask cluster at this address (tcp://HOST:PORT)")
@@ -78,35 +81,42 @@ def main(argv=None) -> int:
     t_all = time.monotonic()
     os.chdir(ROOT)
     os.environ["UMM_EXECUTOR"] = a.executor      # inherited by every node process
-    for i, (p, m) in enumerate(runs, 1):
+    def lockstep_run(item):
+        i, (p, m) = item
         scenario = os.path.join(ROOT, SCENARIOS[p])
         name = f"paper_{p}_{m}"
-        bag = os.path.join(a.bags, name)
-        if a.report_only:
-            bags.append(bag)
-            continue
         if a.duration:
             scenario = short_scenario(scenario, a.duration, os.path.join(a.bags, "scenarios"))
         print(f"[experiment] run {i}/{len(runs)}: {p} path, mode {m} "
               f"({time.monotonic() - t_all:.0f} s so far)", flush=True)
         t0 = time.monotonic()
+        if a.in_process:
+            res = run_in_process(scenario, m, run_dir=os.path.join(a.bags, name), executor=a.executor)
+            wall, rtf = time.monotonic() - t0, res.real_time_factor
+        else:
+            res = launcher.run(scenario, m, run_name=name, bags_dir=a.bags, overwrite=True,
+                               progress=a.lockstep_workers == 1)
+            wall, rtf = res.wall_time, _rtf(res.sim_summary)
+        return f"| {p} | {m} | {wall:.1f} | {rtf if rtf is not None else float('nan'):.2f} |"
+
+    if a.report_only:
+        bags += [os.path.join(a.bags, f"paper_{p}_{m}") for p, m in runs]
+    else:
+        # lockstep is deterministic: runs side by side (each its own ROS domain) give the same numbers
+        from concurrent.futures import ThreadPoolExecutor
+        workers = 1 if a.in_process else a.lockstep_workers
         try:
-            if a.in_process:
-                res = run_in_process(scenario, m, run_dir=bag, executor=a.executor)
-                wall, rtf = time.monotonic() - t0, res.real_time_factor
-            else:
-                res = launcher.run(scenario, m, run_name=name, bags_dir=a.bags, overwrite=True)
-                wall = res.wall_time
-                rtf = _rtf(res.sim_summary)
+            with ThreadPoolExecutor(max_workers=workers) as pool:
+                notes += list(pool.map(lockstep_run, enumerate(runs, 1)))
         except ConfigError as exc:
             print(f"experiment: {exc} (nothing started)", file=sys.stderr)
             return 2
         except launcher.LaunchError as exc:
             print(exc.report(), file=sys.stderr)
             return exc.code
-        bags.append(bag)
-        notes.append(f"| {p} | {m} | {wall:.1f} | {rtf if rtf is not None else float('nan'):.2f} |")
+        bags += [os.path.join(a.bags, f"paper_{p}_{m}") for p, m in runs]
     more = []        # (name, path, mode, period, realtime, composed)
+    lockstep_sweep = []   # (name, period): the sweep's lockstep points
     if not a.no_realtime:
         more += [(f"realtime_{p}_{m}", p, m, a.realtime_period, True, True)
                  for p in paths for m in modes if m in REALTIME_MODES]
@@ -116,6 +126,9 @@ def main(argv=None) -> int:
                 name = f"sweep_{timing}_{'composed' if composed else 'processes'}_{1e3 * period:g}ms"
                 if not realtime and period == 0.001:
                     continue                 # the main lockstep run is that point
+                if not realtime:             # lockstep: with the interface runs, one process each
+                    lockstep_sweep.append((f"sweep_lockstep_{1e3 * period:g}ms", period))
+                    continue
                 if realtime and composed and period == a.realtime_period and not a.no_realtime:
                     continue                 # the real-time run above is that point
                 more.append((name, "circle", "acd_observer_ff", period, realtime, composed))
@@ -138,8 +151,8 @@ def main(argv=None) -> int:
             continue
         notes.append(f"| {p} | {m} ({how}, {1e3 * period:g} ms) | {res.wall_time:.1f} | "
                      f"{_rtf(res.sim_summary) or float('nan'):.2f} |")
-    if not a.no_interfaces:
-        bags += interface_runs(paths, modes, a, notes, t_all)
+    if not a.no_interfaces or lockstep_sweep:
+        bags += interface_runs([] if a.no_interfaces else paths, modes, a, notes, t_all, lockstep_sweep)
     robustness = run_study(a, study_points, notes) if study_points else None
     print(f"[experiment] {len(bags)} bags; writing the report to {a.out}", flush=True)
     extra = []
@@ -225,29 +238,34 @@ def update_readme_robustness(readme: str, lines: list, png: str | None, fig_dir:
 INTERFACES = ("current", "effort")
 
 
-def interface_runs(paths, modes, a, notes, t_all) -> list:
+def interface_runs(paths, modes, a, notes, t_all, lockstep_sweep=()) -> list:
     """Every (path, mode) in the current and effort command interfaces (an amplifier in current
     mode: controller and simulator alike), lockstep, each run all nodes in one process, through
     the robustness study's executor (umm_bringup.study.run_points: --study-workers processes,
     or the Dask cluster; each run its own ROS domain). Lockstep is deterministic, so the
     deployment does not change the numbers. A run that fails names itself; the rest go on.
-    Returns the bags."""
+    The period sweep's lockstep points (``lockstep_sweep``: (name, period), the circle in
+    acd_observer_ff) go through the same executor. Returns the bags."""
     points = [study.Point(name=f"iface_{i}_{p}_{m}", path=p, mode=m, axis="command_interface", value=i,
                           overrides={"controller_node:command_interface": i, "sim_node:command_interface": i},
                           duration=a.duration, bags=a.bags, root=ROOT)
               for i in INTERFACES for p in paths for m in modes]
+    points += [study.Point(name=name, path="circle", mode="acd_observer_ff", axis="control_period", value=period,
+                           overrides={"control_period": period}, duration=a.duration, bags=a.bags, root=ROOT)
+               for name, period in lockstep_sweep]
     bags = [os.path.join(a.bags, pt.name) for pt in points]
     if a.report_only:
         return bags
-    print(f"[experiment] {len(points)} runs in the current and effort interfaces, {a.study_workers} at a time "
+    print(f"[experiment] {len(points)} lockstep runs (command interfaces, period sweep), {a.study_workers} at a time "
           f"({time.monotonic() - t_all:.0f} s so far)", flush=True)
     t0 = time.monotonic()
     results = study.run_points(points, a.study_workers, a.dask, a.scheduler)
     failed = [r for r in results if r.get("error")]
     for r in failed:
         print(f"[experiment] {r['error']}", file=sys.stderr, flush=True)
-    notes.append(f"| {', '.join(paths)} | {len(points)} runs in the current and effort interfaces (lockstep, one "
-                 f"process each, {a.study_workers} at a time) | {time.monotonic() - t0:.1f} | - |")
+    notes.append(f"| {', '.join(sorted({pt.path for pt in points}))} | {len(points)} lockstep runs: command "
+                 f"interfaces, period sweep (one process each, {a.study_workers} at a time) | "
+                 f"{time.monotonic() - t0:.1f} | - |")
     return [b for b, r in zip(bags, results) if not r.get("error")]
 
 

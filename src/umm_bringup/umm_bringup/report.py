@@ -397,7 +397,9 @@ def sweep_table(runs: list) -> list:
     lines = []
     for (path, mode), rs in groups.items():
         periods = sorted({r.period for r in rs})
-        kinds = sorted({(r.timing, r.deployment) for r in rs}, key=lambda k: (k[0] != "lockstep", k[1]))
+        # lockstep is deterministic whatever the deployment: one row, whichever ran each period
+        kinds = sorted({(r.timing, "" if r.timing == "lockstep" else r.deployment) for r in rs},
+                       key=lambda k: (k[0] != "lockstep", k[1]))
         if len(periods) < 2:
             continue
         lines += [f"{path}, {mode}: tool error max / RMS, mm; worst observer NRMS", "",
@@ -406,7 +408,8 @@ def sweep_table(runs: list) -> list:
         for timing, dep in kinds:
             cells = []
             for p in periods:
-                r = next((r for r in rs if r.timing == timing and r.deployment == dep and r.period == p), None)
+                r = next((r for r in rs if r.timing == timing and r.period == p
+                          and (timing == "lockstep" or r.deployment == dep)), None)
                 if r is None:
                     cells.append("-")
                     continue
@@ -414,7 +417,8 @@ def sweep_table(runs: list) -> list:
                 obs = observer_stats(r)
                 nrms = f", {100 * float(np.nanmax(obs['nrms'])):.1f} %" if obs is not None else ""
                 cells.append(f"{s['max_mm']:.2f} / {s['rms_mm']:.2f}{nrms}")
-            lines.append(f"| {'real time' if timing == 'realtime' else timing}, {dep} | " + " | ".join(cells) + " |")
+            label = "lockstep (deterministic: any deployment)" if timing == "lockstep" else f"real time, {dep}"
+            lines.append(f"| {label} | " + " | ".join(cells) + " |")
         lines.append("")
     return lines
 
