@@ -187,3 +187,13 @@ def test_current_interface_without_the_current_loop_is_refused_before_anything_s
         msg = str(e.value)
         assert f"{node}.ros__parameters.command_interface" in msg and "current_bandwidth" in msg
         assert str(drives) in msg, msg
+
+
+def test_controller_and_simulator_must_use_the_same_interface(no_start):
+    """A current-mode controller against a voltage-mode simulator would have its amperes read as
+    volts: refused before anything starts, naming both parameters."""
+    with pytest.raises(ConfigError) as e:
+        launcher.run(CIRCLE, "acd_observer", bags_dir="/tmp/umm_lifecycle_unused",
+                     extra=["controller_node:command_interface:=current"])
+    msg = str(e.value)
+    assert "sim_node.ros__parameters.command_interface" in msg and "controller_node commands 'current'" in msg

@@ -59,6 +59,7 @@ def test_ros2_control_stack_in_current_mode_closes_the_loop(tmp_path):
     # and remaps only
     specs, sc = launcher.plan(scenario, MODE, "/tmp/umm_ros2_control_unused",
                               extra=["controller_node:command_interface:=current",
+                                     "sim_node:command_interface:=current",
                                      "controller_node:timing:=realtime", "observer_node:timing:=realtime",
                                      "idp_node:timing:=realtime"]
                               + [f"{n}:use_sim_time:=false" for n in ("idp_node", "observer_node",

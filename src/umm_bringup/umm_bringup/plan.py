@@ -259,6 +259,14 @@ def check_files(scenario, specs: list, values: dict) -> None:
     def field(node, key):
         return by_name[node].params_file, f"{node}.ros__parameters.{key}"
 
+    if "controller_node" in values and "sim_node" in values:
+        ctrl, sim = values["controller_node"]["command_interface"], values["sim_node"]["command_interface"]
+        if ctrl != sim:
+            raise ConfigError(*field("sim_node", "command_interface"),
+                              f"{sim!r}, but controller_node commands {ctrl!r} "
+                              f"({field('controller_node', 'command_interface')[0]}): the simulator's amplifiers "
+                              f"must take what the controller sends")
+
     # the arm idp_node models (the scenario's unless overridden)
     idp = values.get("idp_node", {})
     if idp and (idp["arm_urdf"], idp["arm_hydro"]) != (scenario.arm_urdf, scenario.arm_hydro):

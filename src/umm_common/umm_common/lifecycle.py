@@ -44,7 +44,7 @@ class ManagedNode(LifecycleNode):
         self._param_callbacks = []
         self.active = False
         self.configured = False
-        self.config_error = None     # the ConfigError of the last failed configure
+        self.config_error = None     # the ConfigError (or exception) of the last failed configure
         self.exit_code = None
         super().__init__(node_name, **kwargs)
         if not self.has_parameter(AUTOSTART):
@@ -99,6 +99,12 @@ class ManagedNode(LifecycleNode):
         except ConfigError as exc:
             self.config_error = exc
             self.get_logger().error(f"configure failed: {exc}")
+            self._destroy_owned()
+            return TransitionCallbackReturn.FAILURE
+        except Exception as exc:     # a bug, not bad input: the traceback, and nothing left half-made
+            import traceback
+            self.config_error = exc
+            self.get_logger().error(f"configure failed: {type(exc).__name__}: {exc}\n{traceback.format_exc()}")
             self._destroy_owned()
             return TransitionCallbackReturn.FAILURE
         owned, self._owned = self._owned, None

@@ -1,6 +1,7 @@
 """controller_node: TACD + adaptive compensator (paper Fig. 2) as a ROS node.
 
-One ``drive_commands`` message (u per joint, V, ``joint_names`` order) per ``joint_states``
+One ``drive_commands`` message (the command per joint in the unit of ``command_interface``:
+u in V by default, A or N m for a current-mode amplifier; ``joint_names`` order) per ``joint_states``
 message, from the reference sampled at the state's stamp and the inputs P (``idp/torques``)
 and D^ (``observer/disturbance``); alpha' = ip q' from the state, or the rotor speed of
 ``drive_states`` when ``use_drive_states``.

@@ -179,6 +179,10 @@ class ObserverNode(ManagedNode):
             return self._drop(topics.DRIVE_STATES, exc)
         self._state(topics.DRIVE_STATES, stamp, a["velocity"], a["effort"])
 
+    def deactivate(self) -> None:
+        """Nothing more is estimated or published: the states still waiting for their P go."""
+        self._pending.clear()
+
     def activate(self) -> None:
         if self.stamps.last is not None:
             self._new_run()          # re-activated mid-run: what it missed breaks the estimate

@@ -188,17 +188,28 @@ class SimNode(ManagedNode):
         self.done = True                 # a real-time loop thread ends at its next period
         if self._thread is not None:
             self._thread.join(timeout=1.0)
+        if self._watch_timer is not None:    # made at the start, not by configure
+            self.destroy_timer(self._watch_timer)
+            self._watch_timer = None
 
     def activate(self) -> None:
         """Start (the start timer does, once the graph is there), or resume a paused lockstep
         run: the step after the pause is taken with the zero the amplifiers held."""
+        if self.started and self.realtime and not self.done:
+            with self._lock:             # resume from zero: nothing from before the pause, no false timeout
+                self._arrivals.clear()
+                self._u_hold = np.zeros(self.n)
+                self._last_valid = time.monotonic()
+                self._timed_out = False
         if self.started and not self.realtime and not self.done and self._waiting_since is None:
             self._last_valid = time.monotonic()
             self._advance(np.zeros(self.n))
 
     def deactivate(self) -> None:
         """Amplifiers to zero: lockstep pauses (the state being answered is dropped)."""
-        self._u_hold = np.zeros(self.n)
+        with self._lock:
+            self._arrivals.clear()
+            self._u_hold = np.zeros(self.n)
         if not self.realtime:
             self._waiting_since = None
 
