@@ -216,22 +216,33 @@ def update_readme_robustness(readme: str, lines: list, png: str | None, fig_dir:
     """Replace the README's robustness section (between its markers) with the study's table and
     copy its figure to docs/figures/ (generated, never typed)."""
     import shutil
-    begin, end = "<!-- robustness:begin -->", "<!-- robustness:end -->"
+
+    def body():
+        out = ["## Robustness", ""] + lines
+        if png:
+            os.makedirs(fig_dir, exist_ok=True)
+            shutil.copy2(png, os.path.join(fig_dir, os.path.basename(png)))
+            out += [f"![{os.path.basename(png)}]({os.path.relpath(fig_dir, os.path.dirname(readme))}/"
+                    f"{os.path.basename(png)})", ""]
+        return out
+    if replace_section(readme, "robustness", body):
+        print("[experiment] README robustness section and its figure updated", flush=True)
+
+
+def replace_section(readme: str, marker: str, body) -> bool:
+    """Replace what stands between the README's ``<!-- MARKER:begin -->`` and
+    ``<!-- MARKER:end -->`` with the lines ``body()`` makes (called only when the markers are
+    there); False, with a message, without them."""
+    begin, end = f"<!-- {marker}:begin -->", f"<!-- {marker}:end -->"
     with open(readme, encoding="utf-8") as f:
         text = f.read()
     if begin not in text or end not in text:
-        print(f"[experiment] {readme} has no robustness markers; not updated", flush=True)
-        return
-    body = ["## Robustness", ""] + lines
-    if png:
-        os.makedirs(fig_dir, exist_ok=True)
-        shutil.copy2(png, os.path.join(fig_dir, os.path.basename(png)))
-        body += [f"![{os.path.basename(png)}]({os.path.relpath(fig_dir, os.path.dirname(readme))}/"
-                 f"{os.path.basename(png)})", ""]
+        print(f"[experiment] {readme} has no {marker} markers; not updated", flush=True)
+        return False
     i, j = text.index(begin) + len(begin), text.index(end)
     with open(readme, "w", encoding="utf-8") as f:
-        f.write(text[:i] + "\n" + "\n".join(body) + "\n" + text[j:])
-    print("[experiment] README robustness section and its figure updated", flush=True)
+        f.write(text[:i] + "\n" + "\n".join(body()) + "\n" + text[j:])
+    return True
 
 
 #: the command interfaces besides the paper's voltage (docs/controller.md), run in lockstep
@@ -287,15 +298,15 @@ README_FIGURES = ("fig3_paths.png", "fig4_sine_error.png", "fig5_circle_error.pn
 def update_readme(readme: str, runs, pics, fig_dir: str) -> None:
     """Replace the README's results section (between its markers) with the tables of this run
     and copy its figures to docs/figures/: the README shows generated numbers, never typed ones."""
-    import shutil
-    begin, end = "<!-- results:begin -->", "<!-- results:end -->"
-    with open(readme, encoding="utf-8") as f:
-        text = f.read()
-    if begin not in text or end not in text:
-        print(f"[experiment] {readme} has no results markers; not updated", flush=True)
-        return
-    os.makedirs(fig_dir, exist_ok=True)
     shown = []
+    if replace_section(readme, "results", lambda: _results_body(readme, runs, pics, fig_dir, shown)):
+        print(f"[experiment] README results section and {len(shown)} figures updated", flush=True)
+
+
+def _results_body(readme: str, runs, pics, fig_dir: str, shown: list) -> list:
+    """The results section's lines (the figures it shows copied to ``fig_dir``, named in ``shown``)."""
+    import shutil
+    os.makedirs(fig_dir, exist_ok=True)
     for p in pics:
         if os.path.basename(p) in README_FIGURES:
             shutil.copy2(p, os.path.join(fig_dir, os.path.basename(p)))
@@ -327,10 +338,7 @@ def update_readme(readme: str, runs, pics, fig_dir: str) -> None:
         body += ["Against the control period (lockstep and real time, both deployments):", ""] + sw
     body += [f"![{n}]({rel}/{n})" for n in shown] + ["", "Full report with every figure: `report/README.md` "
              "(regenerate from bags: `python -m umm_bringup.report bags/paper_*/`)."]
-    i, j = text.index(begin) + len(begin), text.index(end)
-    with open(readme, "w", encoding="utf-8") as f:
-        f.write(text[:i] + "\n" + "\n".join(body) + "\n" + text[j:])
-    print(f"[experiment] README results section and {len(shown)} figures updated", flush=True)
+    return body
 
 
 def _rtf(summary: str):

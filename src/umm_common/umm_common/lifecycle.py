@@ -26,6 +26,8 @@ transitions through the standard lifecycle services (``<node>/change_state``,
 """
 from __future__ import annotations
 
+import traceback
+
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rcl_interfaces.msg import ParameterDescriptor
 
@@ -40,7 +42,8 @@ class ManagedNode(LifecycleNode):
     configure / activate / deactivate / cleanup_core; the transition plumbing is here)."""
 
     def __init__(self, node_name: str, **kwargs):
-        self._owned = None           # entities created by configure (None: not configuring)
+        self._entities = []          # what configure created (publishers, subscriptions, timers)
+        self._configuring = False
         self._param_callbacks = []
         self.active = False
         self.configured = False
@@ -81,8 +84,8 @@ class ManagedNode(LifecycleNode):
         return self._own(super().create_timer(*args, **kwargs))
 
     def _own(self, entity):
-        if self._owned is not None:
-            self._owned.append(entity)
+        if self._configuring:
+            self._entities.append(entity)
         return entity
 
     def keep_parameter_callbacks(self, *callbacks) -> None:
@@ -92,23 +95,20 @@ class ManagedNode(LifecycleNode):
 
     # -- transitions ----------------------------------------------------------------------
     def on_configure(self, state) -> TransitionCallbackReturn:
-        self._owned = []
+        self._entities = []
         self.config_error = None
+        self._configuring = True
         try:
             self.configure()
-        except ConfigError as exc:
+        except Exception as exc:     # ConfigError: bad input; anything else a bug, with its traceback
             self.config_error = exc
-            self.get_logger().error(f"configure failed: {exc}")
-            self._destroy_owned()
+            text = str(exc) if isinstance(exc, ConfigError) else \
+                f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"
+            self.get_logger().error(f"configure failed: {text}")
+            self._destroy_entities()
             return TransitionCallbackReturn.FAILURE
-        except Exception as exc:     # a bug, not bad input: the traceback, and nothing left half-made
-            import traceback
-            self.config_error = exc
-            self.get_logger().error(f"configure failed: {type(exc).__name__}: {exc}\n{traceback.format_exc()}")
-            self._destroy_owned()
-            return TransitionCallbackReturn.FAILURE
-        owned, self._owned = self._owned, None
-        self._entities = owned
+        finally:
+            self._configuring = False
         self.configured = True
         return TransitionCallbackReturn.SUCCESS
 
@@ -141,13 +141,13 @@ class ManagedNode(LifecycleNode):
     def _teardown(self) -> None:
         if self.configured:
             self.cleanup_core()
-        self._owned = getattr(self, "_entities", [])
-        self._entities = []
-        self._destroy_owned()
+        self._destroy_entities()
         self.configured = False
 
-    def _destroy_owned(self) -> None:
-        for entity in reversed(self._owned or []):
+    def _destroy_entities(self) -> None:
+        """What configure created, and its parameter callbacks."""
+        entities, self._entities = self._entities, []
+        for entity in reversed(entities):
             kind = type(entity).__name__
             try:
                 if kind == "Timer":
@@ -158,7 +158,6 @@ class ManagedNode(LifecycleNode):
                     self.destroy_publisher(entity)
             except Exception:  # already destroyed with the node
                 pass
-        self._owned = None
         for kind, callback in self._param_callbacks:
             remove = (self.remove_on_set_parameters_callback if kind == "on_set"
                       else self.remove_post_set_parameters_callback)

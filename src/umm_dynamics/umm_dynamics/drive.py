@@ -88,6 +88,19 @@ def _coulomb_flat(Mfr, alpha_dot, width, out):
         out[i] = coulomb_torque(Mfr[i], alpha_dot[i], width)
 
 
+@njit(cache=True)
+def _rotor_acceleration_flat(J, kv, Mfr, ip, motor_torque, alpha_dot, P, out):
+    """alpha'' of eq. 1 with D = 0, one value per drive (the per-step case of
+    :meth:`Drives.rotor_acceleration`): the same operations, in the same order."""
+    for i in range(out.shape[0]):
+        mc = coulomb_torque(Mfr[i], alpha_dot[i], 0.0)
+        out[i] = (rotor_drive_torque(1.0, motor_torque[i], kv[i], alpha_dot[i], mc) - P[i] / ip[i]) / J[i]
+
+
+def _per_drive(x, n) -> bool:
+    return type(x) is np.ndarray and x.dtype == np.float64 and x.shape == (n,)
+
+
 def _flatten(*arrays):
     """Broadcast the arguments (NumPy rules) and flatten them for the flat kernels above."""
     b = np.broadcast_arrays(*[np.asarray(a, dtype=float) for a in arrays])
@@ -183,6 +196,13 @@ class Drives:
         torque km I (rotor side), the output-shaft load P and the unmodelled rotor torque D
         (the observers' model with D = 0)."""
         a = np.asarray(alpha_dot, dtype=float)
+        n = self.n
+        if (np.isscalar(D) and D == 0.0 and _per_drive(a, n) and _per_drive(motor_torque, n) and _per_drive(P, n)
+                and self.J.shape == (n,)):          # the per-step case: compiled, no temporaries
+            out = np.empty(n)
+            _rotor_acceleration_flat(self.J, self.kv, self.Mfr, self.ip, np.ascontiguousarray(motor_torque),
+                                     np.ascontiguousarray(a), np.ascontiguousarray(P), out)
+            return out
         drive = rotor_drive_torque(1.0, np.asarray(motor_torque, dtype=float), self.kv, a, self.coulomb(a))
         acc = drive - np.asarray(P, dtype=float) / self.ip
         if not (np.isscalar(D) and D == 0.0):

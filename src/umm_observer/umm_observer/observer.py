@@ -65,19 +65,6 @@ def _integrate(a0, a1, f0, f1, x0, N, h, K, g_star, phi, sign_variant, kv_J, Mfr
 
 
 @njit(cache=True)
-def _model_acceleration(a, m, P, J, kv, Mfr, ip, at_estimate, out):
-    """``SlidingModeObserver.model_acceleration`` compiled, element by element in the same
-    order as Drives.rotor_acceleration (eq. 1, D = 0)."""
-    for i in range(a.shape[0]):
-        mc = coulomb_torque(Mfr[i], a[i], 0.0)
-        acc = (1.0 * m[i] - kv[i] * a[i] - mc) - P[i] / ip[i]
-        acc = acc / J[i]
-        if at_estimate:
-            acc = acc + (kv[i] * a[i] + mc) / J[i]
-        out[i] = acc
-
-
-@njit(cache=True)
 def _noise_and_filter(switching, J, dt, st, noise_on, lam, half_sqrt_pi, tracking, noise_target, bw_min,
                       bw_max, inv_tau, half_gain_lowpass, k_lowpass):
     """What follows eq. 17's substeps in one sample, compiled (the same arithmetic as the NumPy
@@ -280,12 +267,11 @@ class SlidingModeObserver:
     def model_acceleration(self, alpha_dot, motor_torque, P) -> np.ndarray:
         """The nominal drive's alpha'' with D = 0 (eq. 1, ``Drives.rotor_acceleration``); with
         ``friction_at: estimate`` without the friction, which the kernel evaluates at x."""
-        a = np.ascontiguousarray(alpha_dot, dtype=float)
-        out = np.empty(a.shape[0])
-        J, kv, Mfr, ip = self._drive
-        _model_acceleration(a, np.ascontiguousarray(motor_torque, dtype=float), np.ascontiguousarray(P, dtype=float),
-                            J, kv, Mfr, ip, self.params.friction_at == "estimate", out)
-        return out
+        acc = self.drives.rotor_acceleration(motor_torque, alpha_dot, P)
+        if self.params.friction_at == "estimate":
+            d = self.drives
+            acc = acc + (d.kv * alpha_dot + d.coulomb(alpha_dot)) / d.J
+        return acc
 
     def update(self, dt: float, alpha_dot, motor_torque, P) -> np.ndarray:
         a1 = np.array(alpha_dot, dtype=float)
