@@ -1,7 +1,7 @@
 """Real-time closed loop: the paper circle against a plant integrated on the wall clock.
 
     python benchmarks/bench_realtime.py [--duration 2.0] [--periods 1,2,4] [--mode acd_observer_ff]
-                                        [--in-process] [--no-record] [--no-intra-process]
+                                        [--in-process] [--no-record] [--no-intra-process] [--priority 50]
 
 Default: through the launcher, recorder included (its own process), for each control period:
 lockstep (the deterministic reference, separate processes), real time in separate processes
@@ -26,9 +26,15 @@ os.environ.setdefault("UMM_ROOT", ROOT)
 
 from umm_bringup import launcher, report  # noqa: E402
 from umm_bringup.inprocess import run_in_process, short_scenario  # noqa: E402
-from umm_bringup.registry import REALTIME_OVERRIDES  # noqa: E402
+from umm_bringup.registry import MANAGED, REALTIME_OVERRIDES  # noqa: E402
 
 REALTIME = list(REALTIME_OVERRIDES)
+
+
+def with_priority(priority: int) -> list:
+    """The real-time overrides with another ``realtime_priority`` (0: normal scheduling)."""
+    return [o for o in REALTIME if ":realtime_priority:=" not in o] + [
+        f"{n}:realtime_priority:={priority}" for n in MANAGED]
 
 
 def scenario_with_period(duration: float, period: float, out_dir: str) -> str:
@@ -70,7 +76,8 @@ def via_launcher(a, periods) -> list:
                                           ("real time, composed", True, True)):
             name = f"bench_{'rt' if realtime else 'ls'}_{'c' if composed else 'p'}_{ms:g}ms"
             res = launcher.run(sc, a.mode, run_name=name, bags_dir=os.path.join(out, "bags"), overwrite=True,
-                               progress=False, realtime=realtime, composed=composed)
+                               progress=False, realtime=realtime, composed=composed,
+                               extra=with_priority(a.priority) if realtime else None)
             emax, erms, nrms = run_stats(res.bag)
             s = summary_values(res.sim_summary)
             steps = int(s.get("steps", 0))
@@ -90,7 +97,7 @@ def in_process(a, periods) -> list:
     for k, ms in enumerate(periods):
         sc = scenario_with_period(a.duration, ms * 1e-3, out)
         kept = {}
-        r = run_in_process(sc, a.mode, run_dir=os.path.join(out, f"bag_{ms:g}ms"), extra=REALTIME,
+        r = run_in_process(sc, a.mode, run_dir=os.path.join(out, f"bag_{ms:g}ms"), extra=with_priority(a.priority),
                            domain_id=60 + k, record=not a.no_record, intra_process=not a.no_intra_process,
                            keep=lambda nodes: kept.update(sim=nodes["sim_node"].counters()))
         s = kept["sim"]
@@ -111,6 +118,8 @@ def main() -> int:
     ap.add_argument("--mode", default="acd_observer_ff")
     ap.add_argument("--in-process", action="store_true", help="composed in this process (CPU time measured)")
     ap.add_argument("--no-record", action="store_true", help="--in-process without the recorder")
+    ap.add_argument("--priority", type=int, default=50,
+                    help="realtime_priority of the control nodes' processes (SCHED_FIFO; 0: normal scheduling)")
     ap.add_argument("--no-intra-process", action="store_true", help="--in-process: every delivery through Fast DDS")
     a = ap.parse_args()
     periods = [float(x) for x in a.periods.split(",")]

@@ -31,7 +31,7 @@ if [ ! -f install/setup.bash ] || [ "$(cat install/.umm-src 2>/dev/null)" != "$s
   echo "[setup] compiling numba kernels (first time ~30 s)"
   ( source scripts/env.sh && python scripts/warmup.py ) > build/warmup-install.log 2>&1 &
   wpid=$!
-  ( source scripts/env.sh && PYTHONPATH="$root/src/umm_dynamics:$root/src/umm_sim:$root/src/umm_observer:$PYTHONPATH" \
+  ( source scripts/env.sh && PYTHONPATH="$root/src/umm_dynamics:$root/src/umm_sim:$root/src/umm_observer:$root/src/umm_controller:$PYTHONPATH" \
       python scripts/warmup.py ) > build/warmup-src.log 2>&1 \
     || { cat build/warmup-src.log >&2; echo "setup: kernel warm-up failed (build/warmup-src.log)" >&2; exit 1; }
   wait "$wpid" || { cat build/warmup-install.log >&2; echo "setup: kernel warm-up failed" >&2; exit 1; }

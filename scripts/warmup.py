@@ -40,4 +40,10 @@ if SlidingModeObserver is not None:     # eq. 17's substeps (observer._integrate
     bank = ObserverBank(drives)
     for k in range(40):
         bank.step(k * 100_000_000, z + 1.0, z, z)
+try:
+    from umm_controller.control import warm_up as controller_warm_up
+except ImportError:
+    controller_warm_up = None
+if controller_warm_up is not None:      # the PID's, the inversion's and the identification's kernels
+    controller_warm_up(drives)
 print(f"[setup] numba kernels compiled for {os.path.dirname(sys.modules['umm_dynamics'].__file__)}")

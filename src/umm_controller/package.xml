@@ -9,6 +9,7 @@
   <exec_depend>umm_common</exec_depend>
   <exec_depend>umm_dynamics</exec_depend>
   <exec_depend>umm_scenario</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>

@@ -9,7 +9,11 @@ callback with the published message, in publish order, instead of through Fast D
 loop back through the transport, wake the executor, take, deserialize: ~20-50 us per delivery
 in one process, measured in issue 8). The local DDS subscriptions are then removed, so nothing
 is delivered twice, and a publish with no subscriber outside the process skips the
-middleware altogether. Latched topics (the reference) and best-effort ones (/clock) stay on DDS.
+middleware altogether. The publishes to the middleware made within a chain (for the
+recorder and tools outside the process) go out in publish order once the chain has run,
+after the command: the serialisation and sending of the chain's messages are off the
+state-to-command path (a bag's receive times then show when they went out, not when they
+were made). Latched topics (the reference) and best-effort ones (/clock) stay on DDS.
 
 Delivery runs the callbacks on the publishing thread, depth first (what a callback publishes is
 delivered before the remaining subscribers of the message that triggered it): in real time the
@@ -40,6 +44,8 @@ class IntraProcess:
     def __init__(self, nodes, host, max_chain: int = 32):
         self.nodes = list(nodes)
         self.queue = deque()
+        self.outbox = deque()      # (middleware publish, message) of a chain, sent once it has run
+        self._owner = None       # thread running a drain
         self.max_chain = int(max_chain)
         self._lock = threading.Lock()
         self._resume = host.create_timer(1e-6, self._on_resume)
@@ -56,10 +62,9 @@ class IntraProcess:
                 if not _per_step(pub.qos_profile):
                     continue
                 local = [(n, s) for n, s in subs if s.topic_name == pub.topic_name and s.msg_type is pub.msg_type]
-                if not local:
-                    continue
                 self._wrap(pub, tuple(s.callback for _n, s in local))
-                self.links[pub.topic_name] = self.links.get(pub.topic_name, 0) + len(local)
+                if local:
+                    self.links[pub.topic_name] = self.links.get(pub.topic_name, 0) + len(local)
                 wired.extend(local)
         for n, s in wired:
             if s in list(n.subscriptions):
@@ -71,28 +76,36 @@ class IntraProcess:
 
         def publish(msg, _dds=dds_publish, _cbs=callbacks, _count=pub.get_subscription_count):
             if _count():                    # subscribers outside this process (the recorder, tools)
-                _dds(msg)
-            # depth first: what a callback publishes is delivered before the rest of the message
-            # that triggered it, so the controller sees the P and D^ of a state before the state
-            self.queue.extendleft((cb, msg) for cb in reversed(_cbs))
-            self.drain()
+                if not _cbs and self._owner != threading.get_ident():
+                    return _dds(msg)        # not within a chain: out at once
+                self.outbox.append((_dds, msg))   # after the chain: off the state-to-command path
+            if _cbs:
+                # depth first: what a callback publishes is delivered before the rest of the message
+                # that triggered it, so the controller sees the P and D^ of a state before the state
+                self.queue.extendleft((cb, msg) for cb in reversed(_cbs))
+                self.drain()
 
         pub.publish = publish
 
     def drain(self) -> None:
-        """Run queued deliveries; re-entrant calls (a callback that publishes) return at once
-        and the outer loop picks their deliveries up."""
-        while self.queue:
+        """Run queued deliveries, then the chain's publishes to the middleware; re-entrant calls
+        (a callback that publishes) return at once and the outer loop picks their deliveries up."""
+        while self.queue or self.outbox:
             if not self._lock.acquire(blocking=False):
                 return                      # another drain (this thread's outer loop, or the other thread) runs
+            self._owner = threading.get_ident()
             n = 0
             try:
                 while self.queue and n < self.max_chain:
                     cb, msg = self.queue.popleft()
                     cb(msg)
                     n += 1
+                while self.outbox:
+                    dds, msg = self.outbox.popleft()
+                    dds(msg)
             finally:
                 self.delivered += n
+                self._owner = None
                 self._lock.release()
             if self.queue and n >= self.max_chain:
                 self._resume.reset()        # let the executor run timers, then continue

@@ -12,7 +12,8 @@ from dataclasses import dataclass
 import yaml
 
 from umm_common.config import load_yaml, ros_parameters
-from umm_common.runtime import make_executor
+from umm_common.runtime import make_executor, process_priority
+from umm_common.timing import realtime_scheduling
 
 from . import launcher
 from .composition import IntraProcess
@@ -117,12 +118,13 @@ def run_in_process(scenario: str, mode: str, run_dir: str | None = None, executo
             ex.add_node(n)
         sim = nodes["sim_node"]
         t_end = time.monotonic() + timeout
-        while not sim.started and time.monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.01)
-        t0, cpu0 = time.monotonic(), time.process_time()
-        while not sim.done and time.monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.1)
-        wall, cpu = time.monotonic() - t0, time.process_time() - cpu0
+        with realtime_scheduling(process_priority(nodes.values())):
+            while not sim.started and time.monotonic() < t_end:
+                ex.spin_once(timeout_sec=0.01)
+            t0, cpu0 = time.monotonic(), time.process_time()
+            while not sim.done and time.monotonic() < t_end:
+                ex.spin_once(timeout_sec=0.1)
+            wall, cpu = time.monotonic() - t0, time.process_time() - cpu0
         if not sim.done:
             raise launcher.LaunchError(f"sim_node not done within {timeout} s (in-process)", node="sim_node")
         # let the last answers (the controller's reply to the final state, ...) arrive

@@ -27,9 +27,13 @@ def node_class(name: str):
 #: ``NODE:KEY:=VALUE`` overrides of a real-time run (launcher ``--realtime``, the experiment's
 #: real-time runs, benchmarks/bench_realtime.py): the plant on the wall clock, nobody waits for
 #: a slow input, no /clock, every node on ROS (wall) time, the observer's analysis residual off
-#: the per-step path (one message per step per producer).
+#: the per-step path (one message per step per producer), and the control nodes' processes on
+#: SCHED_FIFO 50 (``realtime_priority``, as controller_manager's default ``thread_priority``;
+#: normal scheduling where the system refuses it).
+REALTIME_PRIORITY = 50
 REALTIME_OVERRIDES = (
     "sim_node:mode:=realtime", "controller_node:timing:=realtime", "observer_node:timing:=realtime",
     "idp_node:timing:=realtime", "observer_node:publish_residual:=false",
-) + tuple(f"{n}:use_sim_time:=false" for n in ("idp_node", "observer_node", "controller_node", "reference_node",
-                                                "recorder_node"))
+) + tuple(f"{n}:realtime_priority:={REALTIME_PRIORITY}" for n in MANAGED) + tuple(
+    f"{n}:use_sim_time:=false" for n in ("idp_node", "observer_node", "controller_node", "reference_node",
+                                         "recorder_node"))

@@ -17,6 +17,12 @@ node that faces the drives or estimates for them (sim, controller, observer, idp
 - **cleanup** (and **shutdown**, and the error path): everything configure created is
   destroyed; the node is as after construction.
 
+``realtime_priority`` (default 0): the process that runs the node puts all its threads on
+SCHED_FIFO at that priority once its nodes are built (umm_common.timing.realtime_scheduling;
+the highest of its nodes' values), as ros2_control's controller_manager does with its
+``thread_priority``; where the system refuses (no CAP_SYS_NICE, no rtprio limit) it says so and
+runs on normal scheduling.
+
 ``autostart`` (default true, nav2's lifecycle_manager word): the node configures and activates
 itself at construction, so ``ros2 run umm_sim sim_node`` alone runs as before, and a
 ConfigError at configure is raised from the constructor (``run_node``: one line, exit 2, nothing
@@ -33,8 +39,10 @@ from rcl_interfaces.msg import ParameterDescriptor
 
 from .config import ConfigError
 
-#: parameter of every managed node (not in the nodes' own tables: it belongs to the lifecycle)
+#: parameters of every managed node (not in the nodes' own tables: they belong to the lifecycle
+#: and to the process the node runs in)
 AUTOSTART = "autostart"
+REALTIME_PRIORITY = "realtime_priority"
 
 
 class ManagedNode(LifecycleNode):
@@ -54,6 +62,12 @@ class ManagedNode(LifecycleNode):
             self.declare_parameter(AUTOSTART, True, ParameterDescriptor(
                 name=AUTOSTART, description="configure and activate at start (false: wait for the lifecycle "
                                             "services, as the launcher drives them)", read_only=True))
+        if not self.has_parameter(REALTIME_PRIORITY):
+            self.declare_parameter(REALTIME_PRIORITY, 0, ParameterDescriptor(
+                name=REALTIME_PRIORITY, description="0: normal scheduling; 1-99: every thread of the node's process "
+                                                    "on SCHED_FIFO at that priority (as controller_manager's "
+                                                    "thread_priority; needs CAP_SYS_NICE or an rtprio limit)",
+                read_only=True))
         if self.get_parameter(AUTOSTART).value is True:
             self.trigger_configure()
             if self.config_error is not None:

@@ -128,8 +128,9 @@ class ParameterTable:
 
     #: rclpy's own parameter, present on every node; accepted and passed through
     BUILTIN = ("use_sim_time",)
-    #: the lifecycle's own parameter on the managed nodes (umm_common.lifecycle), not validated here
-    LIFECYCLE = ("autostart",)
+    #: the managed nodes' own parameters (umm_common.lifecycle), not in the nodes' tables:
+    #: ``autostart`` (bool) and ``realtime_priority`` (int 0-99, SCHED_FIFO of the process)
+    LIFECYCLE = ("autostart", "realtime_priority")
 
     def __init__(self, node: str, *params: Param):
         self.node = node
@@ -155,7 +156,10 @@ class ParameterTable:
             if b in self.LIFECYCLE and not s.has(b):
                 continue
             out[b] = s.raw(b, False)
-            if not isinstance(out[b], bool):
+            if b == "realtime_priority":
+                if isinstance(out[b], bool) or not isinstance(out[b], int) or not 0 <= out[b] <= 99:
+                    raise s.error(b, f"must be an integer 0 (normal scheduling) to 99 (SCHED_FIFO), got {out[b]!r}")
+            elif not isinstance(out[b], bool):
                 raise s.error(b, f"must be true or false, got {out[b]!r}")
         s.done()
         return out

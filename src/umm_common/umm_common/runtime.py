@@ -26,6 +26,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from umm_common.config import ConfigError, Section, load_yaml
+from umm_common.timing import realtime_scheduling
 
 EXIT_CONFIG = 2
 
@@ -75,6 +76,9 @@ def declare_parameters(node: Node, table, validator: Callable | None = None,
         if not node.has_parameter(p.name):
             node.declare_parameter(p.name, p.resolved_default(), descriptor(p))
         values[p.name] = node.get_parameter(p.name).value
+    for key in table.LIFECYCLE:               # a managed node's own (validated with the rest)
+        if node.has_parameter(key):
+            values[key] = node.get_parameter(key).value
     overrides = getattr(node, "_parameter_overrides", {}) or {}
     for key, param in overrides.items():
         if key not in table and key not in table.BUILTIN and key not in table.LIFECYCLE:
@@ -167,6 +171,13 @@ def run_node(factory: Callable[..., Node], args=None) -> int:
     return run_nodes([factory], args)
 
 
+def process_priority(nodes) -> int:
+    """The SCHED_FIFO priority a process asks for: the highest ``realtime_priority`` of its
+    managed nodes (umm_common.lifecycle), 0 when none asks."""
+    values = [n.get_parameter("realtime_priority").value for n in nodes if n.has_parameter("realtime_priority")]
+    return max([int(v) for v in values if isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 99] or [0])
+
+
 def run_nodes(factories, args=None, after_build: Callable | None = None) -> int:
     """rclpy.init, build every node (in order), ``after_build(nodes)``, spin them in one
     executor until shutdown or one of them sets ``exit_code`` (the simulator at the end of its
@@ -191,16 +202,17 @@ def run_nodes(factories, args=None, after_build: Callable | None = None) -> int:
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)
-        while rclpy.ok() and code() is None:
-            executor.spin_once(timeout_sec=0.1)
-        if rclpy.ok():
-            # what is still queued (a composed chain that yielded to the executor: the answers
-            # to the last state) runs before the end, then every reliable subscriber acks it
-            t_end = time.monotonic() + 0.5
-            while time.monotonic() < t_end:
-                executor.spin_once(timeout_sec=0.02)
-            for node in nodes:
-                wait_acked(node)
+        with realtime_scheduling(process_priority(nodes), report=lambda text: nodes[0].get_logger().warn(text)):
+            while rclpy.ok() and code() is None:
+                executor.spin_once(timeout_sec=0.1)
+            if rclpy.ok():
+                # what is still queued (a composed chain that yielded to the executor: the answers
+                # to the last state) runs before the end, then every reliable subscriber acks it
+                t_end = time.monotonic() + 0.5
+                while time.monotonic() < t_end:
+                    executor.spin_once(timeout_sec=0.02)
+                for node in nodes:
+                    wait_acked(node)
         return int(code() or 0)
     except (KeyboardInterrupt, ExternalShutdownException):
         return int(code() or 0)

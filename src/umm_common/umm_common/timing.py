@@ -2,11 +2,14 @@
 
 :class:`LatencyStats` keeps the last ``window`` samples (s) and gives percentiles for
 /diagnostics; :class:`MissRate` counts missed periods over the last second of periods, the
-quantity the WARN threshold (more than 1 % missed) is about.
+quantity the WARN threshold (more than 1 % missed) is about. :func:`realtime_scheduling`
+puts a process on SCHED_FIFO.
 """
 from __future__ import annotations
 
+import os
 from collections import deque
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -73,3 +76,50 @@ class MissRate:
 #: difference); the cores (PID, observer, filtered derivatives) treat it like dt = 0 instead of
 #: dividing by it.
 MIN_SAMPLE_INTERVAL = 1e-9
+
+
+@contextmanager
+def realtime_scheduling(priority: int, report=print):
+    """Every thread of this process (the middleware's included: ``chrt --all-tasks``) on
+    SCHED_FIFO at ``priority`` (1-99) for the ``with`` block, then back to what each had; threads
+    started inside it inherit it (pthread's default). ``priority`` 0 changes nothing. Where the
+    system refuses (no CAP_SYS_NICE, no rtprio limit) ``report`` gets one line saying so and the
+    block runs on normal scheduling. Linux only (elsewhere: reported, nothing changed)."""
+    saved = []
+    if priority > 0:
+        try:
+            for tid in sorted(int(t) for t in os.listdir("/proc/self/task")):
+                try:
+                    old = (os.sched_getscheduler(tid), os.sched_getparam(tid))
+                    os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(int(priority)))
+                except ProcessLookupError:       # a thread that has just ended
+                    continue
+                saved.append((tid, old))
+        except (OSError, AttributeError) as exc:
+            _restore(saved)
+            saved = []
+            report(f"realtime_priority {priority}: SCHED_FIFO refused ({exc}); normal scheduling")
+    try:
+        yield bool(saved)
+    finally:
+        _restore(saved)
+
+
+def _restore(saved) -> None:
+    for tid, (policy, param) in saved:
+        try:
+            os.sched_setscheduler(tid, policy, param)
+        except OSError:                          # the thread has ended
+            pass
+    if saved:
+        # threads started within the block (they inherited SCHED_FIFO) go back to normal too
+        known = {tid for tid, _ in saved}
+        try:
+            for tid in (int(t) for t in os.listdir("/proc/self/task")):
+                if tid not in known:
+                    try:
+                        os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+                    except OSError:
+                        pass
+        except OSError:
+            pass

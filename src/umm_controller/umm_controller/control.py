@@ -175,3 +175,16 @@ class TACDController:
         elif have_D:
             u = u + d.R * (D_comp - modelled) / (d.kg * d.km)
         return u
+
+
+def warm_up(drives) -> None:
+    """Call every compiled kernel of a control step once (the PID's, the compensator's, the
+    inversion's, the identification's) on throwaway objects, so that the first states of a
+    real-time run do not pay for loading them (ms each, measured); nothing here is kept."""
+    from . import identification, inversion
+    n = drives.n
+    z = np.zeros(n)
+    for mode in ("pid", "acd_observer"):
+        TACDController(drives, ControllerParams(mode=mode)).step(1e-3, z, z, z, z, z, z, z, z, z)
+    identification.warm_up(n)
+    inversion.warm_up(drives)

@@ -44,7 +44,7 @@ from umm_dynamics import load_arm, load_drives
 from umm_dynamics.drive import COMMAND_INTERFACES, COMMAND_UNITS
 from umm_dynamics.trajectory import AnchoredReference, JointReference
 
-from .control import ControllerParams, TACDController
+from .control import ControllerParams, TACDController, warm_up
 
 TIMINGS = ("lockstep", "realtime")
 PARAMETERS = ParameterTable(
@@ -142,6 +142,7 @@ class ControllerNode(ManagedNode):
         self.arm = load_arm(p["arm_urdf"], p["arm_hydro"]) if p["mode"].endswith("_ff") and p["inversion"] else None
         self.core = TACDController(self.drives, PARAMETERS.build(ControllerParams, p), self.arm)
         self.drives.coulomb(np.zeros(self.drives.n))   # load the compiled eq. 1 helpers before the first state
+        warm_up(self.drives)                           # and the control step's kernels
         self.mode = p["mode"]
         self.realtime = p["timing"] == "realtime"
         self.safe_commands = 0      # states answered with the safe output (inactive)

@@ -33,6 +33,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -51,6 +52,106 @@ class IdentificationParams:
         if not (self.filter_tau >= 0 and self.min_speed >= 0 and self.bound > 0 and self.p0 > 0
                 and self.p_max >= self.p0):
             raise ValueError(f"bad identification parameters {self}")
+
+
+@njit(cache=True)
+def _rls_update(pf, y, speed, t, scales, idx, active, theta_n, P, limits, min_speed, start, lam, cap,
+                residual, updates) -> bool:
+    """One sample of the RLS of the class docstring, compiled (per sample the NumPy version built
+    Z, S and K with a dozen small array calls, ~95 us at n = 3): Z from the filtered regressors
+    ``pf``, the residual (written into ``residual``), then for the rows that may learn ``go`` the
+    gain through a Cholesky solve of the SPD S = lam I + Z P Z', the bounded update of
+    ``theta_n`` and ``P`` (in place). Returns False when no row may learn."""
+    n, k = pf.shape
+    m = theta_n.shape[0]
+    Z = np.zeros((n, m))
+    for i in range(n):
+        for c in range(k):
+            j = idx[i, c]
+            if active[j]:
+                Z[i, j] += pf[i, c] / scales[j]
+    rows = np.empty(n, dtype=np.int64)
+    g = 0
+    for i in range(n):
+        zt = 0.0
+        for j in range(m):
+            zt += Z[i, j] * theta_n[j]
+        residual[i] = y[i] - zt
+        if abs(speed[i]) >= min_speed and np.isfinite(y[i]) and t >= start:
+            rows[g] = i
+            g += 1
+    if g == 0:
+        return False
+    ZP = np.zeros((g, m))                  # Zg P
+    for a in range(g):
+        for j in range(m):
+            acc = 0.0
+            for l in range(m):
+                acc += Z[rows[a], l] * P[l, j]
+            ZP[a, j] = acc
+    S = np.zeros((g, g))                   # lam I + Zg P Zg'
+    for a in range(g):
+        for b in range(g):
+            acc = 0.0
+            for l in range(m):
+                acc += ZP[a, l] * Z[rows[b], l]
+            S[a, b] = acc + (lam if a == b else 0.0)
+    L = np.zeros((g, g))                   # S = L L'
+    for a in range(g):
+        for b in range(a + 1):
+            acc = S[a, b]
+            for l in range(b):
+                acc -= L[a, l] * L[b, l]
+            if a == b:
+                L[a, a] = np.sqrt(acc) if acc > 0.0 else 1e-300
+            else:
+                L[a, b] = acc / L[b, b]
+    X = np.zeros((g, m))                   # S^-1 Zg P, column by column
+    for j in range(m):
+        for a in range(g):
+            acc = ZP[a, j]
+            for l in range(a):
+                acc -= L[a, l] * X[l, j]
+            X[a, j] = acc / L[a, a]
+        for a in range(g - 1, -1, -1):
+            acc = X[a, j]
+            for l in range(a + 1, g):
+                acc -= L[l, a] * X[l, j]
+            X[a, j] = acc / L[a, a]
+    e = np.empty(g)                        # innovation y - Zg th
+    for a in range(g):
+        e[a] = residual[rows[a]]
+    for j in range(m):                     # th += K e, K = X'
+        acc = theta_n[j]
+        for a in range(g):
+            acc += X[a, j] * e[a]
+        if not active[j]:
+            acc = 0.0
+        elif acc > limits[j]:
+            acc = limits[j]
+        elif acc < -limits[j]:
+            acc = -limits[j]
+        theta_n[j] = acc
+    Pn = np.empty((m, m))                  # (P - K Zg P) / lam, symmetrised
+    for a in range(m):
+        for b in range(m):
+            acc = P[a, b]
+            for l in range(g):
+                acc -= X[l, a] * ZP[l, b]
+            Pn[a, b] = acc / lam
+    tr = 0.0
+    for a in range(m):
+        for b in range(m):
+            P[a, b] = 0.5 * (Pn[a, b] + Pn[b, a])
+        tr += P[a, a]
+    if tr > cap:
+        f = cap / tr
+        for a in range(m):
+            for b in range(m):
+                P[a, b] *= f
+    for a in range(g):
+        updates[rows[a]] += 1
+    return True
 
 
 class DefectIdentifier:
@@ -120,28 +221,19 @@ class DefectIdentifier:
         Non-finite D^ is ignored (no update, the filter still runs)."""
         p = self.params
         pf = self.filtered(phi, dt)
-        y = np.asarray(D_hat, dtype=float)
-        Z = np.zeros((self.n, self.m))
-        np.add.at(Z, (self._rows, self.idx.ravel()), (pf / self.scales[self.idx]).ravel())
-        Z[:, ~self.active] = 0.0
-        self.residual = y - Z @ self.theta_n
-        go = (np.abs(np.asarray(speed, float)) >= p.min_speed) & np.isfinite(y) & (t >= p.start)
-        if not go.any():
-            return self.theta
-        Zg = Z[go]
-        ZP = Zg @ self.P
-        S = p.forgetting * np.eye(len(Zg)) + ZP @ Zg.T
-        K = np.linalg.solve(S, ZP).T                   # P Z' (lambda I + Z P Z')^-1
-        th = self.theta_n + K @ (y[go] - Zg @ self.theta_n)
-        self.theta_n = np.where(self.active, np.clip(th, -self.limits, self.limits), 0.0)
-        P = (self.P - K @ ZP) / p.forgetting
-        P = 0.5 * (P + P.T)
-        cap = p.p_max * self.m / self.k             # p_max per joint's set of k factors
-        tr = np.trace(P)
-        self.P = P * (cap / tr) if tr > cap else P
-        self.updates[go] += 1
+        self.residual = np.empty(self.n)
+        _rls_update(pf, np.asarray(D_hat, dtype=float), np.asarray(speed, dtype=float), float(t), self.scales,
+                    self.idx, self.active, self.theta_n, self.P, self.limits, p.min_speed, p.start, p.forgetting,
+                    p.p_max * self.m / self.k, self.residual, self.updates)
         return self.theta
 
     def model(self, phi) -> np.ndarray:
         """phi . th (n,): the identified part of D for regressors phi (unfiltered: on the reference now)."""
         return np.sum(np.asarray(phi, float) * self.theta, axis=1)
+
+
+def warm_up(n: int = 3) -> None:
+    """The RLS kernel called once (control.warm_up): shared and per-joint columns, learning rows."""
+    ident = DefectIdentifier(np.ones((n, 3)), shared=(1, 2))
+    for _ in range(2):
+        ident.update(1e-3, np.ones((n, 3)), np.ones(n), np.full(n, 10.0), t=1.0)

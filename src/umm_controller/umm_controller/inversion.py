@@ -29,6 +29,37 @@ current loop (``current_command``).
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
+
+
+@njit(cache=True, inline="always")
+def _interp(rows, k0, k1, w, i):
+    return rows[k0, i] if w == 0.0 else (1.0 - w) * rows[k0, i] + w * rows[k1, i]
+
+
+@njit(cache=True)
+def _held_voltage(cur, phi, a1, ka0, ka1, wa, kb0, kb1, wb, theta, has_theta, km, R, kw, kg, x, h):
+    """:meth:`ReferenceInversion.voltage` compiled (the same arithmetic as the NumPy it replaced):
+    rows (ka0, ka1, wa) at t and (kb0, kb1, wb) at t + h."""
+    n = cur.shape[1]
+    out = np.empty(n)
+    for i in range(n):
+        i0 = _interp(cur, ka0, ka1, wa, i)
+        i1 = _interp(cur, kb0, kb1, wb, i)
+        if has_theta:
+            s0 = 0.0
+            s1 = 0.0
+            for c in range(theta.shape[1]):
+                s0 += theta[i, c] * _interp(phi[:, :, c], ka0, ka1, wa, i)
+                s1 += theta[i, c] * _interp(phi[:, :, c], kb0, kb1, wb, i)
+            i0 = i0 + s0 / km[i]
+            i1 = i1 + s1 / km[i]
+        xh = h * x[i]
+        decay = np.exp(-xh)
+        w = 1.0 - (1.0 - decay * (1.0 + xh)) / (xh * (1.0 - decay))
+        a_eff = (1.0 - w) * _interp(a1, ka0, ka1, wa, i) + w * _interp(a1, kb0, kb1, wb, i)
+        out[i] = (R[i] * (i1 - decay * i0) / (1.0 - decay) + kw[i] * a_eff) / kg[i]
+    return out
 
 #: columns of the identification's regressor (rotor side, N m): kv a*' + Mc(a*'), P*_h / ip and,
 #: with ``payload``, P*_m / ip: the torque a 1 kg point mass at the tool adds along the reference
@@ -84,6 +115,7 @@ class ReferenceInversion:
         #: per joint, the RMS of each regressor column along the reference (scales of the identification)
         self.scales = np.sqrt(np.mean(self._phi[:-1] ** 2, axis=0))
         self._x = drives.R / drives.L      # 1/T, the armature's rate
+        self._no_theta = np.zeros((n, self._phi.shape[2]))
         self._cache = {}
 
     def _row(self, t: float):
@@ -133,12 +165,11 @@ class ReferenceInversion:
         if not h > 0:
             raise ValueError(f"control period must be > 0, got {h}")
         d = self.drives
-        i0, i1 = self.current(t, theta), self.current(t + h, theta)
-        x = h * self._x
-        decay = np.exp(-x)
-        w = 1.0 - (1.0 - decay * (1.0 + x)) / (x * (1.0 - decay))
-        a_eff = (1.0 - w) * self._at(self._a1, t) + w * self._at(self._a1, t + h)
-        return (d.R * (i1 - decay * i0) / (1.0 - decay) + d.kw * a_eff) / d.kg
+        ka0, ka1, wa = self._row(t)
+        kb0, kb1, wb = self._row(t + h)
+        th = self._no_theta if theta is None else np.asarray(theta, dtype=float)
+        return _held_voltage(self._current, self._phi, self._a1, ka0, ka1, wa, kb0, kb1, wb, th, theta is not None,
+                             d.km, d.R, d.kw, d.kg, self._x, float(h))
 
     def current_command(self, t: float, h: float, bandwidth, theta=None) -> np.ndarray:
         """I_cmd(t) (A) for an amplifier in current mode whose loop is I/I_cmd = wc / (s + wc)
@@ -161,3 +192,12 @@ class ReferenceInversion:
         if theta is not None:
             load = load + np.sum(np.asarray(theta, float) * self._at(self._phi, t), axis=1)
         return d.R * load / (d.kg * d.km)
+
+
+def warm_up(drives) -> None:
+    """The held-voltage kernel called once, with and without identified factors (control.warm_up)."""
+    n = drives.n
+    rows = np.zeros((2, n))
+    for theta, has in ((np.zeros((n, 3)), True), (np.zeros((n, 2)), False)):
+        _held_voltage(rows, np.zeros((2, n, theta.shape[1])), rows, 0, 1, 0.5, 0, 1, 0.5, theta, has,
+                      drives.km, drives.R, drives.kw, drives.kg, drives.R / drives.L, 1e-3)

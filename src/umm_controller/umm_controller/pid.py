@@ -12,8 +12,35 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from umm_common.timing import MIN_SAMPLE_INTERVAL
+
+
+@njit(cache=True)
+def _pid_update(kp, ki, kd, i_min, i_max, u_min, u_max, e, ed, ff, dt, integral, command, saturated) -> bool:
+    """One step of :meth:`PID.compute` on finite inputs, compiled (the same arithmetic, element by
+    element, as the NumPy it replaced): conditional integration, clamp. Updates ``integral``,
+    ``command`` and ``saturated`` in place; False (nothing touched) if an input is not finite."""
+    n = e.shape[0]
+    for i in range(n):
+        if not (np.isfinite(e[i]) and np.isfinite(ed[i]) and np.isfinite(ff[i])):
+            return False
+    for i in range(n):
+        trial = min(max(integral[i] + ki[i] * e[i] * dt, i_min[i]), i_max[i])
+        u_trial = ff[i] + kp[i] * e[i] + trial + kd[i] * ed[i]
+        hold = (u_trial > u_max[i] and e[i] > 0) or (u_trial < u_min[i] and e[i] < 0)
+        if not hold:
+            integral[i] = trial
+        u = ff[i] + kp[i] * e[i] + integral[i] + kd[i] * ed[i]
+        saturated[i] = u > u_max[i] or u < u_min[i]
+        command[i] = min(max(u, u_min[i]), u_max[i])
+    return True
+
+
+def _vector(x, n: int) -> np.ndarray:
+    a = np.asarray(x, dtype=float)
+    return a if a.shape == (n,) else np.broadcast_to(a, (n,))
 
 
 class PID:
@@ -45,21 +72,14 @@ class PID:
             raise ValueError(f"PID: dt must be >= 0, got {dt}")
         if dt < MIN_SAMPLE_INTERVAL:        # dt = 0 (or a denormal one): nothing new to act on
             return self.command.copy()
-        e = np.broadcast_to(np.asarray(error, float), (self.n,))
-        ff = np.broadcast_to(np.asarray(feedforward, float), (self.n,))
+        e = _vector(error, self.n)
+        ff = _vector(feedforward, self.n)
         if error_dot is None:
             ed = np.zeros(self.n) if self.prev_error is None else (e - self.prev_error) / dt
         else:
-            ed = np.broadcast_to(np.asarray(error_dot, float), (self.n,))
-        if not (np.isfinite(e).all() and np.isfinite(ed).all() and np.isfinite(ff).all()):
+            ed = _vector(error_dot, self.n)
+        if not _pid_update(self.kp, self.ki, self.kd, self.i_min, self.i_max, self.u_min, self.u_max, e, ed, ff,
+                           float(dt), self.integral, self.command, self.saturated):
             return np.full(self.n, np.nan)
-        # conditional integration (anti-windup): integrate unless saturated and pushed further
-        trial = np.clip(self.integral + self.ki * e * dt, self.i_min, self.i_max)
-        u_trial = ff + self.kp * e + trial + self.kd * ed
-        hold = ((u_trial > self.u_max) & (e > 0)) | ((u_trial < self.u_min) & (e < 0))
-        self.integral = np.where(hold, self.integral, trial)
-        u = ff + self.kp * e + self.integral + self.kd * ed
-        self.saturated = (u > self.u_max) | (u < self.u_min)
-        self.command = np.clip(u, self.u_min, self.u_max)
         self.prev_error = e.copy()
         return self.command.copy()

@@ -114,6 +114,7 @@ class SimNode(ManagedNode):
                               drives_file=p["drives"] or None, command_interface=p["command_interface"],
                               source=parameters_label(self))
         self.scenario = scenario
+        self.sim.rehearse(scenario.initial_q)      # the kernels loaded now, not in the first periods
         self.joint_names = list(p["joint_names"] or self.sim.joint_names)
         if sorted(self.joint_names) != sorted(self.sim.joint_names):
             raise ConfigError(parameters_label(self), "sim_node.ros__parameters.joint_names",

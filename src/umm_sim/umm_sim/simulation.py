@@ -88,6 +88,8 @@ class Simulation:
         self.command_interface = command_interface
         self.plant = Plant(self.arm, self.nominal, internal_step=internal_step,
                            coulomb_width=coulomb_width, energy=energy, command_interface=command_interface)
+        self._kwargs = dict(internal_step=internal_step, coulomb_width=coulomb_width, arm=nominal_arm,
+                            drives_file=drives_file, command_interface=command_interface, source=source)
         self.sensors = SensorModel(scenario.sensors, self.n, self.nominal.ip, self.dt)
         # event i takes effect at the first step boundary at or after its time
         self._event_steps = [int(math.ceil(ev.time / self.dt - 1e-9)) for ev in scenario.events]
@@ -108,6 +110,20 @@ class Simulation:
         self.sensors.reset()
         self._apply_events()
         self.plant.set_rest(q0)
+
+    def rehearse(self, q0=None) -> None:
+        """Run the per-period path (steps with a split command, measurement, ground truth) a few
+        times on a throwaway copy of this simulation, so that a real-time run's first periods do
+        not pay for loading the compiled kernels and first calls (tens of ms, measured). This
+        simulation is not touched."""
+        copy = Simulation(self.scenario, **self._kwargs)
+        copy.start(np.zeros(self.n) if q0 is None else q0)
+        z = np.zeros(self.n)
+        half = max(1, self._ratio // 2)
+        for _ in range(3):
+            copy.step_held([(half, z), (self._ratio - half, z)] if self._ratio > 1 else [(1, z)])
+            copy.measurement()
+            copy.ground_truth()
 
     @property
     def finished(self) -> bool:
@@ -189,9 +205,14 @@ class Simulation:
         u_applied and saturated refer to the step that led to this state (0 at state 0)."""
         loads = self.plant.loads()
         d = self.plant.drives
-        return np.concatenate([[self.k * self.dt], self.plant.tool_position(), loads["viscous"],
-                               loads["coulomb"], loads["arm_load"], d.kv, d.Mfr, self.u_applied,
-                               self.saturated.astype(float)])
+        n = self.n
+        out = np.empty(4 + n * len(GROUND_TRUTH_GROUPS))
+        out[0] = self.k * self.dt
+        out[1:4] = self.plant.tool_position()
+        for g, values in enumerate((loads["viscous"], loads["coulomb"], loads["arm_load"], d.kv, d.Mfr,
+                                    self.u_applied, self.saturated)):
+            out[4 + g * n:4 + (g + 1) * n] = values
+        return out
 
     def summary(self) -> dict:
         return {"steps": self.k, "voltage_saturations": self.voltage_saturations.tolist(),
