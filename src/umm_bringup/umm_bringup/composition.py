@@ -9,11 +9,14 @@ callback with the published message, in publish order, instead of through Fast D
 loop back through the transport, wake the executor, take, deserialize: ~20-50 us per delivery
 in one process, measured in issue 8). The local DDS subscriptions are then removed, so nothing
 is delivered twice, and a publish with no subscriber outside the process skips the
-middleware altogether. The publishes to the middleware made within a chain (for the
-recorder and tools outside the process) go out in publish order once the chain has run,
-after the command: the serialisation and sending of the chain's messages are off the
-state-to-command path (a bag's receive times then show when they went out, not when they
-were made). Latched topics (the reference) and best-effort ones (/clock) stay on DDS.
+middleware altogether. A recorder composed into the process (recorder_node) takes the
+per-step topics by call too, serialised (``serialize_message``, ~6 us, against ~50 us for a
+publish to another process over UDP, measured here); /diagnostics stays on the middleware. What
+a chain publishes to the middleware and hands to the recorder goes out in publish order once
+the chain has run, after the command: the serialisation, sending and recording of the chain's
+messages are off the state-to-command path (a bag's receive times then show when they were
+recorded, not when they were made). Latched topics (the reference) and best-effort ones
+(/clock) stay on DDS.
 
 Delivery runs the callbacks on the publishing thread, depth first (what a callback publishes is
 delivered before the remaining subscribers of the message that triggered it): in real time the
@@ -54,15 +57,15 @@ class IntraProcess:
         self.delivered = 0
 
     def wire(self) -> dict:
-        subs = [(node, s) for node in self.nodes for s in list(node.subscriptions)
-                if not s.raw and _per_step(s.qos_profile)]
+        subs = [(node, s) for node in self.nodes for s in list(node.subscriptions) if self._local(node, s)]
         wired = []
         for node in self.nodes:
             for pub in list(node.publishers):
                 if not _per_step(pub.qos_profile):
                     continue
                 local = [(n, s) for n, s in subs if s.topic_name == pub.topic_name and s.msg_type is pub.msg_type]
-                self._wrap(pub, tuple(s.callback for _n, s in local))
+                self._wrap(pub, tuple(s.callback for _n, s in local if not s.raw),
+                           tuple(s.callback for _n, s in local if s.raw))
                 if local:
                     self.links[pub.topic_name] = self.links.get(pub.topic_name, 0) + len(local)
                 wired.extend(local)
@@ -71,14 +74,30 @@ class IntraProcess:
                 n.destroy_subscription(s)
         return dict(self.links)
 
-    def _wrap(self, pub, callbacks) -> None:
-        dds_publish = pub.publish
+    @staticmethod
+    def _local(node, sub) -> bool:
+        """A per-step subscription fed by call: a node's own, or a recorder's (raw: serialised
+        bytes) when the recorder takes the topic (RecorderNode.take_by_call)."""
+        if not _per_step(sub.qos_profile):
+            return False
+        if not sub.raw:
+            return True
+        take = getattr(node, "take_by_call", None)
+        return take is not None and take(sub.topic_name)
 
-        def publish(msg, _dds=dds_publish, _cbs=callbacks, _count=pub.get_subscription_count):
-            if _count():                    # subscribers outside this process (the recorder, tools)
+    def _wrap(self, pub, callbacks, recorders=()) -> None:
+        dds_publish = pub.publish
+        later = tuple(_serialised(cb) for cb in recorders)
+
+        def publish(msg, _dds=dds_publish, _cbs=callbacks, _count=pub.get_subscription_count, _later=later):
+            if _count():                    # subscribers outside this process (tools, a recorder elsewhere)
+                _later = (_dds,) + _later
+            if _later:
                 if not _cbs and self._owner != threading.get_ident():
-                    return _dds(msg)        # not within a chain: out at once
-                self.outbox.append((_dds, msg))   # after the chain: off the state-to-command path
+                    for out in _later:      # not within a chain: at once
+                        out(msg)
+                else:                       # after the chain: off the state-to-command path
+                    self.outbox.extend((out, msg) for out in _later)
             if _cbs:
                 # depth first: what a callback publishes is delivered before the rest of the message
                 # that triggered it, so the controller sees the P and D^ of a state before the state
@@ -114,6 +133,13 @@ class IntraProcess:
     def _on_resume(self) -> None:
         self._resume.cancel()
         self.drain()
+
+
+def _serialised(callback):
+    """A raw subscription's callback (CDR bytes) fed with a message object."""
+    from rclpy.serialization import serialize_message
+
+    return lambda msg: callback(serialize_message(msg))
 
 
 def write_parameters(specs, path: str) -> str:

@@ -83,10 +83,9 @@ def run_in_process(scenario: str, mode: str, run_dir: str | None = None, executo
                    intra_process: bool = False) -> InProcessResult:
     """Build every node in one Context/executor, spin until sim_node is done, stop (the recorder
     drained and its bag finished). ``keep(nodes)`` is called before the nodes are destroyed.
-    ``intra_process``: the per-step topics between the control nodes are delivered by call
-    (umm_bringup.composition); the recorder still records them from the middleware. Off by
-    default here: a lockstep run then outpaces a recorder that shares its thread (the
-    recorder's reader history overflows); the real-time benchmark turns it on."""
+    ``intra_process``: the per-step topics between the nodes are delivered by call
+    (umm_bringup.composition), to the recorder too (serialised, after each chain), as
+    ``--composed`` does; off by default here (every delivery through the middleware)."""
     import rclpy
     from rclpy.context import Context
 
@@ -101,8 +100,8 @@ def run_in_process(scenario: str, mode: str, run_dir: str | None = None, executo
         shutil.rmtree(run_dir)
     if intra_process:
         sim_spec = next(s for s in specs if s.name == "sim_node")
-        # the control nodes' joint_states subscriptions become calls: only the recorder is counted
-        sim_spec.overrides["expected_subscribers"] = 1 if record else 0
+        # every joint_states subscription becomes a call (the recorder's too)
+        sim_spec.overrides["expected_subscribers"] = 0
     ctx = Context()
     rclpy.init(args=[], context=ctx, domain_id=domain_id)
     nodes = {}
@@ -111,8 +110,7 @@ def run_in_process(scenario: str, mode: str, run_dir: str | None = None, executo
         for spec in specs:
             nodes[spec.name] = node_class(spec.name)(context=ctx, parameter_overrides=parameters(spec))
         if intra_process:
-            control = [n for name, n in nodes.items() if name != "recorder_node"]
-            IntraProcess(control, host=nodes["sim_node"]).wire()
+            IntraProcess(list(nodes.values()), host=nodes["sim_node"]).wire()
         ex = make_executor(executor, ctx)
         for n in nodes.values():
             ex.add_node(n)

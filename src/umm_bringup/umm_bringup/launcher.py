@@ -23,10 +23,12 @@ lock file per id) and localhost-only discovery.
 
 ``--realtime``: the plant on the wall clock (umm_bringup.registry.REALTIME_OVERRIDES: sim_node
 ``mode: realtime``, the other nodes ``timing: realtime``, no /clock), progress in wall time.
-``--composed``: reference, idp, observer, controller and simulator each their own rclpy Node in
-one process and one executor (``ros2 run umm_bringup composed_nodes``, intra-process delivery
-between them, one parameter file ``logs/composed.yaml`` with a section per node); the recorder
-stays a process of its own, as ``ros2 bag record`` is.
+``--composed``: every node of the run, the recorder too, its own rclpy Node in one process and
+one executor (``ros2 run umm_bringup composed_nodes``, intra-process delivery between them, the
+recorder fed by call after each chain; one parameter file ``logs/composed.yaml`` with a section
+per node); the process finishes the bag when the simulator is done. ``--realtime`` also names
+the shipped Fast DDS profile (config/fastdds_realtime.xml, UDPv4 only) for the nodes unless the
+environment names one.
 
 Code: this module (command line, one run), :mod:`.plan` (planning and validation),
 :mod:`.supervise` (processes, domain locks), :mod:`.progress` (graph watcher, progress output).
@@ -85,6 +87,25 @@ def command_line(spec: NodeSpec, use_ros2: bool | None = None) -> list[str]:
 
 
 # ------------------------------------------------------------------ one run
+#: the Fast DDS profile of real-time runs (config/fastdds_realtime.xml: UDPv4 only, measured there)
+REALTIME_DDS_PROFILE = "config/fastdds_realtime.xml"
+DDS_PROFILE_VARIABLES = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
+
+
+def realtime_dds_profile(env: dict) -> str:
+    """Name the shipped real-time Fast DDS profile in ``env`` (the nodes' environment) unless
+    it already names one (the user's own wins); returns the profile in force ('' = Fast DDS's
+    defaults)."""
+    own = next((env[v] for v in DDS_PROFILE_VARIABLES if env.get(v)), "")
+    if own:
+        return own
+    path = resolve_path(REALTIME_DDS_PROFILE)
+    if not os.path.isfile(path):
+        return ""
+    env["FASTDDS_DEFAULT_PROFILES_FILE"] = path
+    return path
+
+
 def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, bags_dir: str = "bags",
         config_dir: str = "config/nodes", extra: list | None = None, overwrite: bool = False,
         domain_id: int | None = None, startup_timeout: float = 90.0, timeout: float | None = None,
@@ -93,7 +114,7 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
     """One run; returns a RunResult or raises LaunchError (ConfigError before anything starts).
     ``command(spec) -> argv`` replaces the ros2 run command line (benchmarks); ``record=False``
     leaves the recorder out (no bag; benchmarks). ``realtime``: the real-time overrides (the
-    run's own ``extra`` win); ``composed``: every node but the recorder in one process."""
+    run's own ``extra`` win); ``composed``: every node, the recorder too, in one process."""
     if realtime:
         extra = list(REALTIME_OVERRIDES) + list(extra or [])
     check_domain(domain_id)
@@ -103,15 +124,15 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
     specs, sc = plan(scenario, mode, run_dir, config_dir, extra)       # ConfigError: nothing started
     if not record:
         specs = without_recorder(specs)
-    group = [s.name for s in specs if s.name != "recorder_node"] if composed else []
+    group = [s.name for s in specs] if composed else []
     for s in specs:
         # managed nodes: the launcher drives their transitions (composed ones are configured by
         # their container, which wires their intra-process delivery; the launcher activates them)
         if s.name in MANAGED:
             s.overrides["autostart"] = False
     if composed:
-        # the composed nodes' joint_states subscriptions become calls: only the recorder counts
-        next(s for s in specs if s.name == "sim_node").overrides["expected_subscribers"] = int(record)
+        # every joint_states subscription of the run becomes a call (the recorder's too)
+        next(s for s in specs if s.name == "sim_node").overrides["expected_subscribers"] = 0
     edges = contract_graph(realtime, group)
     ctrl = next(s for s in specs if s.name == "controller_node")
     interface = ctrl.overrides.get("command_interface") or \
@@ -149,6 +170,8 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         raise LaunchError(f"cannot create {log_dir}: {exc}", code=EXIT_CONFIG) from None
     env = child_env(lock.domain_id, log_dir)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", env["ROS_AUTOMATIC_DISCOVERY_RANGE"])
+    if realtime:
+        how["dds_profile"] = realtime_dds_profile(env)
     timeout = timeout if timeout is not None else startup_timeout + 120.0 + 60.0 * sc.duration
     procs: dict[str, NodeProcess] = {}
     watcher = None
@@ -290,7 +313,7 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
                            exit_codes=result_codes, graph=graph, sim_summary=summary)
         if record and not os.path.isfile(os.path.join(run_dir, "metadata.yaml")):
             raise LaunchError("recorder_node did not finish the bag (no metadata.yaml)",
-                              node="recorder_node", tail=procs["recorder_node"].tail())
+                              node="recorder_node", tail=owner("recorder_node").tail())
         if record:
             result.lost = bag_losses(run_dir)
             published = _summary_int(summary, "missed_periods")
@@ -454,7 +477,7 @@ def main(argv=None) -> int:
     parser.add_argument("--realtime", action="store_true",
                         help="the plant on the wall clock, nobody waits, no /clock (docs/topics.md, Real time)")
     parser.add_argument("--composed", action="store_true",
-                        help="every node but the recorder in one process and one executor (composed_nodes)")
+                        help="every node, the recorder too, in one process and one executor (composed_nodes)")
     a = parser.parse_args(argv)
     try:
         res = run(a.scenario, a.mode, a.run, a.bags, a.config, a.param, a.overwrite, a.domain,

@@ -285,6 +285,23 @@ class RecorderNode(Node):
         self.get_logger().info(f"recording to {self.bag.directory} "
                                f"({len(self._wanted)} topics{', and every other' if p['record_all'] else ''})")
 
+    # -- composed: topics taken by call ---------------------------------------
+    def take_by_call(self, topic: str) -> bool:
+        """In a composed process (umm_bringup.composition) the nodes of the process hand this
+        recorder the messages of a per-step ``topic`` by call, serialised, once their chain has
+        run, instead of through the middleware: True means its subscription may go (the loss of
+        that topic is then counted from its stamp gaps only; nothing is lost between calls).
+        /diagnostics stays on the middleware: nodes outside the process publish it too."""
+        if topic in (contract.DIAGNOSTICS,) + HIDDEN or topic not in self._subs:
+            return False
+        handle = self._lost_events.pop(topic, None)
+        if handle is not None:
+            try:
+                handle.destroy_when_not_in_use()
+            except Exception:   # already gone with the subscription
+                pass
+        return True
+
     # -- subscriptions -------------------------------------------------------
     def _qos(self, topic: str) -> QoSProfile:
         q = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.params["queue_depth"])

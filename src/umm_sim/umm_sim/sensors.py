@@ -14,7 +14,8 @@ Per joint, in this order (scenario ``sensors``, values x ``scale``):
   one before that), stamped k: the consumer does not know the delay.
 
 One numpy Generator seeded with ``seed``, 3 n standard normal draws per measured state, always
-(so a seed gives the same numbers whatever the stds). Never applied to the plant state.
+(so a seed gives the same numbers whatever the stds), except for an exact model (no noise,
+bias, quantisation or differencing), which returns the state as it is. Never applied to the plant state.
 """
 from __future__ import annotations
 
@@ -42,6 +43,9 @@ class SensorModel:
         self.resolution = k * 2.0 * math.pi / s.encoder_counts if s.encoder_counts > 0 and k > 0 else 0.0
         self.difference = s.velocity == "difference" and k > 0
         self.latency = int(s.latency)
+        #: no noise, bias, quantisation or differencing: a sample is the true state (no draws)
+        self.exact = not (self.position_noise > 0 or self.velocity_noise > 0 or self.current_noise > 0
+                          or np.any(self.current_bias != 0) or self.resolution > 0 or self.difference)
         self._prev = None                               # (k, alpha_m) of the last measured state
         self._queue = deque(maxlen=self.latency + 1)    # (k, measurement) in measuring order
 
@@ -60,6 +64,8 @@ class SensorModel:
 
     def sample(self, k: int, q, alpha_dot, current):
         """(q, alpha', I) measured at step k (no latency)."""
+        if self.exact:
+            return np.array(q, float), np.array(alpha_dot, float), np.array(current, float)
         z = self.rng.standard_normal(3 * self.n)
         n = self.n
         qm = self.quantise(np.asarray(q, float) + self.position_noise * z[0:n])

@@ -152,6 +152,8 @@ class SimNode(ManagedNode):
         self._sent = {}                  # real time: stamp -> publish time of the states not yet answered
         self.latency = LatencyStats()
         self.jitter = LatencyStats()     # publish time - deadline
+        self.wake = LatencyStats()       # real time: wake-up - deadline (the scheduler's lateness)
+        self.busy = LatencyStats()       # real time: wake-up to the end of the period's work (plant, state, chain)
         self.miss_rate = MissRate(int(round(1.0 / self.sim.dt)))
         self._thread = None
         self._stamp0 = 0
@@ -378,6 +380,7 @@ class SimNode(ManagedNode):
             if pause > 0:
                 time.sleep(pause)
             now = time.monotonic()
+            self.wake.add(now - deadline)
             periods = max(1, min(int((now - t0) / dt) - k, self.sim.steps - k))
             self.missed += periods - 1
             active = self.active
@@ -391,6 +394,7 @@ class SimNode(ManagedNode):
             self.miss_rate.add(k, periods - 1)
             if active:
                 self._publish_state(deadline=t0 + k * dt)
+            self.busy.add(time.monotonic() - now)
             if self.sim.finished:
                 self._finish()
 
@@ -445,6 +449,10 @@ class SimNode(ManagedNode):
                       "latency_p99.9_ms": round(1e3 * lat["p99.9"], 4),
                       "latency_max_ms": round(1e3 * self.latency.max, 4),
                       "publish_jitter_p99_ms": round(1e3 * self.jitter.percentiles()["p99"], 4)})
+            for key, stats in (("wake_late", self.wake), ("period_busy", self.busy)):
+                pc = stats.percentiles()
+                c.update({f"{key}_p50_ms": round(1e3 * pc["p50"], 4), f"{key}_p99_ms": round(1e3 * pc["p99"], 4),
+                          f"{key}_max_ms": round(1e3 * stats.max, 4)})
         return c
 
     def _diagnose(self, force_level=None, text="") -> None:
@@ -475,7 +483,12 @@ class SimNode(ManagedNode):
             lat = self.latency.percentiles(whole_run=True)
             extra = (f" missed_periods={self.missed} latency_p50={1e3 * lat['p50']:.3f}ms "
                      f"latency_p99={1e3 * lat['p99']:.3f}ms latency_p99.9={1e3 * lat['p99.9']:.3f}ms "
-                     f"latency_max={1e3 * self.latency.max:.3f}ms")
+                     f"latency_max={1e3 * self.latency.max:.3f}ms"
+                     f" wake_late_p99={1e3 * self.wake.percentiles(whole_run=True)['p99']:.3f}ms"
+                     f" wake_late_max={1e3 * self.wake.max:.3f}ms"
+                     f" period_busy_p50={1e3 * self.busy.percentiles(whole_run=True)['p50']:.3f}ms"
+                     f" period_busy_p99={1e3 * self.busy.percentiles(whole_run=True)['p99']:.3f}ms"
+                     f" period_busy_max={1e3 * self.busy.max:.3f}ms")
         self.summary_line = (f"sim_node: {self.scenario.name} {status}: steps={c['steps']} rejected={c['rejected']} "
                              f"timeouts={c['timeouts']} voltage_saturations={c['voltage_saturations']} "
                              f"current_saturations={c['current_saturations']} max|u|={c['max_abs_u']:.4g} "
