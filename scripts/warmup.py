@@ -21,6 +21,8 @@ arm.forward_dynamics(z, z, z)
 arm.breakdown(z, z, z)
 arm.tool_position(z)
 arm.with_options(segments=10).inverse_dynamics(z, z, z)
+from umm_dynamics import trajectory  # noqa: E402
+trajectory.warm_up(arm.n)
 try:
     from umm_sim.plant import Plant
 except ImportError:

@@ -261,6 +261,7 @@ class RecorderNode(Node):
             self._copy_inputs()
         except OSError as exc:
             raise ConfigError(label, f"{self.get_name()}.ros__parameters.copy_files", f"cannot copy: {exc}") from None
+        self._sim_time = bool(p["use_sim_time"])
         self._subs: dict = {}
         self._types: dict = {}
         self._stamped: dict = {}
@@ -337,7 +338,9 @@ class RecorderNode(Node):
 
     # -- recording -------------------------------------------------------------
     def _on_message(self, topic: str, data: bytes) -> None:
-        now = self.get_clock().now().nanoseconds
+        # receive time on the node clock: the system clock (time.time_ns, what ROS time is
+        # without /clock; the clock object costs ~7 us a call, per message) or sim time
+        now = self.get_clock().now().nanoseconds if self._sim_time else time.time_ns()
         if not self.bag.has_topic(topic):
             pubs = [offered_qos(i) for i in self.get_publishers_info_by_topic(topic)]
             self.bag.add_topic(topic, self._types[topic], pubs)

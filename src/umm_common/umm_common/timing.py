@@ -8,6 +8,7 @@ puts a process on SCHED_FIFO.
 from __future__ import annotations
 
 import os
+import sys
 from collections import deque
 from contextlib import contextmanager
 
@@ -78,15 +79,25 @@ class MissRate:
 MIN_SAMPLE_INTERVAL = 1e-9
 
 
+#: s, sys.setswitchinterval while a process runs on SCHED_FIFO (realtime_scheduling)
+GIL_SWITCH_INTERVAL = 0.0002
+
+
 @contextmanager
 def realtime_scheduling(priority: int, report=print):
     """Every thread of this process (the middleware's included: ``chrt --all-tasks``) on
     SCHED_FIFO at ``priority`` (1-99) for the ``with`` block, then back to what each had; threads
     started inside it inherit it (pthread's default). ``priority`` 0 changes nothing. Where the
     system refuses (no CAP_SYS_NICE, no rtprio limit) ``report`` gets one line saying so and the
-    block runs on normal scheduling. Linux only (elsewhere: reported, nothing changed)."""
+    block runs on normal scheduling. Linux only (elsewhere: reported, nothing changed). Also
+    hands the GIL over within ``GIL_SWITCH_INTERVAL`` for the block (measured: fewer missed
+    periods of a composed 1 kHz loop whose executor thread publishes /diagnostics)."""
     saved = []
+    switch = sys.getswitchinterval()
     if priority > 0:
+        # the GIL handed over within 0.2 ms (CPython's default 5 ms): a thread of the executor
+        # (timers, /diagnostics reports) then delays the real-time loop's thread by that at most
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL)
         try:
             for tid in sorted(int(t) for t in os.listdir("/proc/self/task")):
                 try:
@@ -103,6 +114,7 @@ def realtime_scheduling(priority: int, report=print):
         yield bool(saved)
     finally:
         _restore(saved)
+        sys.setswitchinterval(switch)
 
 
 def _restore(saved) -> None:

@@ -181,6 +181,8 @@ def warm_up(drives) -> None:
     """Call every compiled kernel of a control step once (the PID's, the compensator's, the
     inversion's, the identification's) on throwaway objects, so that the first states of a
     real-time run do not pay for loading them (ms each, measured); nothing here is kept."""
+    from umm_dynamics import trajectory
+
     from . import identification, inversion
     n = drives.n
     z = np.zeros(n)
@@ -188,3 +190,4 @@ def warm_up(drives) -> None:
         TACDController(drives, ControllerParams(mode=mode)).step(1e-3, z, z, z, z, z, z, z, z, z)
     identification.warm_up(n)
     inversion.warm_up(drives)
+    trajectory.warm_up(n)

@@ -24,6 +24,7 @@ from umm_common.stamps import StampPolicy
 
 from .idp import EVALUATIONS, InverseDynamicsCalculator
 from .model import load_arm
+from . import trajectory
 from .trajectory import JointReference
 PARAMETERS = ParameterTable(
     "idp_node",
@@ -62,8 +63,8 @@ class IdpNode(ManagedNode):
         self.published = 0
         self.inactive_dropped = 0
         self._zero = np.zeros(self.arm.n)
-        self.arm.inverse_dynamics(self._zero, self._zero, self._zero)   # load the compiled kernel now,
-        # not in the first callback (that would delay the first state past the others' timeouts)
+        self.arm.inverse_dynamics(self._zero, self._zero, self._zero)   # load the compiled kernels now,
+        trajectory.warm_up(self.arm.n)  # not in the first callback (that would delay the first state)
         self.pub = self.create_publisher(JointState, topics.IDP_TORQUES, topics.state_qos())
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_subscription(JointTrajectory, topics.REFERENCE_TRAJECTORY, self._on_reference,

@@ -7,6 +7,30 @@ the last one the end point is held with zero velocity and acceleration after the
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _sample_rows(ts, rows, t, zero_after_end):
+    """rows (m, r, n) at time t, interpolated linearly (the same arithmetic as the NumPy it
+    replaced); before the first sample the first row; from the last sample on the last row,
+    with rows 1: zero after it when ``zero_after_end`` (velocity and acceleration)."""
+    m = ts.shape[0]
+    if t <= ts[0]:
+        return rows[0].copy()
+    if t >= ts[m - 1]:
+        out = rows[m - 1].copy()
+        if zero_after_end and t > ts[m - 1]:
+            out[1:, :] = 0.0
+        return out
+    k = np.searchsorted(ts, t, side="right") - 1
+    w = (t - ts[k]) / (ts[k + 1] - ts[k])
+    r, n = rows.shape[1], rows.shape[2]
+    out = np.empty((r, n))
+    for a in range(r):
+        for i in range(n):
+            out[a, i] = (1 - w) * rows[k, a, i] + w * rows[k + 1, a, i]
+    return out
 
 
 class JointReference:
@@ -29,6 +53,8 @@ class JointReference:
         if m > 1 and not np.all(np.diff(self.t) > 0):
             raise ValueError("JointReference.t: times must be strictly increasing")
         self._qddd = None
+        self._rows = np.ascontiguousarray(np.stack([self.q, self.qd, self.qdd], axis=1))   # (m, 3, n)
+        self._jerk_rows = None
 
     @property
     def duration(self) -> float:
@@ -44,29 +70,14 @@ class JointReference:
 
     def sample_jerk(self, t: float) -> np.ndarray:
         """q*(3) at time ``t``, interpolated linearly, the end values held outside the samples."""
-        ts, j = self.t, self.qddd
-        if t <= ts[0]:
-            return j[0].copy()
-        if t >= ts[-1]:
-            return j[-1].copy()
-        k = int(np.searchsorted(ts, t, side="right")) - 1
-        w = (t - ts[k]) / (ts[k + 1] - ts[k])
-        return (1 - w) * j[k] + w * j[k + 1]
+        if self._jerk_rows is None:
+            self._jerk_rows = np.ascontiguousarray(self.qddd[:, None, :])
+        return _sample_rows(self.t, self._jerk_rows, float(t), False)[0]
 
     def sample(self, t: float):
         """(q*, qd*, qdd*) at time ``t`` (s, same clock as the points)."""
-        ts = self.t
-        if t <= ts[0]:
-            return self.q[0].copy(), self.qd[0].copy(), self.qdd[0].copy()
-        if t >= ts[-1]:
-            z = np.zeros_like(self.q[-1])
-            return self.q[-1].copy(), (self.qd[-1].copy() if t == ts[-1] else z), (
-                self.qdd[-1].copy() if t == ts[-1] else z.copy())
-        k = int(np.searchsorted(ts, t, side="right")) - 1
-        w = (t - ts[k]) / (ts[k + 1] - ts[k])
-        return ((1 - w) * self.q[k] + w * self.q[k + 1],
-                (1 - w) * self.qd[k] + w * self.qd[k + 1],
-                (1 - w) * self.qdd[k] + w * self.qdd[k + 1])
+        out = _sample_rows(self.t, self._rows, float(t), True)
+        return out[0], out[1], out[2]
 
 
 class AnchoredReference:
@@ -106,3 +117,12 @@ class AnchoredReference:
 
     def sample(self, stamp_ns: int):
         return self.reference.sample(self.time(stamp_ns))
+
+
+def warm_up(n: int = 3) -> None:
+    """The sampling kernel called once on a throwaway reference (the nodes' configure)."""
+    z = np.zeros((3, n))
+    ref = JointReference([f"j{i}" for i in range(n)], [0.0, 0.5, 1.0], z, z, z)
+    for t in (-1.0, 0.25, 2.0):
+        ref.sample(t)
+        ref.sample_jerk(t)

@@ -175,6 +175,21 @@ def advance(K, w_all, w_drag, energy, dp, width, amp, u, y, h, nsteps, limited, 
 
 
 @njit(cache=True)
+def acceleration_and_load(K, w_all, w_drag, dp, width, y, n):
+    """(q'', P) of the state y: the arm's acceleration (rates, as :meth:`Plant.acceleration`)
+    and its inverse dynamics there (hd.rnea, as ``arm.inverse_dynamics``), in one call: the
+    same kernels on the same inputs as the two Python calls it replaces (the ground truth of
+    every state)."""
+    q = y[0:n].copy()
+    qd = y[n:2 * n].copy()
+    dy = np.empty_like(y)
+    rates(K, w_all, w_drag, False, dp, width, AMP_VOLTAGE, np.zeros(n), y, dy, np.zeros(n, dtype=np.bool_),
+          np.zeros(n, dtype=np.bool_), hd.mass_matrix(K, q, w_all))
+    qdd = dy[n:2 * n].copy()
+    return qdd, hd.rnea(K, q, qd, qdd, w_all)
+
+
+@njit(cache=True)
 def potential_energy(K, q, w_all):
     """Gravity minus buoyancy potential (J): sum m g.z_cm - rho V g.z_cb over the links."""
     grav, env = K[7], K[9]
@@ -301,7 +316,8 @@ class Plant:
         arm at (q, q', q'') (eq. 3)."""
         d = self.drives
         alpha_dot = d.ip * self.qd
-        P = self.arm.inverse_dynamics(self.q, self.qd, self.acceleration())
+        _qdd, P = acceleration_and_load(self.arm.K, self.arm.weights, self._w_drag, self._dp, self.width, self.y,
+                                        self.n)
         return {"viscous": d.kv * alpha_dot, "coulomb": d.coulomb(alpha_dot, self.width), "arm_load": P / d.ip}
 
     def tool_position(self) -> np.ndarray:
