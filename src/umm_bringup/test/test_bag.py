@@ -116,11 +116,12 @@ def test_mcap_records_match_metadata(recorded):
             assert s.statistics.channel_message_counts.get(ch.id, 0) == meta[topic]["message_count"]
             sch = s.schemas[ch.schema_id]
             assert sch.encoding == "ros2msg" and sch.name == meta[topic]["topic_metadata"]["type"]
-        # chunked, uncompressed, about 768 KiB each
+        # chunked, uncompressed, about CHUNK_SIZE (64 KiB) each
+        size = bagmod.CHUNK_SIZE
         assert len(s.chunk_indexes) >= 2
         assert all(ci.compression == "" for ci in s.chunk_indexes)
-        assert all(ci.uncompressed_size <= 768 * 1024 + 4096 for ci in s.chunk_indexes)
-        assert max(ci.uncompressed_size for ci in s.chunk_indexes) > 700 * 1024
+        assert all(ci.uncompressed_size <= size + 4096 for ci in s.chunk_indexes)
+        assert max(ci.uncompressed_size for ci in s.chunk_indexes) > 0.9 * size
         # the rosbag2 metadata record, at open and at close; the last one is metadata.yaml's content
         recs = [m for m in r.iter_metadata() if m.name == "rosbag2"]
         assert len(recs) == 2 and all(set(m.metadata) == {"serialized_metadata"} for m in recs)

@@ -28,7 +28,10 @@ from .mcap_writer import McapWriter
 
 PROFILE = "ros2"
 LIBRARY = "umm_bringup.bag (rosbag2 mcap, storage version 9)"
-CHUNK_SIZE = 768 * 1024
+#: bytes of messages per chunk: closing one (joining, CRC, index, one write) is work on the
+#: recording thread in proportion to its size; 64 KiB keeps it near 0.1 ms, where rosbag2's
+#: 768 KiB took ~1-2 ms, a missed period of a composed 1 kHz loop every ~0.6 s (measured)
+CHUNK_SIZE = 64 * 1024
 DISTRO = "jazzy"
 INFINITE = {"sec": 9223372036, "nsec": 854775807}
 BUILTIN_TYPES = {

@@ -57,13 +57,15 @@ class IntraProcess:
         self.delivered = 0
 
     def wire(self) -> dict:
-        subs = [(node, s) for node in self.nodes for s in list(node.subscriptions) if self._local(node, s)]
+        subs = [(node, s) for node in self.nodes for s in list(node.subscriptions)
+                if _per_step(s.qos_profile) and (not s.raw or hasattr(node, "take_by_call"))]
         wired = []
         for node in self.nodes:
             for pub in list(node.publishers):
                 if not _per_step(pub.qos_profile):
                     continue
-                local = [(n, s) for n, s in subs if s.topic_name == pub.topic_name and s.msg_type is pub.msg_type]
+                local = [(n, s) for n, s in subs if s.topic_name == pub.topic_name and s.msg_type is pub.msg_type
+                         and (not s.raw or n.take_by_call(s.topic_name, pub.qos_profile))]
                 self._wrap(pub, tuple(s.callback for _n, s in local if not s.raw),
                            tuple(s.callback for _n, s in local if s.raw))
                 if local:
@@ -73,17 +75,6 @@ class IntraProcess:
             if s in list(n.subscriptions):
                 n.destroy_subscription(s)
         return dict(self.links)
-
-    @staticmethod
-    def _local(node, sub) -> bool:
-        """A per-step subscription fed by call: a node's own, or a recorder's (raw: serialised
-        bytes) when the recorder takes the topic (RecorderNode.take_by_call)."""
-        if not _per_step(sub.qos_profile):
-            return False
-        if not sub.raw:
-            return True
-        take = getattr(node, "take_by_call", None)
-        return take is not None and take(sub.topic_name)
 
     def _wrap(self, pub, callbacks, recorders=()) -> None:
         dds_publish = pub.publish

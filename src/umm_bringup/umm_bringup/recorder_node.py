@@ -37,6 +37,7 @@ import shutil
 import signal
 import sys
 import time
+from types import SimpleNamespace
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
@@ -261,7 +262,7 @@ class RecorderNode(Node):
             self._copy_inputs()
         except OSError as exc:
             raise ConfigError(label, f"{self.get_name()}.ros__parameters.copy_files", f"cannot copy: {exc}") from None
-        self._sim_time = bool(p["use_sim_time"])
+        self._sim_time = bool(self.get_parameter("use_sim_time").value)
         self._subs: dict = {}
         self._types: dict = {}
         self._stamped: dict = {}
@@ -287,14 +288,21 @@ class RecorderNode(Node):
                                f"({len(self._wanted)} topics{', and every other' if p['record_all'] else ''})")
 
     # -- composed: topics taken by call ---------------------------------------
-    def take_by_call(self, topic: str) -> bool:
+    def take_by_call(self, topic: str, qos=None) -> bool:
         """In a composed process (umm_bringup.composition) the nodes of the process hand this
         recorder the messages of a per-step ``topic`` by call, serialised, once their chain has
         run, instead of through the middleware: True means its subscription may go (the loss of
         that topic is then counted from its stamp gaps only; nothing is lost between calls).
-        /diagnostics stays on the middleware: nodes outside the process publish it too."""
+        ``qos``: the local publisher's QoSProfile; the topic goes into the bag now, not at its
+        first message (the message definition read from disk, on the control path, measured
+        ~1 ms a topic). /diagnostics stays on the middleware: nodes outside the process
+        publish it too."""
         if topic in (contract.DIAGNOSTICS,) + HIDDEN or topic not in self._subs:
             return False
+        if not self.bag.has_topic(topic):
+            offered = [offered_qos(SimpleNamespace(qos_profile=qos))] if qos is not None else []
+            self.bag.add_topic(topic, self._types[topic], offered)
+            self._stamped[topic] = starts_with_stamp(self._types[topic])
         handle = self._lost_events.pop(topic, None)
         if handle is not None:
             try:

@@ -172,6 +172,10 @@ class SimNode(ManagedNode):
                                      topics.latched_qos())
         self._truth_label = ",".join(self.sim.ground_truth_labels())
         self._start_timer = self.create_timer(0.01, self._try_start)
+        if self.realtime:
+            # real time: the periodic report from the executor's thread, not the loop's (building
+            # and publishing it takes ~1 ms of a 1 ms period)
+            self.create_timer(p["diagnostics_period"], self._report_realtime)
         self._watch_timer = None
 
     # ------------------------------------------------------------------ start
@@ -430,7 +434,7 @@ class SimNode(ManagedNode):
         if saturated:
             joints = [j for j, s in zip(self.sim.joint_names, self.sim.saturated) if s]
             warn_throttled(self, "saturation", f"saturation at t = {self.sim.k * self.sim.dt:.3f} s on {joints}")
-        if self.sim.k % self._diag_every == 0 or (saturated and not self._was_saturated):
+        if (self.sim.k % self._diag_every == 0 and not self.realtime) or (saturated and not self._was_saturated):
             self._diagnose()   # periodically, and at once when a drive enters saturation
         self._was_saturated = saturated
 
@@ -454,6 +458,10 @@ class SimNode(ManagedNode):
                 c.update({f"{key}_p50_ms": round(1e3 * pc["p50"], 4), f"{key}_p99_ms": round(1e3 * pc["p99"], 4),
                           f"{key}_max_ms": round(1e3 * stats.max, 4)})
         return c
+
+    def _report_realtime(self) -> None:
+        if self.started and not self.done and self.active:
+            self._diagnose()
 
     def _diagnose(self, force_level=None, text="") -> None:
         c = self.counters()
