@@ -41,8 +41,8 @@ def loop_processes(scenario, executor, record, repeats, composed=False):
 
 
 def loop_composed(scenario, executor, record, repeats):
-    """``launch_experiment --composed``: the control nodes in one composed_nodes process
-    (intra-process delivery), the recorder its own process."""
+    """``launch_experiment --composed``: every node, the recorder too, in one composed_nodes
+    process (intra-process delivery)."""
     return loop_processes(scenario, executor, record, repeats, composed=True)
 
 

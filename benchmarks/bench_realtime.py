@@ -3,10 +3,10 @@
     python benchmarks/bench_realtime.py [--duration 2.0] [--periods 1,2,4] [--mode acd_observer_ff]
                                         [--in-process] [--no-record] [--no-intra-process] [--priority 50]
 
-Default: through the launcher, recorder included (its own process), for each control period:
-lockstep (the deterministic reference, separate processes), real time in separate processes
-(``--realtime``) and real time composed (``--realtime --composed``: every node but the recorder
-in one process, intra-process delivery). Per run: the tool error (max / RMS over t >= 0.5 s,
+Default: through the launcher, recorder included, for each control period: lockstep (the
+deterministic reference, separate processes), real time in separate processes (``--realtime``)
+and real time composed (``--realtime --composed``: every node, the recorder too, in one process,
+intra-process delivery). Per run: the tool error (max / RMS over t >= 0.5 s,
 from the bag's ground truth), the observers' worst NRMS error (umm_bringup.report), the
 state-to-command latency the simulator measured (p50 / p99 / p99.9 / max), missed periods.
 
@@ -129,7 +129,7 @@ def main() -> int:
                 f"{'Fast DDS between the nodes' if a.no_intra_process else 'intra-process delivery'})")
         lines = in_process(a, periods)
     else:
-        head = "through the launcher, recorder included (its own process)"
+        head = "through the launcher, recorder included (composed: in the nodes' process)"
         lines = via_launcher(a, periods)
     print(f"\n{a.mode}, paper circle {a.duration:g} s, {head}")
     print("\n".join(lines))

@@ -10,9 +10,9 @@ only (report/README.md + PNG figures). Run by ./run.sh (command one), after scri
 
 After the lockstep runs, real-time runs of both paths in acd_observer and acd_observer_ff
 (REALTIME_MODES): the plant on the wall clock, composed (launcher --realtime --composed: every
-node but the recorder its own rclpy Node in one process, intra-process delivery; the recorder its
-own process), at --realtime-period (default 2 ms); then the period sweep of the circle in
-acd_observer_ff (SWEEP_PERIODS: lockstep, real time in separate processes, real time composed).
+node, the recorder too, its own rclpy Node in one process, intra-process delivery), at
+--realtime-period (default 1 ms, the paper's); then the period sweep of the circle in acd_observer_ff
+(SWEEP_PERIODS: lockstep, real time in separate processes, real time composed).
 The report puts them beside the lockstep runs. Last, the robustness study (umm_bringup.study: the
 circle in both observer modes with one axis at a time off the paper's scenario, lockstep, each
 point in its own process with a private rclpy Context and ROS domain, through a local process
@@ -56,7 +56,7 @@ def main(argv=None) -> int:
     ap.add_argument("--bags", default=os.path.join(ROOT, "bags"))
     ap.add_argument("--out", default=os.path.join(ROOT, "report"))
     ap.add_argument("--report-only", action="store_true", help="only rebuild the report from existing bags")
-    ap.add_argument("--realtime-period", type=float, default=0.002, help="control period of the real-time runs, s")
+    ap.add_argument("--realtime-period", type=float, default=0.001, help="control period of the real-time runs, s")
     ap.add_argument("--no-realtime", action="store_true", help="only the lockstep runs")
     ap.add_argument("--no-sweep", action="store_true", help="without the period sweep")
     ap.add_argument("--no-study", action="store_true", help="without the robustness study")
@@ -325,9 +325,10 @@ def _results_body(readme: str, runs, pics, fig_dir: str, shown: list) -> list:
                  "detection latency after the t = 2 s friction rise):", ""] + obs + [""]
     rt = report.realtime_table(runs)
     if rt:
-        body += ["Real time (the plant on the wall clock, nobody waits; `--realtime`; composed: every node but the "
-                 "recorder in one process, intra-process delivery; processes: every node its own process; latency = "
-                 "state published to command in):", ""] + rt + [""]
+        body += ["Real time (the plant on the wall clock, nobody waits; `--realtime`; composed: every node, the "
+                 "recorder too, in one process, intra-process delivery; processes: every node its own process; "
+                 "latency = state published to command in; the bag's receive times, composed, are when the "
+                 "recorder took each message after its chain):", ""] + rt + [""]
     it = report.interface_table(runs)
     if it:
         body += ["Command interfaces (lockstep; `command_interface` of controller_node and sim_node: the paper's "

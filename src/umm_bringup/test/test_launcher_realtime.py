@@ -1,5 +1,5 @@
 """The launcher's real-time and composed deployments end to end (issue 8): every node through
-its entry point, the recorder its own process, the bag checked. Functional checks only (the
+its entry point (composed: the recorder in the nodes' process), the bag checked. Functional checks only (the
 loop closes: the arm follows the circle; every published state recorded), no timed assertion."""
 import os
 from pathlib import Path

@@ -183,7 +183,7 @@ def test_recorder_process_killed_leaves_a_recoverable_bag(tmp_path):
     assert not (bag_dir / "metadata.yaml").exists()
     info = bagmod.reindex(str(bag_dir))
     counts = {t["topic_metadata"]["name"]: t["message_count"] for t in info["topics_with_message_count"]}
-    # ~3 x 6000 messages of 60-120 bytes fill at least one 768 KiB chunk; the unfinished one is lost
+    # ~3 x 6000 messages of 60-120 bytes fill several 64 KiB chunks; the unfinished one is lost
     assert info["message_count"] > 3000
     assert counts["/joint_states"] <= 6000
     with AnyReader([bag_dir]) as r:
