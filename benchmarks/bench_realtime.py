@@ -26,15 +26,17 @@ os.environ.setdefault("UMM_ROOT", ROOT)
 
 from umm_bringup import launcher, report  # noqa: E402
 from umm_bringup.inprocess import run_in_process, short_scenario  # noqa: E402
-from umm_bringup.registry import MANAGED, REALTIME_OVERRIDES  # noqa: E402
+from umm_bringup.registry import REALTIME_OVERRIDES, REALTIME_PRIORITIES, REALTIME_PRIORITY  # noqa: E402
 
 REALTIME = list(REALTIME_OVERRIDES)
 
 
 def with_priority(priority: int) -> list:
-    """The real-time overrides with another ``realtime_priority`` (0: normal scheduling)."""
+    """The real-time overrides with the simulator's ``realtime_priority`` moved to ``priority``
+    and the others as far below it as in REALTIME_PRIORITIES (0: normal scheduling for all)."""
     return [o for o in REALTIME if ":realtime_priority:=" not in o] + [
-        f"{n}:realtime_priority:={priority}" for n in MANAGED]
+        f"{n}:realtime_priority:={max(0, priority - (REALTIME_PRIORITY - p)) if priority > 0 else 0}"
+        for n, p in REALTIME_PRIORITIES.items()]
 
 
 def scenario_with_period(duration: float, period: float, out_dir: str) -> str:
@@ -119,8 +121,9 @@ def main() -> int:
     ap.add_argument("--mode", default="acd_observer_ff")
     ap.add_argument("--in-process", action="store_true", help="composed in this process (CPU time measured)")
     ap.add_argument("--no-record", action="store_true", help="--in-process without the recorder")
-    ap.add_argument("--priority", type=int, default=50,
-                    help="realtime_priority of the control nodes' processes (SCHED_FIFO; 0: normal scheduling)")
+    ap.add_argument("--priority", type=int, default=REALTIME_PRIORITY,
+                    help="realtime_priority of the simulator's process, the others below it as in --realtime "
+                         "(SCHED_FIFO; 0: normal scheduling)")
     ap.add_argument("--no-intra-process", action="store_true", help="--in-process: every delivery through Fast DDS")
     a = ap.parse_args()
     periods = [float(x) for x in a.periods.split(",")]

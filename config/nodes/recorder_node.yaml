@@ -32,3 +32,4 @@ recorder_node:
     idle_time: 0.3                # wall s without a message = idle (on /diagnostics; ends the drain at stop)
     drain_limit: 10.0             # wall s at most for the drain on SIGINT/SIGTERM
     diagnostics_period: 1.0       # wall s between "recorder_node: recording" statuses on /diagnostics
+    realtime_priority: 0          # 0: normal scheduling; 1-99: SCHED_FIFO for the process (--realtime: 40)

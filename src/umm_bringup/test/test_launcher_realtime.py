@@ -49,3 +49,6 @@ def test_realtime_run_through_the_launcher(tmp_path, composed, period):
     assert np.max(err) < 100.0, f"max tool error {np.max(err):.1f} mm: the loop did not close"
     if composed:
         assert os.path.isfile(os.path.join(res.bag, "logs", "composed.yaml"))
+        # the recorder ran in the nodes' process (fed by call), not as a process of its own
+        assert not os.path.exists(os.path.join(res.bag, "logs", "recorder_node.log"))
+        assert "recorder_node" in yaml.safe_load(open(os.path.join(res.bag, "logs", "composed.yaml")))

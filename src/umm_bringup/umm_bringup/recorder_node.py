@@ -51,6 +51,7 @@ from umm_common.config import ConfigError, as_section, resolve_path
 from umm_common.parameters import Param, ParameterTable
 from umm_common.runtime import EXIT_CONFIG, declare_parameters, init_rclpy, make_executor, parameters_label, \
     shutdown_rclpy
+from umm_common.timing import realtime_scheduling
 
 from .bag import INFINITE, BagError, BagWriter, cdr_stamp, qos_profile, starts_with_stamp
 
@@ -85,6 +86,9 @@ PARAMETERS = ParameterTable(
                        "the drain on SIGINT/SIGTERM ends then)", 0.3, min=0.0, above=True),
     Param("drain_limit", "wall s at most for the drain on SIGINT/SIGTERM", 10.0, min=0.0),
     Param("diagnostics_period", "wall s between /diagnostics reports", 1.0, min=0.0, above=True),
+    Param("realtime_priority", "0: normal scheduling; 1-99: the recorder's process on SCHED_FIFO at that "
+                               "priority (--realtime: 40, below the control nodes' 50, above everything "
+                               "else, so a busy machine does not starve the bag)", 0, min=0, max=99),
 )
 
 
@@ -498,9 +502,10 @@ def main(args=None) -> int:
             return EXIT_CONFIG
         executor = make_executor()
         executor.add_node(node)
-        while not stop["flag"] and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-        drain(executor, node)
+        with realtime_scheduling(node.params["realtime_priority"], report=node.get_logger().warn):
+            while not stop["flag"] and rclpy.ok():
+                executor.spin_once(timeout_sec=0.1)
+            drain(executor, node)
         node.finish()
         executor.remove_node(node)
         executor.shutdown()

@@ -27,13 +27,19 @@ def node_class(name: str):
 #: ``NODE:KEY:=VALUE`` overrides of a real-time run (launcher ``--realtime``, the experiment's
 #: real-time runs, benchmarks/bench_realtime.py): the plant on the wall clock, nobody waits for
 #: a slow input, no /clock, every node on ROS (wall) time, the observer's analysis residual off
-#: the per-step path (one message per step per producer), and the control nodes' processes on
-#: SCHED_FIFO 50 (``realtime_priority``, as controller_manager's default ``thread_priority``;
-#: normal scheduling where the system refuses it).
+#: the per-step path (one message per step per producer), and the processes on SCHED_FIFO
+#: (``realtime_priority``; normal scheduling where the system refuses it): the simulator (the
+#: drives) at 50, controller_manager's default ``thread_priority``; the controller next, so that
+#: it answers a state before idp and observer compute theirs (in separate processes they all
+#: wake on the same state, and the controller uses their previous one); then idp and observer;
+#: the recorder last, above everything else on the machine. A composed process takes the highest.
 REALTIME_PRIORITY = 50
+REALTIME_PRIORITIES = {"sim_node": REALTIME_PRIORITY, "controller_node": REALTIME_PRIORITY - 1,
+                       "idp_node": REALTIME_PRIORITY - 5, "observer_node": REALTIME_PRIORITY - 5,
+                       "recorder_node": REALTIME_PRIORITY - 10}
 REALTIME_OVERRIDES = (
     "sim_node:mode:=realtime", "controller_node:timing:=realtime", "observer_node:timing:=realtime",
     "idp_node:timing:=realtime", "observer_node:publish_residual:=false",
-) + tuple(f"{n}:realtime_priority:={REALTIME_PRIORITY}" for n in MANAGED) + tuple(
+) + tuple(f"{n}:realtime_priority:={p}" for n, p in REALTIME_PRIORITIES.items()) + tuple(
     f"{n}:use_sim_time:=false" for n in ("idp_node", "observer_node", "controller_node", "reference_node",
                                          "recorder_node"))

@@ -56,3 +56,35 @@ def test_stamp_policy_table():
         else:
             assert q.check(k * MS) == verdict
     assert q.counts["resyncs"] == 1 and q.last == 3 * MS
+
+
+def test_realtime_scheduling_puts_every_thread_on_fifo_and_restores_it():
+    """SCHED_FIFO for the process's threads (those started inside inherit it) and back to what
+    they had; where the system refuses it, one line says so and nothing changes. Checked with
+    the kernel's own view of each thread (os.sched_getscheduler)."""
+    import os
+    import sys
+    import threading
+
+    from umm_common.timing import GIL_SWITCH_INTERVAL, realtime_scheduling
+
+    before = os.sched_getscheduler(0)
+    switch = sys.getswitchinterval()
+    lines = []
+    seen = {}
+    with realtime_scheduling(10, report=lines.append) as applied:
+        if applied:
+            assert os.sched_getscheduler(0) == os.SCHED_FIFO
+            assert os.sched_getparam(0).sched_priority == 10
+            assert sys.getswitchinterval() == pytest.approx(GIL_SWITCH_INTERVAL)
+            t = threading.Thread(target=lambda: seen.update(policy=os.sched_getscheduler(0)))
+            t.start()
+            t.join()
+            assert seen["policy"] == os.SCHED_FIFO
+        else:
+            assert len(lines) == 1 and "SCHED_FIFO refused" in lines[0]
+            assert os.sched_getscheduler(0) == before
+    assert os.sched_getscheduler(0) == before
+    assert sys.getswitchinterval() == pytest.approx(switch)
+    with realtime_scheduling(0, report=lines.append) as applied:   # 0: nothing at all
+        assert not applied and os.sched_getscheduler(0) == before
