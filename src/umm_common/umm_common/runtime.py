@@ -76,7 +76,7 @@ def declare_parameters(node: Node, table, validator: Callable | None = None,
         if not node.has_parameter(p.name):
             node.declare_parameter(p.name, p.resolved_default(), descriptor(p))
         values[p.name] = node.get_parameter(p.name).value
-    for key in table.LIFECYCLE:               # a managed node's own (validated with the rest)
+    for key in table.BUILTIN + table.LIFECYCLE:   # rclpy's and a managed node's own (validated with the rest)
         if node.has_parameter(key):
             values[key] = node.get_parameter(key).value
     overrides = getattr(node, "_parameter_overrides", {}) or {}

@@ -69,6 +69,8 @@ class PdController:
             u = u[:2]
         if what == "slow":          # an artificially slowed controller: 3 ms per answer
             time.sleep(0.003)
+        if what == "stale":         # first a late answer to the previous state, then the right one
+            self.pub.publish(messages.float_array(u, messages.command_label(stamp - 1_000_000)))
         if what == "nan":           # a controller that only sends non-finite commands, slowly
             time.sleep(0.005)
             u = np.full_like(u, np.nan)
@@ -143,6 +145,16 @@ def test_rejected_and_missing_commands(tmp_path):
     assert c["rejected"] == 2 and c["timeouts"] == 1 and c["steps"] == 50
     levels = [st.level for d in r["diags"] for st in d.status if st.name == "sim_node: drives"]
     assert diagnostics.ERROR in levels
+
+
+def test_lockstep_ignores_a_command_labelled_for_another_state(tmp_path):
+    """A command whose label names another state does not step the plant: with a late answer to
+    the previous state before each right one, the run is the same states as without them."""
+    scenario = write_scenario(tmp_path, name="stale", duration=0.03, events=[])
+    clean = run(tmp_path, scenario, 24)
+    r = run(tmp_path, scenario, 24, misbehave=lambda k: "stale" if 5 <= k < 15 else None)
+    assert as_tuples(r["states"]) == as_tuples(clean["states"])
+    assert r["counters"]["ignored"] == clean["counters"]["ignored"] + 10 and r["counters"]["steps"] == 30
 
 
 def test_realtime_accounts_for_a_slow_controller(tmp_path):

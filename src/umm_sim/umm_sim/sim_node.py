@@ -8,7 +8,9 @@ is the start).
 ``mode: lockstep`` (default, deterministic): publish state k (stamp k * control_period, sim
 time), wait for exactly one ``drive_commands`` message, advance one control period with it,
 publish k+1, ... A rejected command (wrong length, non-finite) is counted and answers its step
-with the last valid command held; no command within ``command_timeout`` (wall s) advances with
+with the last valid command held; a command whose label says it answers another state
+(``u <stamp>``, messages.command_label: a late answer to a state dropped by a deactivation, a
+duplicate) is ignored and counted; no command within ``command_timeout`` (wall s) advances with
 zero volts and reports ERROR.
 
 ``mode: realtime`` (like a real arm): the plant is integrated against the wall clock on a
@@ -278,6 +280,14 @@ class SimNode(ManagedNode):
                 self._answered = True
                 if u is not None:
                     self._arrivals.append((arrival, u))
+            return
+        answers = messages.answered_stamp(msg)
+        if answers is not None and answers != self.sim.stamp_ns:
+            # a command that says it answers another state (a late answer to a state dropped by
+            # a deactivation, a duplicate): not this state's answer, so it does not step the plant
+            self.ignored += 1
+            warn_throttled(self, "stale", f"{topics.DRIVE_COMMANDS} for state {answers * 1e-9:.3f} s ignored: "
+                                          f"waiting for the answer to {self.sim.stamp_ns * 1e-9:.3f} s")
             return
         if u is not None:
             self._u_hold = u
