@@ -328,6 +328,221 @@ class SlidingModeObserver:
         self._has_prev_w = True
 
 
+#: the diagnosis observer's kinds (ObserverBank): the Kalman filter on the angle (default) or the
+#: former sliding-mode observer on the speed with the tracking filter (DIAGNOSIS)
+DIAGNOSIS_OBSERVERS = ("angle", "sliding_mode")
+
+
+@dataclass(frozen=True)
+class AngleObserverParams:
+    """The diagnosis observer on the measured rotor angle (docs/observer.md, "Noise: the observer
+    on the angle"): a Kalman filter on (alpha, alpha', d, d'), d = -D/J, with eq. 1 as its process
+    model. Design noises at ``noise_scale`` 1 (the nominal sensors of docs/sim.md): the angle's
+    quantisation ``angle_resolution`` (rotor rad; its noise std resolution / sqrt(12)), the
+    current's ``current_noise`` (rotor N m of km I per sample, white), and the rate of change of
+    D, ``jerk_intensity`` (white noise driving d'', (rad/s^3)^2 s). The filter's gain follows the
+    measured noise scale s = sigma(km I) / current_noise (sigma from the forgetting mean of the
+    second difference of km I, ``noise_window`` s; the true current is smooth, L/R = 10 ms), on a
+    grid of ``grid_points`` scales within [``scale_min``, ``scale_max``] (steady-state gains,
+    solved once per sample interval). Nominal friction inside the filter: kv alpha' + Mfr
+    tanh(alpha'/``friction_width``) at the filter's speed (smooth, so d stays smooth through a
+    reversal); the published D^ puts the nominal Mfr sign(alpha') back with the sign of the
+    measured speed, or tanh(alpha'^/``sign_width``) while the encoder has not moved (a speed
+    below one count per sample)."""
+
+    angle_resolution: float = 2.0 * np.pi / 4096    # rotor rad: a 4096-count rotor encoder
+    current_noise: float = 0.02 * 0.4               # rotor N m: km * 0.4 A of the paper drives
+    jerk_intensity: float = 3.0e10                  # (rad/s^3)^2 s
+    friction_width: float = 0.3                     # rad/s, rotor
+    sign_width: float = 0.3                         # rad/s, rotor
+    noise_window: float = 0.5                       # s
+    scale_min: float = 0.01
+    scale_max: float = 10.0
+    grid_points: int = 31
+
+    def __post_init__(self):
+        if not (self.angle_resolution > 0 and self.current_noise > 0 and self.jerk_intensity > 0
+                and self.friction_width > 0 and self.sign_width > 0 and self.noise_window > 0
+                and 0 < self.scale_min < self.scale_max and self.grid_points >= 2):
+            raise ValueError(f"bad angle observer parameters {self}")
+
+
+def _angle_model(dt: float):
+    """(A, Bu, Bd, C) of the filter's linear part: the chain alpha, alpha', d, d' over dt; Bu the
+    per-sample white acceleration (the current's noise), Bd the white d'' (integrated over dt)."""
+    A = np.array([[1.0, dt, dt * dt / 2, dt ** 3 / 6], [0.0, 1.0, dt, dt * dt / 2], [0.0, 0.0, 1.0, dt],
+                  [0.0, 0.0, 0.0, 1.0]])
+    Bu = np.array([[dt * dt / 2], [dt], [0.0], [0.0]])
+    Bd = np.array([[dt ** 4 / 24], [dt ** 3 / 6], [dt * dt / 2], [dt]])
+    C = np.array([[1.0, 0.0, 0.0, 0.0]])
+    return A, Bu, Bd, C
+
+
+def kalman_gain(dt: float, sigma_angle: float, sigma_acc: float, jerk_intensity: float):
+    """Steady-state Kalman gain K (4,) of the angle filter, the prior covariance P (4, 4) and the
+    posterior one, for angle noise std ``sigma_angle`` (rad), white acceleration noise std
+    ``sigma_acc`` per sample (rad/s^2) and d'' intensity ``jerk_intensity``: the discrete Riccati
+    equation solved by the doubling algorithm (SDA, on the dual (A', C'))."""
+    A, Bu, Bd, C = _angle_model(dt)
+    Q = sigma_acc ** 2 * (Bu @ Bu.T) + jerk_intensity * (Bd @ Bd.T) / dt
+    R = sigma_angle ** 2
+    Ak, Gk, Hk = A.T.copy(), (C.T @ C) / R, Q.copy()
+    eye = np.eye(4)
+    for _ in range(200):
+        W = np.linalg.inv(eye + Gk @ Hk)
+        A1 = Ak @ W @ Ak
+        G1 = Gk + Ak @ W @ Gk @ Ak.T
+        H1 = Hk + Ak.T @ Hk @ W @ Ak
+        done = np.allclose(H1, Hk, rtol=1e-13, atol=0.0)
+        Ak, Gk, Hk = A1, 0.5 * (G1 + G1.T), 0.5 * (H1 + H1.T)
+        if done:
+            break
+    P = Hk
+    K = (P @ C.T / (C @ P @ C.T + R)).ravel()
+    post = (eye - np.outer(K, C)) @ P
+    return K, P, post
+
+
+def angle_gain_grid(params: AngleObserverParams, dt: float) -> np.ndarray:
+    """(grid_points, 6) rows per noise scale s (log-spaced): K (4), the std of d^'s error
+    sqrt(post[2, 2]) (rad/s^2) and the filter's bandwidth -ln |slowest pole| / dt (rad/s)."""
+    p = params
+    scales = np.exp(np.linspace(np.log(p.scale_min), np.log(p.scale_max), p.grid_points))
+    A, _, _, C = _angle_model(dt)
+    out = np.empty((p.grid_points, 6))
+    for i, s in enumerate(scales):
+        K, _, post = kalman_gain(dt, s * p.angle_resolution / np.sqrt(12.0), s * p.current_noise, p.jerk_intensity)
+        poles = np.abs(np.linalg.eigvals((np.eye(4) - np.outer(K, C)) @ A))
+        out[i, :4] = K
+        out[i, 4] = np.sqrt(max(post[2, 2], 0.0))
+        out[i, 5] = -np.log(max(poles.max(), 1e-300)) / dt
+    return out
+
+
+@njit(cache=True)
+def _angle_step(dt, alpha, vel, m1, P1, st, grid, log_s0, dlog_s, J, kv, Mfr, ip, w_f, w_s, lam, inv_sig_nom,
+                s_min, s_max):
+    """One sample of the angle filter per joint, compiled. ``st`` rows (in place): 0 alpha^,
+    1 alpha'^, 2 d, 3 d', 4 km I of the previous sample, 5 km I two samples back, 6 P of the
+    previous sample, 7 forgetting mean of |second difference of km I|, 8 its weight (bias
+    correction), 9 samples, 10 noise scale s, 11 estimate D^ (rotor N m), 12 noise level (std of
+    km I per sample, rotor N m), 13 estimate noise (rotor N m), 14 bandwidth (rad/s)."""
+    n = alpha.shape[0]
+    G = grid.shape[0]
+    for i in range(n):
+        if st[9, i] >= 2.0:
+            d2 = abs(m1[i] - 2.0 * st[4, i] + st[5, i])
+            if np.isfinite(d2):
+                st[7, i] = lam * st[7, i] + (1.0 - lam) * d2
+                st[8, i] = lam * st[8, i] + (1.0 - lam)
+        # white noise of std sigma: the second difference has std sqrt(6) sigma, E|.| = sqrt(12 / pi) sigma
+        mad = st[7, i] / st[8, i] if st[8, i] > 0.0 else 0.0
+        sigma = mad * 0.5116633539732443          # sqrt(pi / 12)
+        st[12, i] = sigma
+        s = sigma * inv_sig_nom
+        s = s_min if not (s > s_min) else (s_max if s > s_max else s)
+        st[10, i] = s
+        k = int(np.floor((np.log(s) - log_s0) / dlog_s + 0.5))
+        k = 0 if k < 0 else (G - 1 if k > G - 1 else k)
+        # prediction over dt: the known acceleration (km I - P/ip)/J first-order held, the
+        # smooth nominal friction at the filter's speed (Heun), d and d' from the state
+        g0 = (st[4, i] - st[6, i] / ip[i]) / J[i]
+        g1 = (m1[i] - P1[i] / ip[i]) / J[i]
+        om = st[1, i]
+        d = st[2, i]
+        r = st[3, i]
+        a0 = g0 - (kv[i] * om + Mfr[i] * np.tanh(om / w_f)) / J[i] + d
+        om1 = om + dt * a0
+        a1 = g1 - (kv[i] * om1 + Mfr[i] * np.tanh(om1 / w_f)) / J[i] + d + dt * r
+        xa = st[0, i] + om * dt + dt * dt / 6.0 * (2.0 * a0 + a1)
+        xo = om + 0.5 * dt * (a0 + a1)
+        xd = d + dt * r
+        nu = alpha[i] - xa
+        st[0, i] = xa + grid[k, 0] * nu
+        st[1, i] = xo + grid[k, 1] * nu
+        st[2, i] = xd + grid[k, 2] * nu
+        st[3, i] = r + grid[k, 3] * nu
+        if vel[i] > 0.0:
+            sg = 1.0
+        elif vel[i] < 0.0:
+            sg = -1.0
+        else:
+            sg = np.tanh(st[1, i] / w_s)
+        st[11, i] = -J[i] * st[2, i] + Mfr[i] * (np.tanh(st[1, i] / w_f) - sg)
+        st[13, i] = J[i] * grid[k, 4]
+        st[14, i] = grid[k, 5]
+        st[5, i] = st[4, i]
+        st[4, i] = m1[i]
+        st[6, i] = P1[i]
+        st[9, i] += 1.0
+
+
+class AngleObserver:
+    """The diagnosis observer on the angle: n Kalman filters (AngleObserverParams), one per drive
+    of ``drives`` (nominal eq. 1 as the process model). ``update(dt, alpha, alpha_dot,
+    motor_torque, P)`` with the samples of one step (rotor angle rad, rotor speed rad/s, km I
+    rotor-side N m, P output-shaft N m) returns D^ (rotor side, N m). After an update:
+    ``estimate`` (D^), ``noise_level`` (the measured std of km I per sample, rotor N m),
+    ``noise_scale`` (s), ``estimate_noise`` (the filter's std of D^'s error at that noise, rotor
+    N m), ``bandwidth`` (the filter's slowest pole, rad/s). The first sample starts the filter
+    at the measured angle and speed, d = 0."""
+
+    _ROWS = 15
+
+    def __init__(self, drives, params: AngleObserverParams = AngleObserverParams()):
+        self.drives = drives
+        self.params = params
+        n = drives.n
+        self._st = np.zeros((self._ROWS, n))
+        self._started = False
+        self._grids = {}
+        d = drives
+        self._drive = tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=float), (n,)))
+                            for v in (d.J, d.kv, d.Mfr, d.ip))
+
+    estimate = property(lambda self: self._st[11].copy())
+    noise_level = property(lambda self: self._st[12].copy())
+    noise_scale = property(lambda self: self._st[10].copy())
+    estimate_noise = property(lambda self: self._st[13].copy())
+    bandwidth = property(lambda self: self._st[14].copy())
+
+    def reset(self) -> None:
+        self._st[:] = 0.0
+        self._started = False
+
+    def _grid(self, dt: float) -> np.ndarray:
+        """The gains for this sample interval (solved once per distinct dt and parameters)."""
+        key = (round(dt, 12), self.params)
+        g = self._grids.get(key)
+        if g is None:
+            if len(self._grids) > 16:
+                self._grids.clear()
+            g = self._grids[key] = angle_gain_grid(self.params, dt)
+        return g
+
+    def update(self, dt: float, alpha, alpha_dot, motor_torque, P) -> np.ndarray:
+        st = self._st
+        if not self._started or not dt > MIN_SAMPLE_INTERVAL:
+            st[:] = 0.0
+            st[0] = alpha
+            st[1] = alpha_dot
+            st[4] = motor_torque
+            st[5] = motor_torque
+            st[6] = P
+            st[9] = 1.0
+            self._started = True
+            return self.estimate
+        p = self.params
+        J, kv, Mfr, ip = self._drive
+        grid = self._grid(dt)
+        _angle_step(dt, np.ascontiguousarray(alpha, dtype=float), np.ascontiguousarray(alpha_dot, dtype=float),
+                    np.ascontiguousarray(motor_torque, dtype=float), np.ascontiguousarray(P, dtype=float), st,
+                    grid, float(np.log(p.scale_min)), float(np.log(p.scale_max / p.scale_min) / (p.grid_points - 1)),
+                    J, kv, Mfr, ip, p.friction_width, p.sign_width, float(np.exp(-dt / p.noise_window)),
+                    1.0 / p.current_noise, p.scale_min, p.scale_max)
+        return self.estimate
+
+
 DETECTOR_METHODS = ("cusum", "window")
 
 
@@ -539,20 +754,26 @@ class ObserverBank:
     ``new_run()`` when the states' time base restarts."""
 
     def __init__(self, drives, observer: ObserverParams = ObserverParams(), diagnosis: ObserverParams | None = None,
-                 detector: DetectorParams = DetectorParams()):
+                 detector: DetectorParams = DetectorParams(), diagnosis_observer: str = "angle",
+                 angle: AngleObserverParams = AngleObserverParams()):
+        if diagnosis_observer not in DIAGNOSIS_OBSERVERS:
+            raise ValueError(f"diagnosis_observer must be one of {DIAGNOSIS_OBSERVERS}, got {diagnosis_observer!r}")
         self.drives = drives
         self.observer = SlidingModeObserver(drives, observer)
-        self.diagnosis = SlidingModeObserver(drives, diagnosis if diagnosis is not None
-                                             else diagnosis_params(observer))
+        self.on_angle = diagnosis_observer == "angle"
+        self.diagnosis = AngleObserver(drives, angle) if self.on_angle else \
+            SlidingModeObserver(drives, diagnosis if diagnosis is not None else diagnosis_params(observer))
         self.detector = FaultDetector(drives, detector)
         self.levels = np.zeros(drives.n, dtype=int)
         self.last_stamp = None
         self.nonfinite = 0
+        self._alpha = np.zeros(drives.n)     # the angle integrated from the speed, when no angle is given
 
     def set_params(self, observer: ObserverParams, diagnosis: ObserverParams, detector: DetectorParams) -> None:
         """New gains while running: the observers and the detector keep their state."""
         self.observer.params = observer
-        self.diagnosis.params = diagnosis
+        if not self.on_angle:
+            self.diagnosis.params = diagnosis
         self.detector.params = detector
 
     def new_run(self) -> None:
@@ -562,10 +783,19 @@ class ObserverBank:
         self.last_stamp = None
         self.levels = np.zeros(self.drives.n, dtype=int)
 
-    def step(self, stamp: int, alpha_dot, motor_torque, P) -> ObserverStep | None:
+    def step(self, stamp: int, alpha_dot, motor_torque, P, alpha=None) -> ObserverStep | None:
+        """``alpha``: the measured rotor angle (rad), the diagnosis observer's measurement; None:
+        the speed integrated (alpha_k = alpha_k-1 + alpha'_k dt, which is the encoder's angle
+        again when the speed is its difference quotient)."""
         dt = 0.0 if self.last_stamp is None else (stamp - self.last_stamp) * 1e-9
         D_hat = self.observer.update(dt, alpha_dot, motor_torque, P)
-        D_diag = self.diagnosis.update(dt, alpha_dot, motor_torque, P)
+        if self.on_angle:
+            if alpha is None:
+                alpha = self._alpha = (self._alpha + np.asarray(alpha_dot, dtype=float) * dt) if dt > 0 else \
+                    np.zeros(self.drives.n)
+            D_diag = self.diagnosis.update(dt, alpha, alpha_dot, motor_torque, P)
+        else:
+            D_diag = self.diagnosis.update(dt, alpha_dot, motor_torque, P)
         if not (np.isfinite(D_hat).all() and np.isfinite(D_diag).all()):
             self.nonfinite += 1
             self.observer.reset()
