@@ -769,8 +769,10 @@ class ObserverBank:
         self.nonfinite = 0
         self._alpha = np.zeros(drives.n)     # the angle integrated from the speed, when no angle is given
 
-    def set_params(self, observer: ObserverParams, diagnosis: ObserverParams, detector: DetectorParams) -> None:
-        """New gains while running: the observers and the detector keep their state."""
+    def set_params(self, observer: ObserverParams, diagnosis: ObserverParams, detector: DetectorParams,
+                   diagnosis_observer: str | None = None) -> None:
+        """New gains while running: the observers and the detector keep their state (the kind of
+        diagnosis observer is fixed at construction)."""
         self.observer.params = observer
         if not self.on_angle:
             self.diagnosis.params = diagnosis

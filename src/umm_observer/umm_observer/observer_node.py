@@ -37,8 +37,8 @@ from umm_common.stamps import StampPolicy
 from umm_common.timing import LatencyStats
 from umm_dynamics import load_drives
 
-from .observer import (DETECTOR_METHODS, DIAGNOSIS, ESTIMATE_FILTERS, FRICTION_SPEEDS, VARIANTS, DetectorParams,
-                       ObserverBank, ObserverParams, diagnosis_params)
+from .observer import (DETECTOR_METHODS, DIAGNOSIS, DIAGNOSIS_OBSERVERS, ESTIMATE_FILTERS, FRICTION_SPEEDS, VARIANTS,
+                       DetectorParams, ObserverBank, ObserverParams, diagnosis_params)
 
 TIMINGS = ("lockstep", "realtime")
 PARAMETERS = ParameterTable(
@@ -59,6 +59,8 @@ PARAMETERS = ParameterTable(
           target=(ObserverParams, "friction_at"), choices=FRICTION_SPEEDS),
     Param("estimate_filter", "control estimate: lowpass (filter_tau) | tracking (type 2, matched to the noise)",
           target=(ObserverParams, "estimate_filter"), choices=ESTIMATE_FILTERS),
+    Param("diagnosis_observer", "angle (Kalman filter on the measured angle) | sliding_mode (eq. 17 on the speed)",
+          "angle", choices=DIAGNOSIS_OBSERVERS),
     Param("diagnosis_boundary", "rad/s, boundary layer phi of the diagnosis observer (g*/phi = 500 1/s)",
           DIAGNOSIS["boundary"], min=0.0),
     Param("noise_target", "rotor N m, noise std allowed on D^ (sets the tracking bandwidth)",
@@ -104,11 +106,12 @@ PARAMETERS = ParameterTable(
 
 
 def core_params(values: dict) -> tuple:
-    """(control observer, diagnosis observer, detector) parameters of the ObserverBank from the
-    node's validated parameter values (node and offline replay)."""
+    """(control observer, sliding-mode diagnosis observer, detector, diagnosis observer kind)
+    parameters of the ObserverBank from the node's validated parameter values (node and offline
+    replay)."""
     observer = PARAMETERS.build(ObserverParams, values)
     return (observer, diagnosis_params(observer, boundary=values["diagnosis_boundary"]),
-            PARAMETERS.build(DetectorParams, values))
+            PARAMETERS.build(DetectorParams, values), values["diagnosis_observer"])
 
 
 def validate_parameters(s) -> dict:
@@ -164,20 +167,30 @@ class ObserverNode(ManagedNode):
         self.get_logger().info(f"parameters changed: {changed}")
 
     # ------------------------------------------------------------------ inputs
+    def _arrays(self, msg: JointState):
+        """(stamp, velocity, effort, position or None): the angle is the diagnosis observer's
+        measurement where the state has one (without it the observer integrates the speed)."""
+        try:
+            stamp, a = messages.joint_state_to_arrays(msg, self.joint_names, ("position", "velocity", "effort"))
+            return stamp, a["velocity"], a["effort"], a["position"]
+        except messages.BadMessage:
+            stamp, a = messages.joint_state_to_arrays(msg, self.joint_names, ("velocity", "effort"))
+            return stamp, a["velocity"], a["effort"], None
+
     def _on_joint_state(self, msg: JointState) -> None:
         try:
-            stamp, a = messages.joint_state_to_arrays(msg, self.joint_names, ("velocity", "effort"))
+            stamp, v, e, q = self._arrays(msg)
         except messages.BadMessage as exc:
             return self._drop(topics.JOINT_STATES, exc)
-        alpha_dot, motor_torque = self.drives.rotor_state(a["velocity"], a["effort"])
-        self._state(topics.JOINT_STATES, stamp, alpha_dot, motor_torque)
+        alpha_dot, motor_torque = self.drives.rotor_state(v, e)
+        self._state(topics.JOINT_STATES, stamp, alpha_dot, motor_torque, None if q is None else self.drives.ip * q)
 
     def _on_drive_state(self, msg: JointState) -> None:
         try:
-            stamp, a = messages.joint_state_to_arrays(msg, self.joint_names, ("velocity", "effort"))
+            stamp, v, e, alpha = self._arrays(msg)
         except messages.BadMessage as exc:
             return self._drop(topics.DRIVE_STATES, exc)
-        self._state(topics.DRIVE_STATES, stamp, a["velocity"], a["effort"])
+        self._state(topics.DRIVE_STATES, stamp, v, e, alpha)
 
     def deactivate(self) -> None:
         """Nothing more is estimated or published: the states still waiting for their P go."""
@@ -188,7 +201,7 @@ class ObserverNode(ManagedNode):
             self._new_run()          # re-activated mid-run: what it missed breaks the estimate
             self.stamps.reset()
 
-    def _state(self, topic: str, stamp: int, alpha_dot, motor_torque) -> None:
+    def _state(self, topic: str, stamp: int, alpha_dot, motor_torque, alpha) -> None:
         if not self.active:
             self.inactive_dropped += 1
             return
@@ -205,9 +218,9 @@ class ObserverNode(ManagedNode):
                 P = np.zeros(self.drives.n)
             else:
                 self.p_age.add((stamp - self._latest_P_stamp) * 1e-9)
-            self._pending[stamp] = (alpha_dot, motor_torque, 0.0)
+            self._pending[stamp] = (alpha_dot, motor_torque, 0.0, alpha)
             return self._process(stamp, P)
-        self._pending[stamp] = (alpha_dot, motor_torque, time.monotonic())
+        self._pending[stamp] = (alpha_dot, motor_torque, time.monotonic(), alpha)
         self._flush()
 
     def _on_torques(self, msg: JointState) -> None:
@@ -256,12 +269,12 @@ class ObserverNode(ManagedNode):
 
     # ------------------------------------------------------------------ core
     def _process(self, stamp: int, P, fallback: bool = False) -> None:
-        alpha_dot, motor_torque, _ = self._pending.pop(stamp)
+        alpha_dot, motor_torque, _, alpha = self._pending.pop(stamp)
         if fallback:
             self.p_fallbacks += 1
             warn_throttled(self, "p_fallback", f"no {topics.IDP_TORQUES} for stamp {stamp * 1e-9:.3f} s: latest P used "
                                    f"({self.p_fallbacks} so far)")
-        r = self.core.step(stamp, alpha_dot, motor_torque, P)   # ObserverBank: the per-state maths
+        r = self.core.step(stamp, alpha_dot, motor_torque, P, alpha)   # ObserverBank: the per-state maths
         if r is None:
             # inputs finite but absurd (|alpha'| ~ 1e300): the estimate overflowed. Start the
             # observers again from the next state; nothing is published for this one

@@ -376,7 +376,11 @@ def _replay(bag, out, overrides, overwrite, log) -> ReplayResult:
     ts = _typestore()
     for i in by_topic[state_topic]:
         try:
-            s_, (v, e) = states.arrays(messages[i][3], ("velocity", "effort"))
+            try:
+                s_, (q, v, e) = states.arrays(messages[i][3], ("position", "velocity", "effort"))
+            except BadMessage:          # no angle in the state: the observer integrates the speed
+                s_, (v, e) = states.arrays(messages[i][3], ("velocity", "effort"))
+                q = None
             verdict = policy.check(s_)
         except BadMessage:
             res.dropped += 1
@@ -389,7 +393,7 @@ def _replay(bag, out, overrides, overwrite, log) -> ReplayResult:
             res.p_fallbacks += 1
             k = bisect.bisect_left(P_stamps, s_)
             P = P_by_stamp[P_stamps[k - 1]] if k > 0 else zeros
-        r = bank.step(s_, alpha_dot, motor_torque, P)
+        r = bank.step(s_, alpha_dot, motor_torque, P, q if q is None or not from_joint_states else drives.ip * q)
         if r is None:
             continue
         res.states += 1
