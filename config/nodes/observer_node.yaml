@@ -26,11 +26,11 @@ observer_node:
     detect_method: cusum       # cusum | window (the former: theta > threshold for hold_off samples)
     detect_rise: 0.2           # relative friction rise the CUSUM is tuned to (the paper's +20 %)
     detect_arl0: 600.0         # s, mean time between false alarms: h = ln(arl0 / Tc) (Lorden)
-    detect_learn: 1.5          # s of healthy run after detect_ignore_before: sigma and Tc of D^
+    detect_learn: 1.0          # s of healthy run after detect_ignore_before: sigma and Tc of D^
     detect_sigma_min: 0.001    # rotor N m, floor of sigma
-    detect_reversal_hold: 0.07 # s after a speed reversal not counted as evidence
+    detect_reversal_hold: 0.05 # s after a speed reversal not counted as evidence
     detect_lag_weight: 3.0     # sigma^2 = sigma_0^2 + (3 (L/R) d(P/ip)/dt)^2: eq. 23 leaves the lag out
-    detect_ignore_before: 0.3  # s, start-up transient not judged
+    detect_ignore_before: 0.8  # s, start-up transient (the arm catching up with the reference) neither judged nor learnt
     timing: lockstep           # lockstep: pair each state with its P | realtime: never wait
     use_drive_states: false    # true: alpha' and km I from drive_states instead of joint_states
     publish_residual: true     # observer/residual (analysis)

@@ -578,13 +578,13 @@ class DetectorParams:
     window: float = 0.1            # s
     hold_off: int = 20             # samples (20 ms at 1 kHz), window method
     error_factor: float = 3.0
-    ignore_before: float = 0.3     # s after the first sample
+    ignore_before: float = 0.8     # s after the first sample (the start-up transient: not learnt either)
     method: str = "cusum"
     rise: float = 0.2              # the relative friction rise the CUSUM is tuned to (the paper's fault)
     arl0: float = 600.0            # s, mean time between false alarms the threshold is set for
-    learn: float = 1.5             # s of healthy run after ignore_before that measure sigma and Tc
+    learn: float = 1.0             # s of healthy run after ignore_before that measure sigma and Tc
     sigma_min: float = 0.001       # rotor N m, floor of sigma (perfect measurements)
-    reversal_hold: float = 0.07    # s after a speed reversal not counted as evidence
+    reversal_hold: float = 0.05    # s after a speed reversal not counted as evidence
     lag_weight: float = 3.0        # weight of the electrical-lag term (L/R) d(P/ip)/dt in sigma
 
     def __post_init__(self):
