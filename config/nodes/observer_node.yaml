@@ -14,6 +14,7 @@ observer_node:
     friction_at: measured      # speed of the nominal friction: measured | estimate
     estimate_filter: lowpass   # control estimate: lowpass (filter_tau) | tracking (type 2, bandwidth from the noise)
     diagnosis_observer: angle  # angle: Kalman filter on the measured angle | sliding_mode: eq. 17 on the speed
+    control_estimate: sliding_mode  # observer/disturbance: sliding_mode (eq. 17 on the speed) | diagnosis (the angle filter)
     diagnosis_boundary: 14.0   # rad/s, boundary layer of the diagnosis observer (g*/phi = 500 1/s)
     noise_target: 0.006        # rotor N m, noise std allowed on the diagnosis D^ (0.1 Mfr)
     bandwidth_min: 50.0        # rad/s

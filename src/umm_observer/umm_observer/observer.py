@@ -331,6 +331,9 @@ class SlidingModeObserver:
 #: the diagnosis observer's kinds (ObserverBank): the Kalman filter on the angle (default) or the
 #: former sliding-mode observer on the speed with the tracking filter (DIAGNOSIS)
 DIAGNOSIS_OBSERVERS = ("angle", "sliding_mode")
+#: what ObserverBank publishes as the control estimate (the compensator's D^): the control
+#: observer's (eq. 17 on the speed, fast) or the diagnosis observer's (the angle filter)
+CONTROL_ESTIMATES = ("sliding_mode", "diagnosis")
 
 
 @dataclass(frozen=True)
@@ -755,9 +758,14 @@ class ObserverBank:
 
     def __init__(self, drives, observer: ObserverParams = ObserverParams(), diagnosis: ObserverParams | None = None,
                  detector: DetectorParams = DetectorParams(), diagnosis_observer: str = "angle",
-                 angle: AngleObserverParams = AngleObserverParams()):
+                 control_estimate: str = "sliding_mode", angle: AngleObserverParams = AngleObserverParams()):
         if diagnosis_observer not in DIAGNOSIS_OBSERVERS:
             raise ValueError(f"diagnosis_observer must be one of {DIAGNOSIS_OBSERVERS}, got {diagnosis_observer!r}")
+        if control_estimate not in CONTROL_ESTIMATES or (control_estimate == "diagnosis" and diagnosis_observer != "angle"):
+            raise ValueError(f"control_estimate must be one of {CONTROL_ESTIMATES} ('diagnosis' with the angle "
+                             f"observer), got {control_estimate!r}")
+        #: the estimate published for the compensator: the control observer's, or the diagnosis one's
+        self.control_from_diagnosis = control_estimate == "diagnosis"
         self.drives = drives
         self.observer = SlidingModeObserver(drives, observer)
         self.on_angle = diagnosis_observer == "angle"
@@ -770,9 +778,9 @@ class ObserverBank:
         self._alpha = np.zeros(drives.n)     # the angle integrated from the speed, when no angle is given
 
     def set_params(self, observer: ObserverParams, diagnosis: ObserverParams, detector: DetectorParams,
-                   diagnosis_observer: str | None = None) -> None:
+                   diagnosis_observer: str | None = None, control_estimate: str | None = None) -> None:
         """New gains while running: the observers and the detector keep their state (the kind of
-        diagnosis observer is fixed at construction)."""
+        diagnosis observer and the control estimate's source are fixed at construction)."""
         self.observer.params = observer
         if not self.on_angle:
             self.diagnosis.params = diagnosis
@@ -804,6 +812,8 @@ class ObserverBank:
             self.diagnosis.reset()
             self.last_stamp = None
             return None
+        if self.control_from_diagnosis:
+            D_hat = D_diag
         levels = self.detector.update(stamp * 1e-9, D_diag, alpha_dot, P)
         self.last_stamp = stamp
         changed = bool(np.any(levels != self.levels))

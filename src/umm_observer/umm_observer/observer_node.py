@@ -37,7 +37,8 @@ from umm_common.stamps import StampPolicy
 from umm_common.timing import LatencyStats
 from umm_dynamics import load_drives
 
-from .observer import (DETECTOR_METHODS, DIAGNOSIS, DIAGNOSIS_OBSERVERS, ESTIMATE_FILTERS, FRICTION_SPEEDS, VARIANTS,
+from .observer import (CONTROL_ESTIMATES, DETECTOR_METHODS, DIAGNOSIS, DIAGNOSIS_OBSERVERS, ESTIMATE_FILTERS,
+                       FRICTION_SPEEDS, VARIANTS,
                        DetectorParams, ObserverBank, ObserverParams, diagnosis_params)
 
 TIMINGS = ("lockstep", "realtime")
@@ -61,6 +62,8 @@ PARAMETERS = ParameterTable(
           target=(ObserverParams, "estimate_filter"), choices=ESTIMATE_FILTERS),
     Param("diagnosis_observer", "angle (Kalman filter on the measured angle) | sliding_mode (eq. 17 on the speed)",
           "angle", choices=DIAGNOSIS_OBSERVERS),
+    Param("control_estimate", "observer/disturbance: sliding_mode (eq. 17 on the speed) | diagnosis (the angle filter)",
+          "sliding_mode", choices=CONTROL_ESTIMATES),
     Param("diagnosis_boundary", "rad/s, boundary layer phi of the diagnosis observer (g*/phi = 500 1/s)",
           DIAGNOSIS["boundary"], min=0.0),
     Param("noise_target", "rotor N m, noise std allowed on D^ (sets the tracking bandwidth)",
@@ -111,7 +114,7 @@ def core_params(values: dict) -> tuple:
     replay)."""
     observer = PARAMETERS.build(ObserverParams, values)
     return (observer, diagnosis_params(observer, boundary=values["diagnosis_boundary"]),
-            PARAMETERS.build(DetectorParams, values), values["diagnosis_observer"])
+            PARAMETERS.build(DetectorParams, values), values["diagnosis_observer"], values["control_estimate"])
 
 
 def validate_parameters(s) -> dict:
