@@ -19,6 +19,7 @@ K e + v over the sample interval. No rclpy here.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -362,11 +363,12 @@ class AngleObserverParams:
     scale_min: float = 0.01
     scale_max: float = 10.0
     grid_points: int = 31
+    max_interval: float = 0.05                      # s, a longer gap between samples restarts the filter
 
     def __post_init__(self):
         if not (self.angle_resolution > 0 and self.current_noise > 0 and self.jerk_intensity > 0
                 and self.friction_width > 0 and self.sign_width > 0 and self.noise_window > 0
-                and 0 < self.scale_min < self.scale_max and self.grid_points >= 2):
+                and 0 < self.scale_min < self.scale_max and self.grid_points >= 2 and self.max_interval > 0):
             raise ValueError(f"bad angle observer parameters {self}")
 
 
@@ -499,6 +501,8 @@ class AngleObserver:
         self._st = np.zeros((self._ROWS, n))
         self._started = False
         self._grids = {}
+        self._last = (None, None, None)
+        self._grid(1e-3)       # the paper's period solved at construction, not at the first state
         d = drives
         self._drive = tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=float), (n,)))
                             for v in (d.J, d.kv, d.Mfr, d.ip))
@@ -513,19 +517,30 @@ class AngleObserver:
         self._st[:] = 0.0
         self._started = False
 
+    #: the gains are solved for sample intervals on a 10 % geometric grid around 1 ms (a jittery
+    #: real-time clock must not solve them again at every state; ~15 ms each); the prediction
+    #: uses the actual interval
+    GAIN_INTERVAL_STEP = 1.1
+
     def _grid(self, dt: float) -> np.ndarray:
-        """The gains for this sample interval (solved once per distinct dt and parameters)."""
-        key = (round(dt, 12), self.params)
+        """The gains for this sample interval (solved once per interval class and parameters)."""
+        if dt == self._last[0] and self.params is self._last[1]:
+            return self._last[2]
+        k = int(round(math.log(dt / 1e-3) / math.log(self.GAIN_INTERVAL_STEP)))
+        key = (k, self.params)
         g = self._grids.get(key)
         if g is None:
-            if len(self._grids) > 16:
+            if len(self._grids) > 32:
                 self._grids.clear()
-            g = self._grids[key] = angle_gain_grid(self.params, dt)
+            g = self._grids[key] = angle_gain_grid(self.params, 1e-3 * self.GAIN_INTERVAL_STEP ** k)
+        self._last = (dt, self.params, g)
         return g
 
     def update(self, dt: float, alpha, alpha_dot, motor_torque, P) -> np.ndarray:
         st = self._st
-        if not self._started or not dt > MIN_SAMPLE_INTERVAL:
+        if not self._started or not dt > MIN_SAMPLE_INTERVAL or dt > self.params.max_interval:
+            # (re)start here: at the first sample, after a restart, or after a gap the model
+            # cannot bridge
             st[:] = 0.0
             st[0] = alpha
             st[1] = alpha_dot
@@ -761,7 +776,8 @@ class ObserverBank:
                  control_estimate: str = "sliding_mode", angle: AngleObserverParams = AngleObserverParams()):
         if diagnosis_observer not in DIAGNOSIS_OBSERVERS:
             raise ValueError(f"diagnosis_observer must be one of {DIAGNOSIS_OBSERVERS}, got {diagnosis_observer!r}")
-        if control_estimate not in CONTROL_ESTIMATES or (control_estimate == "diagnosis" and diagnosis_observer != "angle"):
+        if control_estimate not in CONTROL_ESTIMATES or (control_estimate == "diagnosis"
+                                                         and diagnosis_observer != "angle"):
             raise ValueError(f"control_estimate must be one of {CONTROL_ESTIMATES} ('diagnosis' with the angle "
                              f"observer), got {control_estimate!r}")
         #: the estimate published for the compensator: the control observer's, or the diagnosis one's
