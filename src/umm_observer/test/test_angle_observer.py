@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 
 from umm_dynamics import load_drives
-from umm_observer.observer import (AngleObserver, AngleObserverParams, DetectorParams, FaultDetector, ObserverBank,
-                                   kalman_gain)
+from umm_observer.observer import AngleObserver, AngleObserverParams, DetectorParams, FaultDetector, ObserverBank
 
 DT = 1e-3
 COUNTS = 4096                         # rotor encoder of the nominal sensors (docs/sim.md)
@@ -86,21 +85,26 @@ def test_quantised_angle_and_noisy_current(drive):
     assert np.all(std < 0.2 * D0)
 
 
-def test_kalman_gain_solves_the_riccati_equation():
-    """The doubling algorithm's P against the Riccati recursion run to convergence."""
-    dt, sa, sg, qd = DT, Q / math.sqrt(12), 80.0, 3e10
-    K, P, post = kalman_gain(dt, sa, sg, qd)
-    A = np.array([[1, dt, dt ** 2 / 2, dt ** 3 / 6], [0, 1, dt, dt ** 2 / 2], [0, 0, 1, dt], [0, 0, 0, 1]])
-    Bu = np.array([[dt ** 2 / 2], [dt], [0], [0]])
-    Bd = np.array([[dt ** 4 / 24], [dt ** 3 / 6], [dt ** 2 / 2], [dt]])
-    Qm = sg ** 2 * Bu @ Bu.T + qd * Bd @ Bd.T / dt
-    C = np.array([[1.0, 0, 0, 0]])
-    Pr = np.eye(4)
-    for _ in range(20000):
-        S = C @ Pr @ C.T + sa ** 2
-        Pr = A @ (Pr - Pr @ C.T @ C @ Pr / S) @ A.T + Qm
-    np.testing.assert_allclose(P, Pr, rtol=1e-6)
-    np.testing.assert_allclose(K, (Pr @ C.T / (C @ Pr @ C.T + sa ** 2)).ravel(), rtol=1e-6)
+def test_models_switch_at_a_step(drive):
+    """The IMM's slow model carries a constant D and the fast one the step: with the nominal
+    sensors on the analytic step, the slow model's probability is high before the step, drops
+    within a few ms of it and is back once D is constant again."""
+    D0, t1, km_I = 0.05, 0.5, 0.13
+    ts, ang, spd = trajectory(drive, lambda t: D0 * max(t - t1, 0.0), lambda t: 0.5 * D0 * max(t - t1, 0.0) ** 2,
+                              T=1.0, km_I=km_I)
+    rng = np.random.default_rng(5)
+    angle_q = np.round(ang / Q) * Q
+    speed_q = np.concatenate([[spd[0]], np.diff(angle_q) / DT])
+    current = km_I + drive.km[0] * 0.4 * rng.standard_normal((len(ts), 3))
+    obs = AngleObserver(drive)
+    slow = []
+    for k in range(len(ts)):
+        obs.update(DT if k else 0.0, np.full(3, angle_q[k]), np.full(3, speed_q[k]), current[k], np.full(3, 2.0))
+        slow.append(obs.slow_probability)
+    slow = np.array(slow)
+    assert np.all(slow[(ts > 0.3) & (ts < t1)].mean(axis=0) > 0.7)
+    assert np.all(slow[(ts >= t1) & (ts < t1 + 0.02)].min(axis=0) < 0.2)
+    assert np.all(slow[ts > t1 + 0.3].mean(axis=0) > 0.7)
 
 
 def test_angle_from_the_differenced_speed_is_the_encoder_angle(drive):
@@ -142,5 +146,7 @@ def test_bad_parameters():
         AngleObserverParams(angle_resolution=0.0)
     with pytest.raises(ValueError):
         AngleObserverParams(scale_min=2.0, scale_max=1.0)
+    with pytest.raises(ValueError):
+        AngleObserverParams(jerk_intensities=(1e9, -1.0))
     with pytest.raises(ValueError):
         ObserverBank(load_drives("config/paper_drives.yaml", ["joint1"]), diagnosis_observer="kalman")

@@ -340,100 +340,75 @@ CONTROL_ESTIMATES = ("sliding_mode", "diagnosis")
 @dataclass(frozen=True)
 class AngleObserverParams:
     """The diagnosis observer on the measured rotor angle (docs/observer.md, "Noise: the observer
-    on the angle"): a Kalman filter on (alpha, alpha', d, d'), d = -D/J, with eq. 1 as its process
-    model. Design noises at ``noise_scale`` 1 (the nominal sensors of docs/sim.md): the angle's
-    quantisation ``angle_resolution`` (rotor rad; its noise std resolution / sqrt(12)), the
-    current's ``current_noise`` (rotor N m of km I per sample, white), and the rate of change of
-    D, ``jerk_intensity`` (white noise driving d'', (rad/s^3)^2 s). The filter's gain follows the
-    measured noise scale s = sigma(km I) / current_noise (sigma from the forgetting mean of the
-    second difference of km I, ``noise_window`` s; the true current is smooth, L/R = 10 ms), on a
-    grid of ``grid_points`` scales within [``scale_min``, ``scale_max``] (steady-state gains,
-    solved once per sample interval). Nominal friction inside the filter: kv alpha' + Mfr
-    tanh(alpha'/``friction_width``) at the filter's speed (smooth, so d stays smooth through a
-    reversal); the published D^ puts the nominal Mfr sign(alpha') back with the sign of the
-    measured speed, or tanh(alpha'^/``sign_width``) while the encoder has not moved (a speed
-    below one count per sample)."""
+    on the angle"): Kalman filters on (alpha, alpha', d, d'), d = -D/J, with eq. 1 as their process
+    model, two of them in an interacting multiple model (IMM): the same model with a slow and a
+    fast d (white d'' of intensity ``jerk_intensities`` (low, high), (rad/s^3)^2 s), switching
+    with probability 1 - ``p_stay`` per sample, weighted by the likelihood of their innovations.
+    Design noises at noise scale 1 (the nominal sensors of docs/sim.md): the angle's quantisation
+    ``angle_resolution`` (rotor rad; noise std resolution / sqrt(12)) and the current's
+    ``current_noise`` (rotor N m of km I per sample, white, entering as acceleration noise). The
+    scale s = sigma(km I) / current_noise is measured online (sigma from the forgetting mean of
+    the second difference of km I over ``noise_window`` s; the true current is smooth, L/R = 10
+    ms), within [``scale_min``, ``scale_max``], and scales both. Nominal friction inside the
+    filter: kv alpha' + Mfr tanh(alpha'/``friction_width``) at the filter's speed (smooth, so d
+    stays smooth through a reversal); the published D^ puts the nominal Mfr sign(alpha') back
+    with the sign of the measured speed, or tanh(alpha'^/``sign_width``) while the encoder has
+    not moved (slower than a count per sample). A gap longer than ``max_interval`` restarts."""
 
     angle_resolution: float = 2.0 * np.pi / 4096    # rotor rad: a 4096-count rotor encoder
     current_noise: float = 0.02 * 0.4               # rotor N m: km * 0.4 A of the paper drives
-    jerk_intensity: float = 3.0e10                  # (rad/s^3)^2 s
+    jerk_intensities: tuple = (1.0e9, 1.0e11)       # (rad/s^3)^2 s, the slow and the fast model
+    p_stay: float = 0.99                            # per sample
     friction_width: float = 0.3                     # rad/s, rotor
     sign_width: float = 0.3                         # rad/s, rotor
     noise_window: float = 0.5                       # s
     scale_min: float = 0.01
     scale_max: float = 10.0
-    grid_points: int = 31
     max_interval: float = 0.05                      # s, a longer gap between samples restarts the filter
 
     def __post_init__(self):
-        if not (self.angle_resolution > 0 and self.current_noise > 0 and self.jerk_intensity > 0
-                and self.friction_width > 0 and self.sign_width > 0 and self.noise_window > 0
-                and 0 < self.scale_min < self.scale_max and self.grid_points >= 2 and self.max_interval > 0):
+        q = tuple(float(v) for v in self.jerk_intensities)
+        object.__setattr__(self, "jerk_intensities", q)
+        if not (self.angle_resolution > 0 and self.current_noise > 0 and len(q) >= 1 and all(v > 0 for v in q)
+                and (0 < self.p_stay <= 1 if len(q) > 1 else True) and self.friction_width > 0
+                and self.sign_width > 0 and self.noise_window > 0 and 0 < self.scale_min < self.scale_max
+                and self.max_interval > 0):
             raise ValueError(f"bad angle observer parameters {self}")
 
 
-def _angle_model(dt: float):
-    """(A, Bu, Bd, C) of the filter's linear part: the chain alpha, alpha', d, d' over dt; Bu the
-    per-sample white acceleration (the current's noise), Bd the white d'' (integrated over dt)."""
-    A = np.array([[1.0, dt, dt * dt / 2, dt ** 3 / 6], [0.0, 1.0, dt, dt * dt / 2], [0.0, 0.0, 1.0, dt],
-                  [0.0, 0.0, 0.0, 1.0]])
-    Bu = np.array([[dt * dt / 2], [dt], [0.0], [0.0]])
-    Bd = np.array([[dt ** 4 / 24], [dt ** 3 / 6], [dt * dt / 2], [dt]])
-    C = np.array([[1.0, 0.0, 0.0, 0.0]])
-    return A, Bu, Bd, C
-
-
-def kalman_gain(dt: float, sigma_angle: float, sigma_acc: float, jerk_intensity: float):
-    """Steady-state Kalman gain K (4,) of the angle filter, the prior covariance P (4, 4) and the
-    posterior one, for angle noise std ``sigma_angle`` (rad), white acceleration noise std
-    ``sigma_acc`` per sample (rad/s^2) and d'' intensity ``jerk_intensity``: the discrete Riccati
-    equation solved by the doubling algorithm (SDA, on the dual (A', C'))."""
-    A, Bu, Bd, C = _angle_model(dt)
-    Q = sigma_acc ** 2 * (Bu @ Bu.T) + jerk_intensity * (Bd @ Bd.T) / dt
-    R = sigma_angle ** 2
-    Ak, Gk, Hk = A.T.copy(), (C.T @ C) / R, Q.copy()
-    eye = np.eye(4)
-    for _ in range(200):
-        W = np.linalg.inv(eye + Gk @ Hk)
-        A1 = Ak @ W @ Ak
-        G1 = Gk + Ak @ W @ Gk @ Ak.T
-        H1 = Hk + Ak.T @ Hk @ W @ Ak
-        done = np.allclose(H1, Hk, rtol=1e-13, atol=0.0)
-        Ak, Gk, Hk = A1, 0.5 * (G1 + G1.T), 0.5 * (H1 + H1.T)
-        if done:
-            break
-    P = Hk
-    K = (P @ C.T / (C @ P @ C.T + R)).ravel()
-    post = (eye - np.outer(K, C)) @ P
-    return K, P, post
-
-
-def angle_gain_grid(params: AngleObserverParams, dt: float) -> np.ndarray:
-    """(grid_points, 6) rows per noise scale s (log-spaced): K (4), the std of d^'s error
-    sqrt(post[2, 2]) (rad/s^2) and the filter's bandwidth -ln |slowest pole| / dt (rad/s)."""
-    p = params
-    scales = np.exp(np.linspace(np.log(p.scale_min), np.log(p.scale_max), p.grid_points))
-    A, _, _, C = _angle_model(dt)
-    out = np.empty((p.grid_points, 6))
-    for i, s in enumerate(scales):
-        K, _, post = kalman_gain(dt, s * p.angle_resolution / np.sqrt(12.0), s * p.current_noise, p.jerk_intensity)
-        poles = np.abs(np.linalg.eigvals((np.eye(4) - np.outer(K, C)) @ A))
-        out[i, :4] = K
-        out[i, 4] = np.sqrt(max(post[2, 2], 0.0))
-        out[i, 5] = -np.log(max(poles.max(), 1e-300)) / dt
-    return out
-
-
 @njit(cache=True)
-def _angle_step(dt, alpha, vel, m1, P1, st, grid, log_s0, dlog_s, J, kv, Mfr, ip, w_f, w_s, lam, inv_sig_nom,
-                s_min, s_max):
-    """One sample of the angle filter per joint, compiled. ``st`` rows (in place): 0 alpha^,
-    1 alpha'^, 2 d, 3 d', 4 km I of the previous sample, 5 km I two samples back, 6 P of the
-    previous sample, 7 forgetting mean of |second difference of km I|, 8 its weight (bias
-    correction), 9 samples, 10 noise scale s, 11 estimate D^ (rotor N m), 12 noise level (std of
-    km I per sample, rotor N m), 13 estimate noise (rotor N m), 14 bandwidth (rad/s)."""
+def _angle_step(dt, alpha, vel, m1, P1, st, X, C, mu, qd, p_stay, sa_nom, sg_nom, J, kv, Mfr, ip, w_f, w_s, lam,
+                inv_sig_nom, s_min, s_max):
+    """One sample of the IMM angle filter per joint, compiled. ``X`` (M, 4, n) the models'
+    states (alpha, alpha', d, d'), ``C`` (M, 4, 4, n) their covariances, ``mu`` (M, n) the model
+    probabilities, all in place. ``st`` rows (in place): 0 alpha^, 1 alpha'^, 2 d^, 3 d'^ (the
+    combined state), 4 km I of the previous sample, 5 km I two samples back, 6 P of the previous
+    sample, 7 forgetting mean of |second difference of km I|, 8 its weight (bias correction),
+    9 samples, 10 noise scale s, 11 estimate D^ (rotor N m), 12 noise level (std of km I per
+    sample, rotor N m), 13 estimate noise (std of D^ from the combined covariance, rotor N m),
+    14 bandwidth (rad/s, (K_d' / dt)^(1/4) of the combined gain: the pole of a chain with all
+    four poles there), 15 probability of the slow model."""
     n = alpha.shape[0]
-    G = grid.shape[0]
+    M = qd.shape[0]
+    A = np.eye(4)
+    A[0, 1] = dt
+    A[0, 2] = dt * dt / 2.0
+    A[0, 3] = dt ** 3 / 6.0
+    A[1, 2] = dt
+    A[1, 3] = dt * dt / 2.0
+    A[2, 3] = dt
+    bu = np.array([dt * dt / 2.0, dt, 0.0, 0.0])
+    bd = np.array([dt ** 4 / 24.0, dt ** 3 / 6.0, dt * dt / 2.0, dt])
+    off = (1.0 - p_stay) / (M - 1) if M > 1 else 0.0
+    cbar = np.empty(M)
+    lik = np.empty(M)
+    kdm = np.empty(M)
+    x0 = np.empty((M, 4))
+    P0 = np.empty((M, 4, 4))
+    Pp = np.empty((4, 4))
+    T = np.empty((4, 4))
+    xp = np.empty(4)
+    K = np.empty(4)
     for i in range(n):
         if st[9, i] >= 2.0:
             d2 = abs(m1[i] - 2.0 * st[4, i] + st[5, i])
@@ -447,26 +422,91 @@ def _angle_step(dt, alpha, vel, m1, P1, st, grid, log_s0, dlog_s, J, kv, Mfr, ip
         s = sigma * inv_sig_nom
         s = s_min if not (s > s_min) else (s_max if s > s_max else s)
         st[10, i] = s
-        k = int(np.floor((np.log(s) - log_s0) / dlog_s + 0.5))
-        k = 0 if k < 0 else (G - 1 if k > G - 1 else k)
-        # prediction over dt: the known acceleration (km I - P/ip)/J first-order held, the
-        # smooth nominal friction at the filter's speed (Heun), d and d' from the state
+        R = (s * sa_nom) ** 2
+        sg2 = (s * sg_nom / J[i]) ** 2
         g0 = (st[4, i] - st[6, i] / ip[i]) / J[i]
         g1 = (m1[i] - P1[i] / ip[i]) / J[i]
-        om = st[1, i]
-        d = st[2, i]
-        r = st[3, i]
-        a0 = g0 - (kv[i] * om + Mfr[i] * np.tanh(om / w_f)) / J[i] + d
-        om1 = om + dt * a0
-        a1 = g1 - (kv[i] * om1 + Mfr[i] * np.tanh(om1 / w_f)) / J[i] + d + dt * r
-        xa = st[0, i] + om * dt + dt * dt / 6.0 * (2.0 * a0 + a1)
-        xo = om + 0.5 * dt * (a0 + a1)
-        xd = d + dt * r
-        nu = alpha[i] - xa
-        st[0, i] = xa + grid[k, 0] * nu
-        st[1, i] = xo + grid[k, 1] * nu
-        st[2, i] = xd + grid[k, 2] * nu
-        st[3, i] = r + grid[k, 3] * nu
+        # IMM mixing
+        for m in range(M):
+            c = 0.0
+            for k in range(M):
+                c += (p_stay if k == m else off) * mu[k, i]
+            cbar[m] = c
+        for m in range(M):
+            for r in range(4):
+                acc = 0.0
+                for k in range(M):
+                    acc += (p_stay if k == m else off) * mu[k, i] / cbar[m] * X[k, r, i]
+                x0[m, r] = acc
+            for r in range(4):
+                for c2 in range(4):
+                    acc = 0.0
+                    for k in range(M):
+                        wk = (p_stay if k == m else off) * mu[k, i] / cbar[m]
+                        acc += wk * (C[k, r, c2, i] + (X[k, r, i] - x0[m, r]) * (X[k, c2, i] - x0[m, c2]))
+                    P0[m, r, c2] = acc
+        for m in range(M):
+            # prediction: the known acceleration (km I - P/ip)/J first-order held, the smooth
+            # nominal friction at the filter's speed (Heun), d and d' from the state
+            om = x0[m, 1]
+            d = x0[m, 2]
+            r_ = x0[m, 3]
+            a0 = g0 - (kv[i] * om + Mfr[i] * np.tanh(om / w_f)) / J[i] + d
+            om1 = om + dt * a0
+            a1 = g1 - (kv[i] * om1 + Mfr[i] * np.tanh(om1 / w_f)) / J[i] + d + dt * r_
+            xp[0] = x0[m, 0] + om * dt + dt * dt / 6.0 * (2.0 * a0 + a1)
+            xp[1] = om + 0.5 * dt * (a0 + a1)
+            xp[2] = d + dt * r_
+            xp[3] = r_
+            for r in range(4):
+                for c2 in range(4):
+                    acc = 0.0
+                    for k in range(4):
+                        acc += A[r, k] * P0[m, k, c2]
+                    T[r, c2] = acc
+            for r in range(4):
+                for c2 in range(4):
+                    acc = 0.0
+                    for k in range(4):
+                        acc += T[r, k] * A[c2, k]
+                    Pp[r, c2] = acc + sg2 * bu[r] * bu[c2] + qd[m] * bd[r] * bd[c2] / dt
+            S = Pp[0, 0] + R
+            nu = alpha[i] - xp[0]
+            for r in range(4):
+                K[r] = Pp[r, 0] / S
+                X[m, r, i] = xp[r] + K[r] * nu
+            for r in range(4):
+                for c2 in range(4):
+                    C[m, r, c2, i] = Pp[r, c2] - K[r] * Pp[0, c2]
+            for r in range(4):
+                for c2 in range(r + 1, 4):
+                    v = 0.5 * (C[m, r, c2, i] + C[m, c2, r, i])
+                    C[m, r, c2, i] = v
+                    C[m, c2, r, i] = v
+            lik[m] = np.exp(-0.5 * nu * nu / S) / np.sqrt(S)
+            kdm[m] = K[3]
+        tot = 0.0
+        for m in range(M):
+            mu[m, i] = cbar[m] * lik[m]
+            tot += mu[m, i]
+        if not (tot > 0.0 and np.isfinite(tot)):
+            tot = 0.0
+            for m in range(M):
+                mu[m, i] = cbar[m]
+                tot += cbar[m]
+        kd = 0.0
+        for m in range(M):
+            mu[m, i] /= tot
+            kd += mu[m, i] * kdm[m]
+        for r in range(4):
+            acc = 0.0
+            for m in range(M):
+                acc += mu[m, i] * X[m, r, i]
+            st[r, i] = acc
+        var_d = 0.0
+        for m in range(M):
+            dx = X[m, 2, i] - st[2, i]
+            var_d += mu[m, i] * (C[m, 2, 2, i] + dx * dx)
         if vel[i] > 0.0:
             sg = 1.0
         elif vel[i] < 0.0:
@@ -474,8 +514,9 @@ def _angle_step(dt, alpha, vel, m1, P1, st, grid, log_s0, dlog_s, J, kv, Mfr, ip
         else:
             sg = np.tanh(st[1, i] / w_s)
         st[11, i] = -J[i] * st[2, i] + Mfr[i] * (np.tanh(st[1, i] / w_f) - sg)
-        st[13, i] = J[i] * grid[k, 4]
-        st[14, i] = grid[k, 5]
+        st[13, i] = J[i] * np.sqrt(max(var_d, 0.0))
+        st[14, i] = (max(kd, 0.0) / dt) ** 0.25
+        st[15, i] = mu[0, i]
         st[5, i] = st[4, i]
         st[4, i] = m1[i]
         st[6, i] = P1[i]
@@ -483,16 +524,18 @@ def _angle_step(dt, alpha, vel, m1, P1, st, grid, log_s0, dlog_s, J, kv, Mfr, ip
 
 
 class AngleObserver:
-    """The diagnosis observer on the angle: n Kalman filters (AngleObserverParams), one per drive
-    of ``drives`` (nominal eq. 1 as the process model). ``update(dt, alpha, alpha_dot,
+    """The diagnosis observer on the angle: n IMM Kalman filters (AngleObserverParams), one per
+    drive of ``drives`` (nominal eq. 1 as the process model). ``update(dt, alpha, alpha_dot,
     motor_torque, P)`` with the samples of one step (rotor angle rad, rotor speed rad/s, km I
     rotor-side N m, P output-shaft N m) returns D^ (rotor side, N m). After an update:
     ``estimate`` (D^), ``noise_level`` (the measured std of km I per sample, rotor N m),
-    ``noise_scale`` (s), ``estimate_noise`` (the filter's std of D^'s error at that noise, rotor
-    N m), ``bandwidth`` (the filter's slowest pole, rad/s). The first sample starts the filter
-    at the measured angle and speed, d = 0."""
+    ``noise_scale`` (s), ``estimate_noise`` (the filter's std of D^'s error, rotor N m),
+    ``bandwidth`` (rad/s, see _angle_step), ``slow_probability`` (of the slow model). The first
+    sample starts the filter at the measured angle and speed, d = 0."""
 
-    _ROWS = 15
+    _ROWS = 16
+    #: initial covariance of every state (the prototype's; the filter converges within ~20 ms)
+    P_START = 1e-6
 
     def __init__(self, drives, params: AngleObserverParams = AngleObserverParams()):
         self.drives = drives
@@ -500,64 +543,64 @@ class AngleObserver:
         n = drives.n
         self._st = np.zeros((self._ROWS, n))
         self._started = False
-        self._grids = {}
-        self._last = (None, None, None)
-        self._grid(1e-3)       # the paper's period solved at construction, not at the first state
         d = drives
         self._drive = tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=float), (n,)))
                             for v in (d.J, d.kv, d.Mfr, d.ip))
+        self._alloc()
+
+    def _alloc(self) -> None:
+        M, n = len(self.params.jerk_intensities), self.drives.n
+        self._qd = np.array(self.params.jerk_intensities, dtype=float)
+        self._X = np.zeros((M, 4, n))
+        self._C = np.zeros((M, 4, 4, n))
+        self._mu = np.zeros((M, n))
 
     estimate = property(lambda self: self._st[11].copy())
     noise_level = property(lambda self: self._st[12].copy())
     noise_scale = property(lambda self: self._st[10].copy())
     estimate_noise = property(lambda self: self._st[13].copy())
     bandwidth = property(lambda self: self._st[14].copy())
+    slow_probability = property(lambda self: self._st[15].copy())
 
     def reset(self) -> None:
         self._st[:] = 0.0
         self._started = False
 
-    #: the gains are solved for sample intervals on a 10 % geometric grid around 1 ms (a jittery
-    #: real-time clock must not solve them again at every state; ~15 ms each); the prediction
-    #: uses the actual interval
-    GAIN_INTERVAL_STEP = 1.1
-
-    def _grid(self, dt: float) -> np.ndarray:
-        """The gains for this sample interval (solved once per interval class and parameters)."""
-        if dt == self._last[0] and self.params is self._last[1]:
-            return self._last[2]
-        k = int(round(math.log(dt / 1e-3) / math.log(self.GAIN_INTERVAL_STEP)))
-        key = (k, self.params)
-        g = self._grids.get(key)
-        if g is None:
-            if len(self._grids) > 32:
-                self._grids.clear()
-            g = self._grids[key] = angle_gain_grid(self.params, 1e-3 * self.GAIN_INTERVAL_STEP ** k)
-        self._last = (dt, self.params, g)
-        return g
+    def _start(self, alpha, alpha_dot, motor_torque, P) -> None:
+        st = self._st
+        if self._X.shape[0] != len(self.params.jerk_intensities):
+            self._alloc()
+        st[:] = 0.0
+        st[0] = alpha
+        st[1] = alpha_dot
+        st[4] = motor_torque
+        st[5] = motor_torque
+        st[6] = P
+        st[9] = 1.0
+        M = self._X.shape[0]
+        self._X[:] = 0.0
+        self._X[:, 0, :] = alpha
+        self._X[:, 1, :] = alpha_dot
+        self._C[:] = 0.0
+        for r in range(4):
+            self._C[:, r, r, :] = self.P_START
+        self._mu[:] = 1.0 / M
+        st[15] = self._mu[0]
+        self._started = True
 
     def update(self, dt: float, alpha, alpha_dot, motor_torque, P) -> np.ndarray:
-        st = self._st
-        if not self._started or not dt > MIN_SAMPLE_INTERVAL or dt > self.params.max_interval:
+        p = self.params
+        if not self._started or not dt > MIN_SAMPLE_INTERVAL or dt > p.max_interval:
             # (re)start here: at the first sample, after a restart, or after a gap the model
             # cannot bridge
-            st[:] = 0.0
-            st[0] = alpha
-            st[1] = alpha_dot
-            st[4] = motor_torque
-            st[5] = motor_torque
-            st[6] = P
-            st[9] = 1.0
-            self._started = True
+            self._start(alpha, alpha_dot, motor_torque, P)
             return self.estimate
-        p = self.params
         J, kv, Mfr, ip = self._drive
-        grid = self._grid(dt)
         _angle_step(dt, np.ascontiguousarray(alpha, dtype=float), np.ascontiguousarray(alpha_dot, dtype=float),
-                    np.ascontiguousarray(motor_torque, dtype=float), np.ascontiguousarray(P, dtype=float), st,
-                    grid, float(np.log(p.scale_min)), float(np.log(p.scale_max / p.scale_min) / (p.grid_points - 1)),
-                    J, kv, Mfr, ip, p.friction_width, p.sign_width, float(np.exp(-dt / p.noise_window)),
-                    1.0 / p.current_noise, p.scale_min, p.scale_max)
+                    np.ascontiguousarray(motor_torque, dtype=float), np.ascontiguousarray(P, dtype=float), self._st,
+                    self._X, self._C, self._mu, self._qd, p.p_stay, p.angle_resolution / math.sqrt(12.0),
+                    p.current_noise, J, kv, Mfr, ip, p.friction_width, p.sign_width,
+                    math.exp(-dt / p.noise_window), 1.0 / p.current_noise, p.scale_min, p.scale_max)
         return self.estimate
 
 
