@@ -16,6 +16,10 @@ Discretisation: between two samples (1 ms apart) the observer ODE is integrated 
 the two samples (first-order hold: the update for sample k runs once sample k is in, so this
 is causal). The LPF is first order with time constant ``filter_tau``, applied to the mean of
 K e + v over the sample interval. No rclpy here.
+
+The diagnosis observer (ObserverBank's default, ``AngleObserver``) runs on the measured angle
+instead: an interacting multiple model of two Kalman filters on (alpha, alpha', d, d') with eq. 1
+as their process model (docs/observer.md, "Noise: the diagnosis observer on the angle").
 """
 from __future__ import annotations
 
@@ -339,8 +343,8 @@ CONTROL_ESTIMATES = ("sliding_mode", "diagnosis")
 
 @dataclass(frozen=True)
 class AngleObserverParams:
-    """The diagnosis observer on the measured rotor angle (docs/observer.md, "Noise: the observer
-    on the angle"): Kalman filters on (alpha, alpha', d, d'), d = -D/J, with eq. 1 as their process
+    """The diagnosis observer on the measured rotor angle (docs/observer.md, "Noise: the diagnosis
+    observer on the angle"): Kalman filters on (alpha, alpha', d, d'), d = -D/J, with eq. 1 as their process
     model, two of them in an interacting multiple model (IMM): the same model with a slow and a
     fast d (white d'' of intensity ``jerk_intensities`` (low, high), (rad/s^3)^2 s), switching
     with probability 1 - ``p_stay`` per sample, weighted by the likelihood of their innovations.
