@@ -16,9 +16,14 @@ Discretisation: between two samples (1 ms apart) the observer ODE is integrated 
 the two samples (first-order hold: the update for sample k runs once sample k is in, so this
 is causal). The LPF is first order with time constant ``filter_tau``, applied to the mean of
 K e + v over the sample interval. No rclpy here.
+
+The diagnosis observer (ObserverBank's default, ``AngleObserver``) runs on the measured angle
+instead: an interacting multiple model of two Kalman filters on (alpha, alpha', d, d') with eq. 1
+as their process model (docs/observer.md, "Noise: the diagnosis observer on the angle").
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -328,6 +333,281 @@ class SlidingModeObserver:
         self._has_prev_w = True
 
 
+#: the diagnosis observer's kinds (ObserverBank): the Kalman filter on the angle (default) or the
+#: former sliding-mode observer on the speed with the tracking filter (DIAGNOSIS)
+DIAGNOSIS_OBSERVERS = ("angle", "sliding_mode")
+#: what ObserverBank publishes as the control estimate (the compensator's D^): the control
+#: observer's (eq. 17 on the speed, fast) or the diagnosis observer's (the angle filter)
+CONTROL_ESTIMATES = ("sliding_mode", "diagnosis")
+
+
+@dataclass(frozen=True)
+class AngleObserverParams:
+    """The diagnosis observer on the measured rotor angle (docs/observer.md, "Noise: the diagnosis
+    observer on the angle"): Kalman filters on (alpha, alpha', d, d'), d = -D/J, with eq. 1 as their process
+    model, two of them in an interacting multiple model (IMM): the same model with a slow and a
+    fast d (white d'' of intensity ``jerk_intensities`` (low, high), (rad/s^3)^2 s), switching
+    with probability 1 - ``p_stay`` per sample, weighted by the likelihood of their innovations.
+    Design noises at noise scale 1 (the nominal sensors of docs/sim.md): the angle's quantisation
+    ``angle_resolution`` (rotor rad; noise std resolution / sqrt(12)) and the current's
+    ``current_noise`` (rotor N m of km I per sample, white, entering as acceleration noise). The
+    scale s = sigma(km I) / current_noise is measured online (sigma from the forgetting mean of
+    the second difference of km I over ``noise_window`` s; the true current is smooth, L/R = 10
+    ms), within [``scale_min``, ``scale_max``], and scales both. Nominal friction inside the
+    filter: kv alpha' + Mfr tanh(alpha'/``friction_width``) at the filter's speed (smooth, so d
+    stays smooth through a reversal); the published D^ puts the nominal Mfr sign(alpha') back
+    with the sign of the measured speed, or tanh(alpha'^/``sign_width``) while the encoder has
+    not moved (slower than a count per sample). A gap longer than ``max_interval`` restarts."""
+
+    angle_resolution: float = 2.0 * np.pi / 4096    # rotor rad: a 4096-count rotor encoder
+    current_noise: float = 0.02 * 0.4               # rotor N m: km * 0.4 A of the paper drives
+    jerk_intensities: tuple = (1.0e9, 1.0e11)       # (rad/s^3)^2 s, the slow and the fast model
+    p_stay: float = 0.99                            # per sample
+    friction_width: float = 0.3                     # rad/s, rotor
+    sign_width: float = 0.3                         # rad/s, rotor
+    noise_window: float = 0.5                       # s
+    scale_min: float = 0.01
+    scale_max: float = 10.0
+    max_interval: float = 0.05                      # s, a longer gap between samples restarts the filter
+
+    def __post_init__(self):
+        q = tuple(float(v) for v in self.jerk_intensities)
+        object.__setattr__(self, "jerk_intensities", q)
+        if not (self.angle_resolution > 0 and self.current_noise > 0 and len(q) >= 1 and all(v > 0 for v in q)
+                and (0 < self.p_stay <= 1 if len(q) > 1 else True) and self.friction_width > 0
+                and self.sign_width > 0 and self.noise_window > 0 and 0 < self.scale_min < self.scale_max
+                and self.max_interval > 0):
+            raise ValueError(f"bad angle observer parameters {self}")
+
+
+@njit(cache=True)
+def _angle_step(dt, alpha, vel, m1, P1, st, X, C, mu, qd, p_stay, sa_nom, sg_nom, J, kv, Mfr, ip, w_f, w_s, lam,
+                inv_sig_nom, s_min, s_max):
+    """One sample of the IMM angle filter per joint, compiled. ``X`` (M, 4, n) the models'
+    states (alpha, alpha', d, d'), ``C`` (M, 4, 4, n) their covariances, ``mu`` (M, n) the model
+    probabilities, all in place. ``st`` rows (in place): 0 alpha^, 1 alpha'^, 2 d^, 3 d'^ (the
+    combined state), 4 km I of the previous sample, 5 km I two samples back, 6 P of the previous
+    sample, 7 forgetting mean of |second difference of km I|, 8 its weight (bias correction),
+    9 samples, 10 noise scale s, 11 estimate D^ (rotor N m), 12 noise level (std of km I per
+    sample, rotor N m), 13 estimate noise (std of D^ from the combined covariance, rotor N m),
+    14 bandwidth (rad/s, (K_d' / dt)^(1/4) of the combined gain: the pole of a chain with all
+    four poles there), 15 probability of the slow model."""
+    n = alpha.shape[0]
+    M = qd.shape[0]
+    A = np.eye(4)
+    A[0, 1] = dt
+    A[0, 2] = dt * dt / 2.0
+    A[0, 3] = dt ** 3 / 6.0
+    A[1, 2] = dt
+    A[1, 3] = dt * dt / 2.0
+    A[2, 3] = dt
+    bu = np.array([dt * dt / 2.0, dt, 0.0, 0.0])
+    bd = np.array([dt ** 4 / 24.0, dt ** 3 / 6.0, dt * dt / 2.0, dt])
+    off = (1.0 - p_stay) / (M - 1) if M > 1 else 0.0
+    cbar = np.empty(M)
+    lik = np.empty(M)
+    kdm = np.empty(M)
+    x0 = np.empty((M, 4))
+    P0 = np.empty((M, 4, 4))
+    Pp = np.empty((4, 4))
+    T = np.empty((4, 4))
+    xp = np.empty(4)
+    K = np.empty(4)
+    for i in range(n):
+        if st[9, i] >= 2.0:
+            d2 = abs(m1[i] - 2.0 * st[4, i] + st[5, i])
+            if np.isfinite(d2):
+                st[7, i] = lam * st[7, i] + (1.0 - lam) * d2
+                st[8, i] = lam * st[8, i] + (1.0 - lam)
+        # white noise of std sigma: the second difference has std sqrt(6) sigma, E|.| = sqrt(12 / pi) sigma
+        mad = st[7, i] / st[8, i] if st[8, i] > 0.0 else 0.0
+        sigma = mad * 0.5116633539732443          # sqrt(pi / 12)
+        st[12, i] = sigma
+        s = sigma * inv_sig_nom
+        s = s_min if not (s > s_min) else (s_max if s > s_max else s)
+        st[10, i] = s
+        R = (s * sa_nom) ** 2
+        sg2 = (s * sg_nom / J[i]) ** 2
+        g0 = (st[4, i] - st[6, i] / ip[i]) / J[i]
+        g1 = (m1[i] - P1[i] / ip[i]) / J[i]
+        # IMM mixing
+        for m in range(M):
+            c = 0.0
+            for k in range(M):
+                c += (p_stay if k == m else off) * mu[k, i]
+            cbar[m] = c
+        for m in range(M):
+            for r in range(4):
+                acc = 0.0
+                for k in range(M):
+                    acc += (p_stay if k == m else off) * mu[k, i] / cbar[m] * X[k, r, i]
+                x0[m, r] = acc
+            for r in range(4):
+                for c2 in range(4):
+                    acc = 0.0
+                    for k in range(M):
+                        wk = (p_stay if k == m else off) * mu[k, i] / cbar[m]
+                        acc += wk * (C[k, r, c2, i] + (X[k, r, i] - x0[m, r]) * (X[k, c2, i] - x0[m, c2]))
+                    P0[m, r, c2] = acc
+        for m in range(M):
+            # prediction: the known acceleration (km I - P/ip)/J first-order held, the smooth
+            # nominal friction at the filter's speed (Heun), d and d' from the state
+            om = x0[m, 1]
+            d = x0[m, 2]
+            r_ = x0[m, 3]
+            a0 = g0 - (kv[i] * om + Mfr[i] * np.tanh(om / w_f)) / J[i] + d
+            om1 = om + dt * a0
+            a1 = g1 - (kv[i] * om1 + Mfr[i] * np.tanh(om1 / w_f)) / J[i] + d + dt * r_
+            xp[0] = x0[m, 0] + om * dt + dt * dt / 6.0 * (2.0 * a0 + a1)
+            xp[1] = om + 0.5 * dt * (a0 + a1)
+            xp[2] = d + dt * r_
+            xp[3] = r_
+            for r in range(4):
+                for c2 in range(4):
+                    acc = 0.0
+                    for k in range(4):
+                        acc += A[r, k] * P0[m, k, c2]
+                    T[r, c2] = acc
+            for r in range(4):
+                for c2 in range(4):
+                    acc = 0.0
+                    for k in range(4):
+                        acc += T[r, k] * A[c2, k]
+                    Pp[r, c2] = acc + sg2 * bu[r] * bu[c2] + qd[m] * bd[r] * bd[c2] / dt
+            S = Pp[0, 0] + R
+            nu = alpha[i] - xp[0]
+            for r in range(4):
+                K[r] = Pp[r, 0] / S
+                X[m, r, i] = xp[r] + K[r] * nu
+            for r in range(4):
+                for c2 in range(4):
+                    C[m, r, c2, i] = Pp[r, c2] - K[r] * Pp[0, c2]
+            for r in range(4):
+                for c2 in range(r + 1, 4):
+                    v = 0.5 * (C[m, r, c2, i] + C[m, c2, r, i])
+                    C[m, r, c2, i] = v
+                    C[m, c2, r, i] = v
+            lik[m] = np.exp(-0.5 * nu * nu / S) / np.sqrt(S)
+            kdm[m] = K[3]
+        tot = 0.0
+        for m in range(M):
+            mu[m, i] = cbar[m] * lik[m]
+            tot += mu[m, i]
+        if not (tot > 0.0 and np.isfinite(tot)):
+            tot = 0.0
+            for m in range(M):
+                mu[m, i] = cbar[m]
+                tot += cbar[m]
+        kd = 0.0
+        for m in range(M):
+            mu[m, i] /= tot
+            kd += mu[m, i] * kdm[m]
+        for r in range(4):
+            acc = 0.0
+            for m in range(M):
+                acc += mu[m, i] * X[m, r, i]
+            st[r, i] = acc
+        var_d = 0.0
+        for m in range(M):
+            dx = X[m, 2, i] - st[2, i]
+            var_d += mu[m, i] * (C[m, 2, 2, i] + dx * dx)
+        if vel[i] > 0.0:
+            sg = 1.0
+        elif vel[i] < 0.0:
+            sg = -1.0
+        else:
+            sg = np.tanh(st[1, i] / w_s)
+        st[11, i] = -J[i] * st[2, i] + Mfr[i] * (np.tanh(st[1, i] / w_f) - sg)
+        st[13, i] = J[i] * np.sqrt(max(var_d, 0.0))
+        st[14, i] = (max(kd, 0.0) / dt) ** 0.25
+        st[15, i] = mu[0, i]
+        st[5, i] = st[4, i]
+        st[4, i] = m1[i]
+        st[6, i] = P1[i]
+        st[9, i] += 1.0
+
+
+class AngleObserver:
+    """The diagnosis observer on the angle: n IMM Kalman filters (AngleObserverParams), one per
+    drive of ``drives`` (nominal eq. 1 as the process model). ``update(dt, alpha, alpha_dot,
+    motor_torque, P)`` with the samples of one step (rotor angle rad, rotor speed rad/s, km I
+    rotor-side N m, P output-shaft N m) returns D^ (rotor side, N m). After an update:
+    ``estimate`` (D^), ``noise_level`` (the measured std of km I per sample, rotor N m),
+    ``noise_scale`` (s), ``estimate_noise`` (the filter's std of D^'s error, rotor N m),
+    ``bandwidth`` (rad/s, see _angle_step), ``slow_probability`` (of the slow model). The first
+    sample starts the filter at the measured angle and speed, d = 0."""
+
+    _ROWS = 16
+    #: initial covariance of every state (the prototype's; the filter converges within ~20 ms)
+    P_START = 1e-6
+
+    def __init__(self, drives, params: AngleObserverParams = AngleObserverParams()):
+        self.drives = drives
+        self.params = params
+        n = drives.n
+        self._st = np.zeros((self._ROWS, n))
+        self._started = False
+        d = drives
+        self._drive = tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=float), (n,)))
+                            for v in (d.J, d.kv, d.Mfr, d.ip))
+        self._alloc()
+
+    def _alloc(self) -> None:
+        M, n = len(self.params.jerk_intensities), self.drives.n
+        self._qd = np.array(self.params.jerk_intensities, dtype=float)
+        self._X = np.zeros((M, 4, n))
+        self._C = np.zeros((M, 4, 4, n))
+        self._mu = np.zeros((M, n))
+
+    estimate = property(lambda self: self._st[11].copy())
+    noise_level = property(lambda self: self._st[12].copy())
+    noise_scale = property(lambda self: self._st[10].copy())
+    estimate_noise = property(lambda self: self._st[13].copy())
+    bandwidth = property(lambda self: self._st[14].copy())
+    slow_probability = property(lambda self: self._st[15].copy())
+
+    def reset(self) -> None:
+        self._st[:] = 0.0
+        self._started = False
+
+    def _start(self, alpha, alpha_dot, motor_torque, P) -> None:
+        st = self._st
+        if self._X.shape[0] != len(self.params.jerk_intensities):
+            self._alloc()
+        st[:] = 0.0
+        st[0] = alpha
+        st[1] = alpha_dot
+        st[4] = motor_torque
+        st[5] = motor_torque
+        st[6] = P
+        st[9] = 1.0
+        M = self._X.shape[0]
+        self._X[:] = 0.0
+        self._X[:, 0, :] = alpha
+        self._X[:, 1, :] = alpha_dot
+        self._C[:] = 0.0
+        for r in range(4):
+            self._C[:, r, r, :] = self.P_START
+        self._mu[:] = 1.0 / M
+        st[15] = self._mu[0]
+        self._started = True
+
+    def update(self, dt: float, alpha, alpha_dot, motor_torque, P) -> np.ndarray:
+        p = self.params
+        if not self._started or not dt > MIN_SAMPLE_INTERVAL or dt > p.max_interval:
+            # (re)start here: at the first sample, after a restart, or after a gap the model
+            # cannot bridge
+            self._start(alpha, alpha_dot, motor_torque, P)
+            return self.estimate
+        J, kv, Mfr, ip = self._drive
+        _angle_step(dt, np.ascontiguousarray(alpha, dtype=float), np.ascontiguousarray(alpha_dot, dtype=float),
+                    np.ascontiguousarray(motor_torque, dtype=float), np.ascontiguousarray(P, dtype=float), self._st,
+                    self._X, self._C, self._mu, self._qd, p.p_stay, p.angle_resolution / math.sqrt(12.0),
+                    p.current_noise, J, kv, Mfr, ip, p.friction_width, p.sign_width,
+                    math.exp(-dt / p.noise_window), 1.0 / p.current_noise, p.scale_min, p.scale_max)
+        return self.estimate
+
+
 DETECTOR_METHODS = ("cusum", "window")
 
 
@@ -363,13 +643,13 @@ class DetectorParams:
     window: float = 0.1            # s
     hold_off: int = 20             # samples (20 ms at 1 kHz), window method
     error_factor: float = 3.0
-    ignore_before: float = 0.3     # s after the first sample
+    ignore_before: float = 0.8     # s after the first sample (the start-up transient: not learnt either)
     method: str = "cusum"
     rise: float = 0.2              # the relative friction rise the CUSUM is tuned to (the paper's fault)
     arl0: float = 600.0            # s, mean time between false alarms the threshold is set for
-    learn: float = 1.5             # s of healthy run after ignore_before that measure sigma and Tc
+    learn: float = 1.0             # s of healthy run after ignore_before that measure sigma and Tc
     sigma_min: float = 0.001       # rotor N m, floor of sigma (perfect measurements)
-    reversal_hold: float = 0.07    # s after a speed reversal not counted as evidence
+    reversal_hold: float = 0.05    # s after a speed reversal not counted as evidence
     lag_weight: float = 3.0        # weight of the electrical-lag term (L/R) d(P/ip)/dt in sigma
 
     def __post_init__(self):
@@ -539,20 +819,34 @@ class ObserverBank:
     ``new_run()`` when the states' time base restarts."""
 
     def __init__(self, drives, observer: ObserverParams = ObserverParams(), diagnosis: ObserverParams | None = None,
-                 detector: DetectorParams = DetectorParams()):
+                 detector: DetectorParams = DetectorParams(), diagnosis_observer: str = "angle",
+                 control_estimate: str = "sliding_mode", angle: AngleObserverParams = AngleObserverParams()):
+        if diagnosis_observer not in DIAGNOSIS_OBSERVERS:
+            raise ValueError(f"diagnosis_observer must be one of {DIAGNOSIS_OBSERVERS}, got {diagnosis_observer!r}")
+        if control_estimate not in CONTROL_ESTIMATES or (control_estimate == "diagnosis"
+                                                         and diagnosis_observer != "angle"):
+            raise ValueError(f"control_estimate must be one of {CONTROL_ESTIMATES} ('diagnosis' with the angle "
+                             f"observer), got {control_estimate!r}")
+        #: the estimate published for the compensator: the control observer's, or the diagnosis one's
+        self.control_from_diagnosis = control_estimate == "diagnosis"
         self.drives = drives
         self.observer = SlidingModeObserver(drives, observer)
-        self.diagnosis = SlidingModeObserver(drives, diagnosis if diagnosis is not None
-                                             else diagnosis_params(observer))
+        self.on_angle = diagnosis_observer == "angle"
+        self.diagnosis = AngleObserver(drives, angle) if self.on_angle else \
+            SlidingModeObserver(drives, diagnosis if diagnosis is not None else diagnosis_params(observer))
         self.detector = FaultDetector(drives, detector)
         self.levels = np.zeros(drives.n, dtype=int)
         self.last_stamp = None
         self.nonfinite = 0
+        self._alpha = np.zeros(drives.n)     # the angle integrated from the speed, when no angle is given
 
-    def set_params(self, observer: ObserverParams, diagnosis: ObserverParams, detector: DetectorParams) -> None:
-        """New gains while running: the observers and the detector keep their state."""
+    def set_params(self, observer: ObserverParams, diagnosis: ObserverParams, detector: DetectorParams,
+                   diagnosis_observer: str | None = None, control_estimate: str | None = None) -> None:
+        """New gains while running: the observers and the detector keep their state (the kind of
+        diagnosis observer and the control estimate's source are fixed at construction)."""
         self.observer.params = observer
-        self.diagnosis.params = diagnosis
+        if not self.on_angle:
+            self.diagnosis.params = diagnosis
         self.detector.params = detector
 
     def new_run(self) -> None:
@@ -562,16 +856,27 @@ class ObserverBank:
         self.last_stamp = None
         self.levels = np.zeros(self.drives.n, dtype=int)
 
-    def step(self, stamp: int, alpha_dot, motor_torque, P) -> ObserverStep | None:
+    def step(self, stamp: int, alpha_dot, motor_torque, P, alpha=None) -> ObserverStep | None:
+        """``alpha``: the measured rotor angle (rad), the diagnosis observer's measurement; None:
+        the speed integrated (alpha_k = alpha_k-1 + alpha'_k dt, which is the encoder's angle
+        again when the speed is its difference quotient)."""
         dt = 0.0 if self.last_stamp is None else (stamp - self.last_stamp) * 1e-9
         D_hat = self.observer.update(dt, alpha_dot, motor_torque, P)
-        D_diag = self.diagnosis.update(dt, alpha_dot, motor_torque, P)
+        if self.on_angle:
+            if alpha is None:
+                alpha = self._alpha = (self._alpha + np.asarray(alpha_dot, dtype=float) * dt) if dt > 0 else \
+                    np.zeros(self.drives.n)
+            D_diag = self.diagnosis.update(dt, alpha, alpha_dot, motor_torque, P)
+        else:
+            D_diag = self.diagnosis.update(dt, alpha_dot, motor_torque, P)
         if not (np.isfinite(D_hat).all() and np.isfinite(D_diag).all()):
             self.nonfinite += 1
             self.observer.reset()
             self.diagnosis.reset()
             self.last_stamp = None
             return None
+        if self.control_from_diagnosis:
+            D_hat = D_diag
         levels = self.detector.update(stamp * 1e-9, D_diag, alpha_dot, P)
         self.last_stamp = stamp
         changed = bool(np.any(levels != self.levels))
