@@ -333,6 +333,11 @@ class RecorderNode(Node):
         self._lost_events[topic] = message_lost_event(sub)
 
     def _discover(self) -> None:
+        if not self.params["record_all"] and all(t in self._subs for t in self._wanted):
+            # every wanted topic is subscribed (typed ones from the start): no graph scans any more
+            # (each takes the executor's thread ~0.2 ms, the GIL a 1 kHz composed loop needs)
+            self._timer.cancel()
+            return
         for topic, types in self.get_topic_names_and_types():
             if topic in self._subs or topic in HIDDEN:
                 continue
