@@ -42,7 +42,10 @@ def _per_step(qos) -> bool:
 
 class IntraProcess:
     """Wires the per-step topics between ``nodes`` (call :meth:`wire` once they are built);
-    ``host`` is a node of the same executor for the resume timer."""
+    ``host`` is a node of the same executor for the resume timer. A managed node configured
+    again (cleanup, configure) is wired again at once (its new publishers and subscriptions):
+    the local subscribers of a topic are remembered by their callbacks, which outlive their
+    subscriptions, and a node that is not configured gets nothing."""
 
     def __init__(self, nodes, host, max_chain: int = 32):
         self.nodes = list(nodes)
@@ -55,24 +58,36 @@ class IntraProcess:
         self._resume.cancel()
         self.links = {}          # topic -> number of local subscribers fed by call
         self.delivered = 0
+        self._local = {}         # topic -> [(node, msg_type, callback, raw)] of the local subscribers
+        for node in self.nodes:  # managed nodes: wired again after each configure
+            hooks = getattr(node, "configured_hooks", None)
+            if hooks is not None:
+                hooks.append(self.wire)
 
     def wire(self) -> dict:
         subs = [(node, s) for node in self.nodes for s in list(node.subscriptions)
                 if _per_step(s.qos_profile) and (not s.raw or hasattr(node, "take_by_call"))]
-        wired = []
         for node in self.nodes:
             for pub in list(node.publishers):
-                if not _per_step(pub.qos_profile):
+                if not _per_step(pub.qos_profile) or getattr(pub, "_umm_wired", False):
                     continue
-                local = [(n, s) for n, s in subs if s.topic_name == pub.topic_name and s.msg_type is pub.msg_type
-                         and (not s.raw or n.take_by_call(s.topic_name, pub.qos_profile))]
-                self._wrap(pub, tuple(s.callback for _n, s in local if not s.raw),
-                           tuple(s.callback for _n, s in local if s.raw))
+                known = self._local.setdefault(pub.topic_name, [])
+                for n, s in subs:
+                    if s.topic_name != pub.topic_name or s.msg_type is not pub.msg_type:
+                        continue
+                    if any(k[0] is n and k[2] == s.callback for k in known):
+                        continue            # the same node's callback again (it was configured again)
+                    if s.raw and not n.take_by_call(s.topic_name, pub.qos_profile):
+                        continue
+                    known.append((n, s.msg_type, s.callback, s.raw))
+                local = [k for k in known if k[1] is pub.msg_type]
+                self._wrap(pub, tuple((n, cb) for n, _t, cb, raw in local if not raw),
+                           tuple(cb for n, _t, cb, raw in local if raw))
                 if local:
-                    self.links[pub.topic_name] = self.links.get(pub.topic_name, 0) + len(local)
-                wired.extend(local)
-        for n, s in wired:
-            if s in list(n.subscriptions):
+                    self.links[pub.topic_name] = len(local)
+        for n, s in subs:                   # delivered by call from now on: nothing twice
+            known = self._local.get(s.topic_name, ())
+            if any(k[0] is n and k[2] == s.callback for k in known) and s in list(n.subscriptions):
                 n.destroy_subscription(s)
         return dict(self.links)
 
@@ -92,10 +107,12 @@ class IntraProcess:
             if _cbs:
                 # depth first: what a callback publishes is delivered before the rest of the message
                 # that triggered it, so the controller sees the P and D^ of a state before the state
-                self.queue.extendleft((cb, msg) for cb in reversed(_cbs))
+                self.queue.extendleft((cb, msg) for node, cb in reversed(_cbs)
+                                      if getattr(node, "configured", True))
                 self.drain()
 
         pub.publish = publish
+        pub._umm_wired = True
 
     def drain(self) -> None:
         """Run queued deliveries, then the chain's publishes to the middleware; re-entrant calls

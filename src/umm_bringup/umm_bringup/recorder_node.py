@@ -36,6 +36,7 @@ import os
 import shutil
 import signal
 import sys
+import threading
 import time
 from types import SimpleNamespace
 
@@ -267,6 +268,10 @@ class RecorderNode(Node):
         except OSError as exc:
             raise ConfigError(label, f"{self.get_name()}.ros__parameters.copy_files", f"cannot copy: {exc}") from None
         self._sim_time = bool(self.get_parameter("use_sim_time").value)
+        # the bag and the loss counters are written from two threads in a composed real-time run
+        # (the topics taken by call on the simulator's loop thread, /diagnostics and the timers on
+        # the executor's): one at a time (BagWriter is not thread-safe)
+        self._lock = threading.RLock()
         self._subs: dict = {}
         self._types: dict = {}
         self._stamped: dict = {}
@@ -355,24 +360,25 @@ class RecorderNode(Node):
 
     # -- recording -------------------------------------------------------------
     def _on_message(self, topic: str, data: bytes) -> None:
-        # receive time on the node clock: the system clock (time.time_ns, what ROS time is
-        # without /clock; the clock object costs ~7 us a call, per message) or sim time
-        now = self.get_clock().now().nanoseconds if self._sim_time else time.time_ns()
-        if not self.bag.has_topic(topic):
-            pubs = [offered_qos(i) for i in self.get_publishers_info_by_topic(topic)]
-            self.bag.add_topic(topic, self._types[topic], pubs)
-            self._stamped[topic] = starts_with_stamp(self._types[topic])
-        publish_time = now
-        if self._stamped[topic]:
-            publish_time = cdr_stamp(data, now)
-            if self.lost.stamp(topic, publish_time):
-                self._warn_once(f"gap:{topic}", f"{topic}: gap in the stamps (messages lost; counted)")
-        self.bag.write(topic, data, log_time=now, publish_time=publish_time)
-        if topic != contract.DIAGNOSTICS:       # (our own status must not keep us busy)
-            self.last_activity = time.monotonic()
-            if self.idle:
-                self.idle = False
-                self.report()                   # busy again: said at once, as idle is
+        with self._lock:
+            # receive time on the node clock: the system clock (time.time_ns, what ROS time is
+            # without /clock; the clock object costs ~7 us a call, per message) or sim time
+            now = self.get_clock().now().nanoseconds if self._sim_time else time.time_ns()
+            if not self.bag.has_topic(topic):
+                pubs = [offered_qos(i) for i in self.get_publishers_info_by_topic(topic)]
+                self.bag.add_topic(topic, self._types[topic], pubs)
+                self._stamped[topic] = starts_with_stamp(self._types[topic])
+            publish_time = now
+            if self._stamped[topic]:
+                publish_time = cdr_stamp(data, now)
+                if self.lost.stamp(topic, publish_time):
+                    self._warn_once(f"gap:{topic}", f"{topic}: gap in the stamps (messages lost; counted)")
+            self.bag.write(topic, data, log_time=now, publish_time=publish_time)
+            if topic != contract.DIAGNOSTICS:       # (our own status must not keep us busy)
+                self.last_activity = time.monotonic()
+                if self.idle:
+                    self.idle = False
+                    self.report()                   # busy again: said at once, as idle is
 
     def _on_lost(self, topic: str, info) -> None:
         """rmw "message lost" status of a subscription: ``total_count_change`` more lost."""
@@ -383,16 +389,17 @@ class RecorderNode(Node):
 
     def poll_lost(self) -> None:
         """Take the "message lost" status of every subscription (timer, and at close)."""
-        for topic, handle in self._lost_events.items():
-            if handle is None:
-                continue
-            try:
-                with handle:
-                    info = handle.take_event()
-            except Exception:   # destroyed / context shutting down
-                continue
-            if info is not None:
-                self._on_lost(topic, info)
+        with self._lock:
+            for topic, handle in self._lost_events.items():
+                if handle is None:
+                    continue
+                try:
+                    with handle:
+                        info = handle.take_event()
+                except Exception:   # destroyed / context shutting down
+                    continue
+                if info is not None:
+                    self._on_lost(topic, info)
 
     def counts(self) -> dict:
         return self.bag.counts()
@@ -413,12 +420,13 @@ class RecorderNode(Node):
 
     def report(self) -> None:
         """Publish the status on /diagnostics (periodic, and when the recorder becomes idle)."""
-        if self.bag.closed:
-            return
-        try:
-            self.diag_pub.publish(diagnostics.diagnostic_array(self.get_clock().now().nanoseconds, [self.status()]))
-        except Exception:   # context shutting down
-            pass
+        with self._lock:
+            if self.bag.closed:
+                return
+            try:
+                self.diag_pub.publish(diagnostics.diagnostic_array(self.get_clock().now().nanoseconds, [self.status()]))
+            except Exception:   # context shutting down
+                pass
 
     def _check_idle(self) -> None:
         if not self.idle and time.monotonic() - self.last_activity >= self.params["idle_time"]:
@@ -439,32 +447,33 @@ class RecorderNode(Node):
         """Register the wanted topics that never carried a message (so the bag lists them),
         then finish the bag, with the loss counts in its metadata; prints the loss line.
         Idempotent."""
-        if self.bag.closed:
-            return
-        self.poll_lost()
-        for topic, type_name in self._types.items():
-            if not self.bag.has_topic(topic):
-                try:
-                    pubs = [offered_qos(i) for i in self.get_publishers_info_by_topic(topic)]
-                except Exception:   # context already shut down
-                    pubs = []
-                self.bag.add_topic(topic, type_name, pubs)
-        self.bag.close(custom_data=self.lost.custom_data())
-        for handle in self._lost_events.values():
-            if handle is not None:
-                try:
-                    handle.destroy_when_not_in_use()
-                except Exception:
-                    pass
-        self._lost_events = {}
-        total = sum(self.bag.counts().values())
-        self.get_logger().info(f"bag closed: {self.bag.directory}: {total} messages: "
-                               + ", ".join(f"{k} {v}" for k, v in self.bag.counts().items()))
-        line = f"{self.get_name()}: {self.lost.describe()}"
-        if self.lost.total():
-            line = f"{self.get_name()}: WARNING: {self.lost.describe()}"
-            self.get_logger().warn(self.lost.describe())
-        print(line, flush=True)
+        with self._lock:
+            if self.bag.closed:
+                return
+            self.poll_lost()
+            for topic, type_name in self._types.items():
+                if not self.bag.has_topic(topic):
+                    try:
+                        pubs = [offered_qos(i) for i in self.get_publishers_info_by_topic(topic)]
+                    except Exception:   # context already shut down
+                        pubs = []
+                    self.bag.add_topic(topic, type_name, pubs)
+            self.bag.close(custom_data=self.lost.custom_data())
+            for handle in self._lost_events.values():
+                if handle is not None:
+                    try:
+                        handle.destroy_when_not_in_use()
+                    except Exception:
+                        pass
+            self._lost_events = {}
+            total = sum(self.bag.counts().values())
+            self.get_logger().info(f"bag closed: {self.bag.directory}: {total} messages: "
+                                   + ", ".join(f"{k} {v}" for k, v in self.bag.counts().items()))
+            line = f"{self.get_name()}: {self.lost.describe()}"
+            if self.lost.total():
+                line = f"{self.get_name()}: WARNING: {self.lost.describe()}"
+                self.get_logger().warn(self.lost.describe())
+            print(line, flush=True)
 
     def destroy_node(self):
         self.finish()

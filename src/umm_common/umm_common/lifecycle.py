@@ -53,6 +53,7 @@ class ManagedNode(LifecycleNode):
         self._entities = []          # what configure created (publishers, subscriptions, timers)
         self._configuring = False
         self._param_callbacks = []
+        self.configured_hooks = []   # called after each successful configure (a composed process re-wires)
         self.active = False
         self.configured = False
         self.config_error = None     # the ConfigError (or exception) of the last failed configure
@@ -63,11 +64,13 @@ class ManagedNode(LifecycleNode):
                 name=AUTOSTART, description="configure and activate at start (false: wait for the lifecycle "
                                             "services, as the launcher drives them)", read_only=True))
         if not self.has_parameter(REALTIME_PRIORITY):
+            # dynamically typed: a value of another type (50.5, "high") reaches the node's validation,
+            # which names the file and the field, instead of failing the declaration with a traceback
             self.declare_parameter(REALTIME_PRIORITY, 0, ParameterDescriptor(
                 name=REALTIME_PRIORITY, description="0: normal scheduling; 1-99: every thread of the node's process "
                                                     "on SCHED_FIFO at that priority (as controller_manager's "
                                                     "thread_priority; needs CAP_SYS_NICE or an rtprio limit)",
-                read_only=True))
+                read_only=True, dynamic_typing=True))
         if self.get_parameter(AUTOSTART).value is True:
             self.trigger_configure()
             if self.config_error is not None:
@@ -124,6 +127,8 @@ class ManagedNode(LifecycleNode):
         finally:
             self._configuring = False
         self.configured = True
+        for hook in list(self.configured_hooks):
+            hook()
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state) -> TransitionCallbackReturn:
