@@ -95,9 +95,6 @@ def realtime_scheduling(priority: int, report=print):
     saved = []
     switch = sys.getswitchinterval()
     if priority > 0:
-        # the GIL handed over within 0.2 ms (CPython's default 5 ms): a thread of the executor
-        # (timers, /diagnostics reports) then delays the real-time loop's thread by that at most
-        sys.setswitchinterval(GIL_SWITCH_INTERVAL)
         try:
             for tid in sorted(int(t) for t in os.listdir("/proc/self/task")):
                 try:
@@ -110,6 +107,10 @@ def realtime_scheduling(priority: int, report=print):
             _restore(saved)
             saved = []
             report(f"realtime_priority {priority}: SCHED_FIFO refused ({exc}); normal scheduling")
+    if saved:
+        # the GIL handed over within 0.2 ms (CPython's default 5 ms): a thread of the executor
+        # (timers, /diagnostics reports) then delays the real-time loop's thread by that at most
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL)
     try:
         yield bool(saved)
     finally:

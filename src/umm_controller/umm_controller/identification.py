@@ -222,7 +222,8 @@ class DefectIdentifier:
         p = self.params
         pf = self.filtered(phi, dt)
         self.residual = np.empty(self.n)
-        _rls_update(pf, np.asarray(D_hat, dtype=float), np.asarray(speed, dtype=float), float(t), self.scales,
+        speed = np.broadcast_to(np.asarray(speed, dtype=float), (self.n,))
+        _rls_update(pf, np.asarray(D_hat, dtype=float), np.ascontiguousarray(speed), float(t), self.scales,
                     self.idx, self.active, self.theta_n, self.P, self.limits, p.min_speed, p.start, p.forgetting,
                     p.p_max * self.m / self.k, self.residual, self.updates)
         return self.theta

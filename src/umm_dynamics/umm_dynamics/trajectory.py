@@ -6,6 +6,8 @@ the last one the end point is held with zero velocity and acceleration after the
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -31,6 +33,13 @@ def _sample_rows(ts, rows, t, zero_after_end):
         for i in range(n):
             out[a, i] = (1 - w) * rows[k, a, i] + w * rows[k + 1, a, i]
     return out
+
+
+def _finite_time(t) -> float:
+    t = float(t)
+    if not math.isfinite(t):
+        raise ValueError(f"JointReference: sample time must be finite, got {t}")
+    return t
 
 
 class JointReference:
@@ -72,11 +81,11 @@ class JointReference:
         """q*(3) at time ``t``, interpolated linearly, the end values held outside the samples."""
         if self._jerk_rows is None:
             self._jerk_rows = np.ascontiguousarray(self.qddd[:, None, :])
-        return _sample_rows(self.t, self._jerk_rows, float(t), False)[0]
+        return _sample_rows(self.t, self._jerk_rows, _finite_time(t), False)[0]
 
     def sample(self, t: float):
         """(q*, qd*, qdd*) at time ``t`` (s, same clock as the points)."""
-        out = _sample_rows(self.t, self._rows, float(t), True)
+        out = _sample_rows(self.t, self._rows, _finite_time(t), True)
         return out[0], out[1], out[2]
 
 

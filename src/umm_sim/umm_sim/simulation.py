@@ -88,7 +88,7 @@ class Simulation:
         self.command_interface = command_interface
         self.plant = Plant(self.arm, self.nominal, internal_step=internal_step,
                            coulomb_width=coulomb_width, energy=energy, command_interface=command_interface)
-        self._kwargs = dict(internal_step=internal_step, coulomb_width=coulomb_width, arm=nominal_arm,
+        self._kwargs = dict(internal_step=internal_step, coulomb_width=coulomb_width, energy=energy, arm=nominal_arm,
                             drives_file=drives_file, command_interface=command_interface, source=source)
         self.sensors = SensorModel(scenario.sensors, self.n, self.nominal.ip, self.dt)
         # event i takes effect at the first step boundary at or after its time
