@@ -87,19 +87,24 @@ def command_line(spec: NodeSpec, use_ros2: bool | None = None) -> list[str]:
 
 
 # ------------------------------------------------------------------ one run
-#: the Fast DDS profile of real-time runs (config/fastdds_realtime.xml: UDPv4 only, measured there)
+#: the Fast DDS profiles of real-time runs (config/fastdds_realtime.xml: UDPv4 only, measured there;
+#: the _localhost one on the loopback interface only, for ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)
 REALTIME_DDS_PROFILE = "config/fastdds_realtime.xml"
+REALTIME_DDS_PROFILE_LOCALHOST = "config/fastdds_realtime_localhost.xml"
 DDS_PROFILE_VARIABLES = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
 
 
 def realtime_dds_profile(env: dict) -> str:
     """Name the shipped real-time Fast DDS profile in ``env`` (the nodes' environment) unless
-    it already names one (the user's own wins); returns the profile in force ('' = Fast DDS's
-    defaults)."""
+    it already names one (the user's own wins): with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
+    (the launcher's default) the one on the loopback interface only, so that discovery stays on
+    this host although the profile replaces Fast DDS's built-in transports. Returns the profile
+    in force ('' = Fast DDS's defaults)."""
     own = next((env[v] for v in DDS_PROFILE_VARIABLES if env.get(v)), "")
     if own:
         return own
-    path = resolve_path(REALTIME_DDS_PROFILE)
+    local = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").upper() == "LOCALHOST"
+    path = resolve_path(REALTIME_DDS_PROFILE_LOCALHOST if local else REALTIME_DDS_PROFILE)
     if not os.path.isfile(path):
         return ""
     env["FASTDDS_DEFAULT_PROFILES_FILE"] = path
