@@ -30,18 +30,11 @@ except ImportError:
 if Plant is not None:
     Plant(arm.scaled(1.2, 1.2, 1.2), drives).advance(z, 0.001)
 try:
-    from umm_observer.observer import ObserverParams, SlidingModeObserver, diagnosis_params
+    from umm_observer.observer import rehearse as observer_rehearse
 except ImportError:
-    SlidingModeObserver = None
-if SlidingModeObserver is not None:     # eq. 17's substeps (observer._integrate), both observers of the node
-    for params in (ObserverParams(), diagnosis_params(ObserverParams())):
-        obs = SlidingModeObserver(drives, params)
-        obs.update(0.0, z + 1.0, z, z)
-        obs.update(0.001, z + 1.0, z, z)
-    from umm_observer.observer import ObserverBank     # the detector's kernels, the CUSUM after its learning
-    bank = ObserverBank(drives)
-    for k in range(40):
-        bank.step(k * 100_000_000, z + 1.0, z, z)
+    observer_rehearse = None
+if observer_rehearse is not None:       # both observers' and the detector's kernels, the CUSUM after its learning
+    observer_rehearse(drives)
 try:
     from umm_controller.control import warm_up as controller_warm_up
 except ImportError:

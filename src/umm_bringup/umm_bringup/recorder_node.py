@@ -309,9 +309,7 @@ class RecorderNode(Node):
         if topic in (contract.DIAGNOSTICS,) + HIDDEN or topic not in self._subs:
             return False
         if not self.bag.has_topic(topic):
-            offered = [offered_qos(SimpleNamespace(qos_profile=qos))] if qos is not None else []
-            self.bag.add_topic(topic, self._types[topic], offered)
-            self._stamped[topic] = starts_with_stamp(self._types[topic])
+            self._add_topic(topic, [offered_qos(SimpleNamespace(qos_profile=qos))] if qos is not None else [])
         handle = self._lost_events.pop(topic, None)
         if handle is not None:
             try:
@@ -365,9 +363,7 @@ class RecorderNode(Node):
             # without /clock; the clock object costs ~7 us a call, per message) or sim time
             now = self.get_clock().now().nanoseconds if self._sim_time else time.time_ns()
             if not self.bag.has_topic(topic):
-                pubs = [offered_qos(i) for i in self.get_publishers_info_by_topic(topic)]
-                self.bag.add_topic(topic, self._types[topic], pubs)
-                self._stamped[topic] = starts_with_stamp(self._types[topic])
+                self._add_topic(topic, [offered_qos(i) for i in self.get_publishers_info_by_topic(topic)])
             publish_time = now
             if self._stamped[topic]:
                 publish_time = cdr_stamp(data, now)
@@ -379,6 +375,11 @@ class RecorderNode(Node):
                 if self.idle:
                     self.idle = False
                     self.report()                   # busy again: said at once, as idle is
+
+    def _add_topic(self, topic: str, offered: list) -> None:
+        """Put ``topic`` into the bag with its publishers' QoS (``offered``)."""
+        self.bag.add_topic(topic, self._types[topic], offered)
+        self._stamped[topic] = starts_with_stamp(self._types[topic])
 
     def _on_lost(self, topic: str, info) -> None:
         """rmw "message lost" status of a subscription: ``total_count_change`` more lost."""

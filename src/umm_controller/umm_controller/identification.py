@@ -222,8 +222,10 @@ class DefectIdentifier:
         p = self.params
         pf = self.filtered(phi, dt)
         self.residual = np.empty(self.n)
-        speed = np.broadcast_to(np.asarray(speed, dtype=float), (self.n,))
-        _rls_update(pf, np.asarray(D_hat, dtype=float), np.ascontiguousarray(speed), float(t), self.scales,
+        speed = np.asarray(speed, dtype=float)
+        if speed.shape != (self.n,):                     # a scalar (or broadcastable) speed
+            speed = np.ascontiguousarray(np.broadcast_to(speed, (self.n,)))
+        _rls_update(pf, np.asarray(D_hat, dtype=float), speed, float(t), self.scales,
                     self.idx, self.active, self.theta_n, self.P, self.limits, p.min_speed, p.start, p.forgetting,
                     p.p_max * self.m / self.k, self.residual, self.updates)
         return self.theta

@@ -62,6 +62,18 @@ def test_sine_disturbance_exact_angle(drive):
     assert nrms < 0.01        # D is a d-chain the filter tracks (ramps without lag); at 3 Hz a few per mille
 
 
+def nominal_step(drive, D0, t1, km_I, T, seed):
+    """The analytic step of D (D0 from t1) as the nominal sensors see it: the angle quantised to
+    Q, its difference quotient as speed, 0.4 A of white current noise (seeded)."""
+    ts, ang, spd = trajectory(drive, lambda t: D0 * max(t - t1, 0.0), lambda t: 0.5 * D0 * max(t - t1, 0.0) ** 2,
+                              T=T, km_I=km_I)
+    rng = np.random.default_rng(seed)
+    angle_q = np.round(ang / Q) * Q
+    speed_q = np.concatenate([[spd[0]], np.diff(angle_q) / DT])
+    current = km_I + drive.km[0] * 0.4 * rng.standard_normal((len(ts), 3))
+    return ts, angle_q, speed_q, current
+
+
 def test_quantised_angle_and_noisy_current(drive):
     """The nominal sensors on the analytic step: angle quantised to 4096 counts per rotor turn,
     0.4 A white current noise. The measured noise scale is the injected std over the design's
@@ -69,12 +81,7 @@ def test_quantised_angle_and_noisy_current(drive):
     differentiating the encoder twice would give (quantum / dt^2 J = 0.15 N m)."""
     D0, t1 = 0.05, 0.1
     km_I = 0.13                                   # the speed constant after the step
-    ts, ang, spd = trajectory(drive, lambda t: D0 * max(t - t1, 0.0), lambda t: 0.5 * D0 * max(t - t1, 0.0) ** 2,
-                              T=1.5, km_I=km_I)
-    rng = np.random.default_rng(3)
-    angle_q = np.round(ang / Q) * Q
-    speed_q = np.concatenate([[spd[0]], np.diff(angle_q) / DT])
-    current = km_I + drive.km[0] * 0.4 * rng.standard_normal((len(ts), 3))
+    ts, angle_q, speed_q, current = nominal_step(drive, D0, t1, km_I, T=1.5, seed=3)
     est, obs, noise = run(drive, ts, angle_q, speed_q, km_I=km_I, current=current)
     np.testing.assert_allclose(obs.noise_scale, 1.0, rtol=0.1)
     late = ts > 0.6
@@ -90,12 +97,7 @@ def test_models_switch_at_a_step(drive):
     sensors on the analytic step, the slow model's probability is high before the step, drops
     within a few ms of it and is back once D is constant again."""
     D0, t1, km_I = 0.05, 0.5, 0.13
-    ts, ang, spd = trajectory(drive, lambda t: D0 * max(t - t1, 0.0), lambda t: 0.5 * D0 * max(t - t1, 0.0) ** 2,
-                              T=1.0, km_I=km_I)
-    rng = np.random.default_rng(5)
-    angle_q = np.round(ang / Q) * Q
-    speed_q = np.concatenate([[spd[0]], np.diff(angle_q) / DT])
-    current = km_I + drive.km[0] * 0.4 * rng.standard_normal((len(ts), 3))
+    ts, angle_q, speed_q, current = nominal_step(drive, D0, t1, km_I, T=1.0, seed=5)
     obs = AngleObserver(drive)
     slow = []
     for k in range(len(ts)):

@@ -909,3 +909,16 @@ class ObserverBank:
                                            "first_detection_s": float(self.detector.first_detection[j]),
                                            **self.noise_values(j)}))
         return out
+
+
+def rehearse(drives, *params, states: int = 300, period: float = 0.01) -> None:
+    """A throwaway ObserverBank(drives, *params) through ``states`` synthetic states ``period``
+    s apart (a drive turning, 3 s: its detector past its healthy learning), so that the first
+    states of a real-time run do not pay for loading the compiled kernels and first calls (up to
+    10 ms each, measured): observer_node at configure, scripts/warmup.py. Nothing is kept."""
+    bank = ObserverBank(drives, *params)
+    n = drives.n
+    speed = np.full(n, 20.0)
+    torque = drives.kv * speed + drives.coulomb(speed)
+    for k in range(states):
+        bank.step(k * int(round(period * 1e9)), speed, torque, np.zeros(n))

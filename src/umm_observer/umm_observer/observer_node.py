@@ -39,7 +39,7 @@ from umm_dynamics import load_drives
 
 from .observer import (CONTROL_ESTIMATES, DETECTOR_METHODS, DIAGNOSIS, DIAGNOSIS_OBSERVERS, ESTIMATE_FILTERS,
                        FRICTION_SPEEDS, VARIANTS,
-                       DetectorParams, ObserverBank, ObserverParams, diagnosis_params)
+                       DetectorParams, ObserverBank, ObserverParams, diagnosis_params, rehearse)
 
 TIMINGS = ("lockstep", "realtime")
 PARAMETERS = ParameterTable(
@@ -117,18 +117,6 @@ def core_params(values: dict) -> tuple:
             PARAMETERS.build(DetectorParams, values), values["diagnosis_observer"], values["control_estimate"])
 
 
-def rehearse(drives, params, states: int = 300, period: float = 0.01) -> None:
-    """A throwaway ObserverBank through ``states`` synthetic states ``period`` s apart (a drive
-    turning, 3 s: its detector past its healthy learning), so that the first states of a real-time run do not pay
-    for loading the compiled kernels and first calls (up to 10 ms each, measured); nothing kept."""
-    bank = ObserverBank(drives, *params)
-    n = drives.n
-    speed = np.full(n, 20.0)
-    torque = drives.kv * speed + drives.coulomb(speed)
-    for k in range(states):
-        bank.step(k * int(round(period * 1e9)), speed, torque, np.zeros(n))
-
-
 def validate_parameters(s) -> dict:
     """observer_node's parameters (Section or dict), validated; ConfigError naming the field."""
     return PARAMETERS.validate(s)
@@ -148,7 +136,7 @@ class ObserverNode(ManagedNode):
         self.joint_names = list(self.drives.joint_names)
         self.core = ObserverBank(self.drives, *core_params(p))   # the per-state maths (ObserverBank)
         self.drives.coulomb(np.zeros(self.drives.n))   # load the compiled eq. 1 helpers before the first state
-        rehearse(self.drives, core_params(p))           # and every kernel of the per-state path
+        rehearse(self.drives, *core_params(p))          # and every kernel of the per-state path
         self.realtime = p["timing"] == "realtime"
         self.inactive_dropped = 0
         self.dropped = 0

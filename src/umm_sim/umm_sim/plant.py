@@ -176,7 +176,7 @@ def advance(K, w_all, w_drag, energy, dp, width, amp, u, y, h, nsteps, limited, 
 
 @njit(cache=True)
 def acceleration_and_load(K, w_all, w_drag, dp, width, y, n):
-    """(q'', P) of the state y: the arm's acceleration (rates, as :meth:`Plant.acceleration`)
+    """(q'', P) of the state y: the arm's acceleration (rates with M_h(q); :meth:`Plant.acceleration`)
     and its inverse dynamics there (hd.rnea, as ``arm.inverse_dynamics``), in one call: the
     same kernels on the same inputs as the two Python calls it replaces (the ground truth of
     every state)."""
@@ -304,11 +304,8 @@ class Plant:
     # ------------------------------------------------------------------ outputs
     def acceleration(self) -> np.ndarray:
         """q'' of the present state."""
-        dy = np.empty_like(self.y)
-        rates(self.arm.K, self.arm.weights, self._w_drag, False, self._dp, self.width, AMP_VOLTAGE,
-              np.zeros(self.n), self.y, dy, np.zeros(self.n, dtype=np.bool_), np.zeros(self.n, dtype=np.bool_),
-              self.arm.mass_matrix(self.q))
-        return dy[self.n:2 * self.n]
+        return acceleration_and_load(self.arm.K, self.arm.weights, self._w_drag, self._dp, self.width, self.y,
+                                     self.n)[0]
 
     def loads(self) -> dict:
         """The true rotor-side load torques of the present state (N m): viscous kv alpha',
