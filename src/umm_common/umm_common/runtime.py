@@ -173,7 +173,9 @@ def run_node(factory: Callable[..., Node], args=None) -> int:
 
 def process_priority(nodes) -> int:
     """The SCHED_FIFO priority a process asks for: the highest ``realtime_priority`` of its
-    managed nodes (umm_common.lifecycle), 0 when none asks."""
+    managed nodes (umm_common.lifecycle), 0 when none asks. Read before the nodes are configured
+    (``autostart: false``: their configure reports a bad value with file and field later), so
+    a value that is not a valid priority counts as 0 here."""
     values = [n.get_parameter("realtime_priority").value for n in nodes if n.has_parameter("realtime_priority")]
     return max([int(v) for v in values if isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 99] or [0])
 

@@ -50,6 +50,13 @@ class LatencyStats:
         vals = np.percentile(data, qs)
         return {f"p{q:g}": float(v) for q, v in zip(qs, vals)}
 
+    def fields_ms(self, prefix: str, qs=(50.0, 99.0)) -> dict:
+        """/diagnostics values of the window in ms: ``<prefix>_p50_ms``, ``<prefix>_p99_ms``, ...,
+        ``<prefix>_max_ms`` (over the run), rounded to 0.1 us."""
+        out = {f"{prefix}_{k}_ms": round(1e3 * v, 4) for k, v in self.percentiles(qs).items()}
+        out[f"{prefix}_max_ms"] = round(1e3 * self.max, 4)
+        return out
+
 
 class MissRate:
     """Missed periods among the last ``window`` periods (1 s at the control rate)."""

@@ -391,13 +391,8 @@ class ControllerNode(ManagedNode):
                   **self.stamps.counters(), **self.core.identified(self.joint_names)}
         if self.realtime:
             for key, stats in self.ages.items():
-                pc = stats.percentiles()
-                values.update({f"{key}_age_p50_ms": round(1e3 * pc["p50"], 4),
-                               f"{key}_age_p99_ms": round(1e3 * pc["p99"], 4),
-                               f"{key}_age_max_ms": round(1e3 * stats.max, 4)})
-            pc = self.compute_time.percentiles()
-            values.update({"compute_p50_ms": round(1e3 * pc["p50"], 4), "compute_p99_ms": round(1e3 * pc["p99"], 4),
-                           "compute_max_ms": round(1e3 * self.compute_time.max, 4)})
+                values.update(stats.fields_ms(f"{key}_age"))
+            values.update(self.compute_time.fields_ms("compute"))
         return [diagnostics.diagnostic_status(diagnostics.status_prefix(self), "control", level,
                                               "; ".join(problems) or "ok", "umm_controller", values)]
 

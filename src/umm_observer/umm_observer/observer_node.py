@@ -312,9 +312,7 @@ class ObserverNode(ManagedNode):
                   "nonfinite": self.nonfinite,
                   "new_runs": self.new_runs, **self.stamps.counters()}
         if self.realtime:
-            age = self.p_age.percentiles()
-            values.update({"P_age_p50_ms": round(1e3 * age["p50"], 4), "P_age_p99_ms": round(1e3 * age["p99"], 4),
-                           "P_age_max_ms": round(1e3 * self.p_age.max, 4)})
+            values.update(self.p_age.fields_ms("P_age"))
         out.append(diagnostics.diagnostic_status(name, "inputs", level, "; ".join(problems) or "ok",
                                                  "umm_observer", values))
         return out

@@ -456,17 +456,10 @@ class SimNode(ManagedNode):
              "max_abs_u": round(s["max_abs_u"], 6), "command_interface": self.params["command_interface"],
              "active": self.active}
         if self.realtime:
-            lat = self.latency.percentiles()
             c.update({"missed_periods": self.missed, "missed_last_s": round(self.miss_rate.fraction, 6),
-                      "unanswered_states": self.unanswered,
-                      "latency_p50_ms": round(1e3 * lat["p50"], 4), "latency_p99_ms": round(1e3 * lat["p99"], 4),
-                      "latency_p99.9_ms": round(1e3 * lat["p99.9"], 4),
-                      "latency_max_ms": round(1e3 * self.latency.max, 4),
-                      "publish_jitter_p99_ms": round(1e3 * self.jitter.percentiles()["p99"], 4)})
-            for key, stats in (("wake_late", self.wake), ("period_busy", self.busy)):
-                pc = stats.percentiles()
-                c.update({f"{key}_p50_ms": round(1e3 * pc["p50"], 4), f"{key}_p99_ms": round(1e3 * pc["p99"], 4),
-                          f"{key}_max_ms": round(1e3 * stats.max, 4)})
+                      "unanswered_states": self.unanswered, **self.latency.fields_ms("latency", (50.0, 99.0, 99.9)),
+                      "publish_jitter_p99_ms": round(1e3 * self.jitter.percentiles()["p99"], 4),
+                      **self.wake.fields_ms("wake_late"), **self.busy.fields_ms("period_busy")})
         return c
 
     def _report_realtime(self) -> None:
