@@ -79,7 +79,7 @@ def via_launcher(a, periods) -> list:
             name = f"bench_{'rt' if realtime else 'ls'}_{'c' if composed else 'p'}_{ms:g}ms"
             res = launcher.run(sc, a.mode, run_name=name, bags_dir=os.path.join(out, "bags"), overwrite=True,
                                progress=False, realtime=realtime, composed=composed,
-                               extra=with_priority(a.priority) if realtime else None)
+                               extra=with_priority(a.priority) + a.param if realtime else None)
             emax, erms, nrms = run_stats(res.bag)
             s = summary_values(res.sim_summary)
             steps = int(s.get("steps", 0))
@@ -100,10 +100,12 @@ def in_process(a, periods) -> list:
     for k, ms in enumerate(periods):
         sc = scenario_with_period(a.duration, ms * 1e-3, out)
         kept = {}
-        r = run_in_process(sc, a.mode, run_dir=os.path.join(out, f"bag_{ms:g}ms"), extra=with_priority(a.priority),
+        r = run_in_process(sc, a.mode, run_dir=os.path.join(out, f"bag_{ms:g}ms"), extra=with_priority(a.priority) + a.param,
                            domain_id=60 + k, record=not a.no_record, intra_process=not a.no_intra_process,
-                           keep=lambda nodes: kept.update(sim=nodes["sim_node"].counters()))
+                           keep=lambda nodes: kept.update(sim=nodes["sim_node"].counters(),
+                                                               ctl=nodes["controller_node"].statuses()))
         s = kept["sim"]
+        print({v.key: v.value for v in kept["ctl"][0].values if "lead" in v.key or "age" in v.key or "wait" in v.key})
         steps = s["steps"]
         emax, erms, nrms = run_stats(r.bag) if r.bag else (float("nan"),) * 3
         rows.append(f"| {ms:g} ms | {emax:.2f} / {erms:.2f} | {nrms:.1f} % | {s['latency_p50_ms']} / "
@@ -124,6 +126,8 @@ def main() -> int:
     ap.add_argument("--priority", type=int, default=REALTIME_PRIORITY,
                     help="realtime_priority of the simulator's process, the others below it as in --realtime "
                          "(SCHED_FIFO; 0: normal scheduling)")
+    ap.add_argument("-p", "--param", action="append", default=[],
+                    help="node:key:=value for the real-time runs, as the launcher's -p (repeatable)")
     ap.add_argument("--no-intra-process", action="store_true", help="--in-process: every delivery through Fast DDS")
     a = ap.parse_args()
     periods = [float(x) for x in a.periods.split(",")]

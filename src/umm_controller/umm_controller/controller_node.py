@@ -12,10 +12,16 @@ the mode uses). After ``input_timeout`` s of wall time (or when a newer state ar
 computed with what is there, in the mode those inputs allow (modes.degraded_mode), with WARN;
 an input that timed out is then not waited for again until one of its messages arrives.
 
-``timing: realtime`` (a plant that does not wait): every state is answered at once, from the
-freshest P and D^ there are (normally one period old; their stamps say so). An input older
-than ``max_input_age`` counts as missing (degraded mode). dt is the measured time between
-states. The age of the inputs used and the node's own state-to-command time are on
+``timing: realtime`` (a plant that does not wait): a state whose own P and D^ (the inputs its
+mode needs, carrying its stamp) are in is answered at once; else it waits for them at most
+``input_wait`` x ``control_period`` of wall time (a cancelled one-shot timer, never blocking
+the executor), then is answered from the freshest there are (normally one period old; their
+stamps say so). ``delay_compensation``: the command acts from when it reaches the drive, not from
+the state's stamp, so the state is predicted that far ahead (lead = the state's age when the
+command is computed + ``command_transport``, at most one period: q + q' lead + q*'' lead^2 / 2,
+q' + q*'' lead) and the reference sampled there. An input that missed the wait is not waited for again until it catches up
+(a dead node costs no latency). An input older than ``max_input_age`` counts as missing
+(degraded mode). dt is the measured time between states. The age of the inputs used and the node's own state-to-command time are on
 /diagnostics.
 
 No reference yet: hold the first measured position (q* = q0, q*' = 0). A non-finite command is
@@ -101,6 +107,12 @@ PARAMETERS = ParameterTable(
           min=0.0, above=True),
     Param("wait_for_all_inputs", "lockstep: wait for P and D^ in every mode (same pipeline, nothing lost)", True),
     Param("max_input_age", "s, realtime: an older P or D^ counts as missing", 0.05, min=0.0, above=True),
+    Param("delay_compensation", "realtime: predict the state to when the command acts (its age + "
+          "command_transport) and sample the reference there", True),
+    Param("command_transport", "s, realtime: expected time from publishing a command to the drive applying it",
+          0.0, min=0.0),
+    Param("input_wait", "realtime: longest wait of a state for its own P and D^, as a fraction of "
+          "control_period (0: answer at once from the freshest)", 0.3, min=0.0, max=1.0),
     Param("diagnostics_period", "s of wall time between /diagnostics reports", 1.0, min=0.0, above=True),
 )
 
@@ -156,7 +168,11 @@ class ControllerNode(ManagedNode):
         self.stamps = StampPolicy()
         self.ages = {"P": LatencyStats(), "D": LatencyStats()}
         self.compute_time = LatencyStats()
+        self.leads = LatencyStats()  # realtime: the lead of delay_compensation
         self._latest = {}           # realtime: key -> (stamp, value)
+        self._pending = None        # realtime: (stamp, q, qd, t_in) of a state waiting for its inputs
+        self._late = set()          # realtime: inputs that missed a wait, not waited for until they catch up
+        self.waited_out = 0         # realtime: states answered at the end of the wait without their inputs
         self._inputs = {}           # lockstep: stamp -> {"js": (q, qd), "ds": alpha', "P": .., "D": .., "t0": wall}
         self._last_stamp = None
         self._missing = set()       # inputs that timed out: not waited for until they come back
@@ -173,6 +189,10 @@ class ControllerNode(ManagedNode):
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         if not self.realtime:
             self.create_timer(min(0.02, p["input_timeout"] / 2), self._check_timeouts, clock=wall)
+        self._wait_timer = None
+        if self.realtime and p["input_wait"] > 0.0:
+            self._wait_timer = self.create_timer(p["input_wait"] * p["control_period"], self._wait_over, clock=wall)
+            self._wait_timer.cancel()   # armed (reset) by a state that waits
         self.create_timer(p["diagnostics_period"], self._report, clock=wall)
 
     def _on_change(self, changed: dict) -> None:
@@ -222,7 +242,7 @@ class ControllerNode(ManagedNode):
         if not self.active:
             return self._publish_safe(stamp)
         if self.realtime:
-            return self._compute_realtime(stamp, q, qd, t_in)
+            return self._on_state_realtime(stamp, q, qd, t_in)
         # a newer state: older states still waiting will not get their inputs in time
         for s in sorted(self._inputs):
             if s < stamp and "js" in self._inputs[s]:
@@ -249,6 +269,11 @@ class ControllerNode(ManagedNode):
             old = self._latest.get(key)
             if old is None or stamp > old[0] or stamp == 0:
                 self._latest[key] = (stamp, value)
+            if key in self._late and (self._last_stamp is None or stamp > self._last_stamp):
+                self._late.discard(key)                 # ahead of the answered state again: waited for
+            if self._pending is not None and stamp == self._pending[0] and self._fresh(stamp):
+                self._wait_timer.cancel()
+                self._answer_pending()
             return
         if not self._stale(stamp):
             self._bucket(stamp)[key] = value
@@ -295,6 +320,10 @@ class ControllerNode(ManagedNode):
     def _reset_run(self) -> None:
         self._inputs.clear()
         self._latest.clear()
+        self._late.clear()
+        self._pending = None
+        if self._wait_timer is not None:
+            self._wait_timer.cancel()
         self._last_stamp = None
         self._hold = None
         self.reference.new_run()
@@ -310,7 +339,11 @@ class ControllerNode(ManagedNode):
         for s in pending:
             self._inputs.pop(s)
             self._publish_safe(s)
-        if self.realtime and not pending:
+        if self.realtime and self._pending is not None:
+            self._wait_timer.cancel()
+            stamp, self._pending = self._pending[0], None
+            self._publish_safe(stamp)
+        elif self.realtime and not pending:
             self._publish_safe(self._last_stamp or 0)
 
     def _publish_safe(self, stamp: int) -> None:
@@ -320,6 +353,40 @@ class ControllerNode(ManagedNode):
         self.published += 1
 
     # ------------------------------------------------------------------ core
+    def _waits_for(self) -> tuple:
+        first = ("ds",) if self.params["use_drive_states"] else ()
+        return tuple(k for k in first + NEEDS[self.mode] if k not in self._late)
+
+    def _fresh(self, stamp: int) -> bool:
+        """Every input this state waits for carries its stamp."""
+        return all(self._latest.get(k, (None,))[0] == stamp for k in self._waits_for())
+
+    def _on_state_realtime(self, stamp: int, q, qd, t_in: float) -> None:
+        if self._pending is not None:           # a newer state: the waiting one is answered now
+            self._wait_timer.cancel()
+            self._wait_over()
+        if self._wait_timer is not None and not self._fresh(stamp):
+            self._pending = (stamp, q, qd, t_in)
+            self._wait_timer.reset()
+            return
+        self._compute_realtime(stamp, q, qd, t_in)
+
+    def _wait_over(self) -> None:
+        """The wait of the pending state ended without all its inputs: answered from the
+        freshest; the inputs that missed it are not waited for until they catch up."""
+        if self._wait_timer is not None:
+            self._wait_timer.cancel()
+        if self._pending is None:
+            return
+        stamp = self._pending[0]
+        self._late.update(k for k in self._waits_for() if self._latest.get(k, (None,))[0] != stamp)
+        self.waited_out += 1
+        self._answer_pending()
+
+    def _answer_pending(self) -> None:
+        pending, self._pending = self._pending, None
+        self._compute_realtime(*pending)
+
     def _compute_realtime(self, stamp: int, q, qd, t_in: float) -> None:
         inputs = {}
         limit = int(self.params["max_input_age"] * 1e9)
@@ -332,7 +399,12 @@ class ControllerNode(ManagedNode):
                 self.ages[key].add(age * 1e-9)
             if age <= limit:
                 inputs[key] = got[1]
-        self._command(stamp, q, qd, inputs)
+        lead = 0.0
+        if self.params["delay_compensation"]:
+            age = (self.get_clock().now().nanoseconds - stamp) * 1e-9
+            lead = min(max(age + self.params["command_transport"], 0.0), self.params["control_period"])
+            self.leads.add(lead)
+        self._command(stamp, q, qd, inputs, lead)
         self.compute_time.add(time.monotonic() - t_in)
 
     def _compute(self, stamp: int) -> None:
@@ -340,7 +412,7 @@ class ControllerNode(ManagedNode):
         q, qd = b["js"]
         self._command(stamp, q, qd, b)
 
-    def _command(self, stamp: int, q, qd, b: dict) -> None:
+    def _command(self, stamp: int, q, qd, b: dict, lead: float = 0.0) -> None:
         alpha_dot = b["ds"] if "ds" in b else self.drives.ip * qd
         mode = degraded_mode(self.mode, "P" in b, "D" in b)
         lacking = [k for k in (("ds",) if self.params["use_drive_states"] else ()) + NEEDS[self.mode] if k not in b]
@@ -357,6 +429,12 @@ class ControllerNode(ManagedNode):
             t = None
         else:
             t = self.reference.time(stamp)
+            if lead > 0.0:      # delay_compensation: the state and the reference when the command acts
+                a = self.reference.reference.sample(t)[2]
+                q = q + lead * qd + 0.5 * lead * lead * a
+                qd = qd + lead * a
+                alpha_dot = alpha_dot + self.drives.ip * lead * a
+                t += lead
             qs, qds, qdds = self.reference.reference.sample(t)
             qddds = self.reference.reference.sample_jerk(t)
         dt = self.params["control_period"] if self._last_stamp is None else (stamp - self._last_stamp) * 1e-9
@@ -392,7 +470,10 @@ class ControllerNode(ManagedNode):
         if self.realtime:
             for key, stats in self.ages.items():
                 values.update(stats.fields_ms(f"{key}_age"))
+            values["waited_out"] = self.waited_out
+            values["not_waited_for"] = ",".join(sorted(self._late)) or "-"
             values.update(self.compute_time.fields_ms("compute"))
+            values.update(self.leads.fields_ms("lead"))
         return [diagnostics.diagnostic_status(diagnostics.status_prefix(self), "control", level,
                                               "; ".join(problems) or "ok", "umm_controller", values)]
 

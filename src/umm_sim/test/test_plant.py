@@ -277,3 +277,30 @@ def test_arm_coasting_to_rest_at_zero_volts_steps_on():
     plant.set_state(q, [1e-100, -5e-324, 1e-310], [0.0, 0.0, 0.0])
     plant.advance([0.0, 0.0, 0.0], sim.dt)
     assert np.all(np.isfinite(plant.y)) and np.max(np.abs(plant.q - q)) < 1e-12
+
+
+def test_integrating_ahead_and_taking_it_back_is_the_lockstep_schedule(tmp_path):
+    """Real time integrates a command from its arrival on to the deadline at once and takes it
+    back (snapshot / restore) when another command arrives in the same period. Reference: the
+    same piecewise-constant schedule stepped in one go (the lockstep path): the same plant
+    state to the bit, the same saturation counts, the event at t = 0.0095 s (which the ahead
+    integration crosses and the restore must undo) applied at the same boundary."""
+    u1, u2, u3 = np.array([0.5, -0.2, 0.1]), np.array([12.0, 0.3, -0.4]), np.array([-0.6, 0.8, 11.0])
+    ref, ahead = Simulation(short_scenario(tmp_path)), Simulation(short_scenario(tmp_path))
+    for sim in (ref, ahead):
+        sim.start([0.1, 0.6, -1.0])
+    assert ref.steps_per_period == 10
+    while not ref.finished:
+        ref.step_held([(3, u1), (2, u2), (5, u3)])
+        ahead.advance_steps(3, u1)                 # up to the first arrival, for good
+        snap = ahead.snapshot()
+        ahead.advance_steps(7, u2)                 # ahead to the deadline with it (crosses the event)
+        ahead.restore(snap)                        # a second command at step 5: back to the arrival
+        ahead.advance_steps(2, u2)
+        ahead.advance_steps(5, u3)
+        assert ahead.k == ref.k and ahead.substep == 0
+        np.testing.assert_array_equal(ahead.plant.y, ref.plant.y)
+        np.testing.assert_array_equal(ahead.ground_truth(), ref.ground_truth())
+    assert ref.k == 20 and ref.voltage_saturations.tolist() == [20, 0, 20]
+    np.testing.assert_array_equal(ahead.voltage_saturations, ref.voltage_saturations)
+    assert ahead.plant.drives.kv[1] == pytest.approx(1.2 * ref.nominal.kv[1], rel=1e-15)

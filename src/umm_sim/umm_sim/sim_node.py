@@ -149,6 +149,7 @@ class SimNode(ManagedNode):
         # real time: commands in arrival order (monotonic s, u), latency of state -> command
         self._arrivals = []
         self._lock = threading.Lock()
+        self._command_event = threading.Event()   # real time: a command arrived (wakes the loop)
         self._published_at = None
         self._answered = True
         self._sent = {}                  # real time: stamp -> publish time of the states not yet answered
@@ -156,6 +157,7 @@ class SimNode(ManagedNode):
         self.jitter = LatencyStats()     # publish time - deadline
         self.wake = LatencyStats()       # real time: wake-up - deadline (the scheduler's lateness)
         self.busy = LatencyStats()       # real time: wake-up to the end of the period's work (plant, state, chain)
+        self.ahead_work = LatencyStats()  # real time: integrating from a command's arrival on to the deadline
         self.miss_rate = MissRate(int(round(1.0 / self.sim.dt)))
         self._thread = None
         self._stamp0 = 0
@@ -280,6 +282,7 @@ class SimNode(ManagedNode):
                 self._answered = True
                 if u is not None:
                     self._arrivals.append((arrival, u))
+                    self._command_event.set()
             return
         answers = messages.answered_stamp(msg)
         if answers is not None and answers != self.sim.stamp_ns:
@@ -345,16 +348,15 @@ class SimNode(ManagedNode):
         self._finish(exit_code=1)
 
     # ------------------------------------------------------------------ real-time stepping
-    def _schedule(self, t_from: float, periods: int) -> list:
-        """The piecewise-constant command over ``periods`` control periods from wall time
-        ``t_from``: each command from the internal step at which it arrived (sample and hold),
-        zero volts from ``command_timeout`` after the last valid one (the watchdog)."""
+    def _schedule(self, arrivals, t_from: float, start: int, total: int) -> list:
+        """The piecewise-constant command from internal step ``start`` to ``total`` of the
+        period that began at wall time ``t_from`` (steps may run into the next periods): each
+        command from the internal step at which it arrived (sample and hold), zero from
+        ``command_timeout`` after the last valid one (the watchdog). Returns [(steps, u), ...]
+        and the step at which the last arrival took effect."""
         h = self.sim.plant.h
-        total = periods * self.sim.steps_per_period
-        with self._lock:
-            arrivals, self._arrivals = self._arrivals, []
         schedule = []
-        step = 0
+        step = start
         u = self._u_hold
         for t_arr, u_new in arrivals:
             j = min(total, max(step, int(np.ceil((t_arr - t_from) / h - 1e-9))))
@@ -363,10 +365,23 @@ class SimNode(ManagedNode):
                 step = j
             u = u_new
             self._last_valid = t_arr
+        last = step
         if step < total:
             schedule.append((total - step, self._watchdog(u, t_from + step * h)))
         self._u_hold = u
-        return schedule
+        return schedule, last
+
+    def _take_arrivals(self, before: float | None = None) -> list:
+        """The commands that arrived (before wall time ``before``; the later ones stay for the
+        next period), in arrival order."""
+        with self._lock:
+            if before is None:
+                arrivals, self._arrivals = self._arrivals, []
+            else:
+                cut = next((i for i, (t, _u) in enumerate(self._arrivals) if t >= before), len(self._arrivals))
+                arrivals, self._arrivals = self._arrivals[:cut], self._arrivals[cut:]
+            self._command_event.clear()
+        return arrivals
 
     def _watchdog(self, u, t: float) -> np.ndarray:
         if t - self._last_valid > self.params["command_timeout"]:
@@ -377,31 +392,83 @@ class SimNode(ManagedNode):
         return u
 
     def _realtime_loop(self) -> None:
-        """The plant against the wall clock: absolute deadlines t0 + k dt (no drift); late
-        wake-ups integrate every elapsed period and count the extra ones as missed."""
+        """The plant against the wall clock: absolute deadlines t0 + k dt (no drift). A drive
+        samples its state at the deadline, so the state is integrated ahead of it: a command
+        that arrives in period k is applied from its arrival (the past up to it integrated at
+        once with the command held before) and the plant is integrated on to t_k+1 with it; a
+        later command in the same period takes that back (snapshot) and goes on from its own
+        arrival. At the deadline the state is ready and published at once. Late wake-ups
+        integrate every elapsed period and count the extra ones as missed."""
         # what exists after start-up (models, kernels, messages types) is never garbage: keep
         # the collector from walking it at every generation-2 pass (pauses of ms in a 1 ms loop)
         gc.freeze()
-        dt = self.sim.dt
+        sim = self.sim
+        dt = sim.dt
+        ratio = sim.steps_per_period
         t0 = time.monotonic()
         self._stamp0 = self.get_clock().now().nanoseconds
         self._last_valid = t0
         self._publish_state(deadline=t0)
+        h = sim.plant.h
         k = 0
         while not self.done and rclpy_ok(self.context):
-            deadline = t0 + (k + 1) * dt
-            pause = deadline - time.monotonic()
-            if pause > 0:
-                time.sleep(pause)
+            t_k = t0 + k * dt
+            deadline = t_k + dt
+            ahead = None          # snapshot at the last arrival, before integrating on to the deadline
+            with self._lock:
+                if self._arrivals:              # left from the last period: taken at once
+                    self._command_event.set()
+            while True:
+                pause = deadline - time.monotonic()
+                if pause <= 0.0 or self.done:
+                    break
+                if not self._command_event.wait(pause):
+                    continue
+                # a command in the period's last internal step acts from the next period on
+                arrivals = self._take_arrivals(before=deadline - h)
+                if not arrivals or not self.active:
+                    continue
+                t_work = time.monotonic()
+                if ahead is not None:
+                    sim.restore(ahead[0])
+                    self._u_hold, self._last_valid = ahead[1:]
+                start = sim.substep
+                schedule, last = self._schedule(arrivals, t_k, start, ratio)
+                try:
+                    done = start
+                    for nsteps, u in schedule:       # up to the last arrival: for good
+                        m = min(nsteps, last - done)
+                        if m <= 0:
+                            break
+                        sim.advance_steps(m, u)
+                        done += m
+                    ahead = (sim.snapshot(), self._u_hold, self._last_valid)
+                    sim.advance_steps(ratio - sim.substep, self._watchdog(self._u_hold, t_k + last * h))
+                except FloatingPointError as exc:
+                    return self._diverged(exc)
+                self.ahead_work.add(time.monotonic() - t_work)
+            if self.done:
+                break
             now = time.monotonic()
             self.wake.add(now - deadline)
-            periods = max(1, min(int((now - t0) / dt) - k, self.sim.steps - k))
+            periods = max(1, min(int((now - t0) / dt) - k, sim.steps - k))
             self.missed += periods - 1
             active = self.active
-            schedule = (self._schedule(t0 + k * dt, periods) if active
-                        else [(periods * self.sim.steps_per_period, np.zeros(self.n))])
             try:
-                self.sim.step_held(schedule, periods)
+                if not active:
+                    if ahead is not None:
+                        sim.restore(ahead[0])
+                    sim.advance_steps(periods * ratio - sim.substep, np.zeros(self.n))
+                elif periods > 1 or sim.k == k:
+                    # late, or no command in the period: integrate what is left from where the
+                    # committed state stands (the ahead part is redone with the later arrivals)
+                    if ahead is not None:
+                        sim.restore(ahead[0])
+                        self._u_hold, self._last_valid = ahead[1:]
+                    start = sim.substep
+                    schedule, _last = self._schedule(self._take_arrivals(), t_k, start, periods * ratio)
+                    for nsteps, u in schedule:
+                        sim.advance_steps(nsteps, u)
             except FloatingPointError as exc:
                 return self._diverged(exc)
             k += periods
@@ -409,7 +476,7 @@ class SimNode(ManagedNode):
             if active:
                 self._publish_state(deadline=t0 + k * dt)
             self.busy.add(time.monotonic() - now)
-            if self.sim.finished:
+            if sim.finished:
                 self._finish()
 
     # ------------------------------------------------------------------ outputs
@@ -459,7 +526,8 @@ class SimNode(ManagedNode):
             c.update({"missed_periods": self.missed, "missed_last_s": round(self.miss_rate.fraction, 6),
                       "unanswered_states": self.unanswered, **self.latency.fields_ms("latency", (50.0, 99.0, 99.9)),
                       "publish_jitter_p99_ms": round(1e3 * self.jitter.percentiles()["p99"], 4),
-                      **self.wake.fields_ms("wake_late"), **self.busy.fields_ms("period_busy")})
+                      **self.wake.fields_ms("wake_late"), **self.busy.fields_ms("period_busy"),
+                      **self.ahead_work.fields_ms("ahead_work")})
         return c
 
     def _report_realtime(self) -> None:

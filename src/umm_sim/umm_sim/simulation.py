@@ -94,6 +94,9 @@ class Simulation:
         # event i takes effect at the first step boundary at or after its time
         self._event_steps = [int(math.ceil(ev.time / self.dt - 1e-9)) for ev in scenario.events]
         self.k = 0
+        self.substep = 0                 # internal steps into period k (real time stops inside one)
+        self._v_period = np.zeros(self.n, dtype=bool)
+        self._i_period = np.zeros(self.n, dtype=bool)
         self.u_applied = np.zeros(self.n)
         self.saturated = np.zeros(self.n, dtype=bool)
         self.voltage_saturations = np.zeros(self.n, dtype=int)
@@ -107,6 +110,7 @@ class Simulation:
         if q0.shape != (self.n,) or not np.all(np.isfinite(q0)):
             raise ValueError(f"initial q must be {self.n} finite values, got {q0}")
         self.k = 0
+        self.substep = 0
         self.sensors.reset()
         self._apply_events()
         self.plant.set_rest(q0)
@@ -151,37 +155,54 @@ class Simulation:
         if sum(n for n, _ in schedule) != periods * self._ratio:
             raise ValueError(f"schedule covers {sum(n for n, _ in schedule)} internal steps, "
                              f"expected {periods * self._ratio}")
-        periods = min(periods, self.steps - self.k)
-        v_any = np.zeros(self.n, dtype=bool)
-        i_any = np.zeros(self.n, dtype=bool)
-        u_last = self.u_applied
-        done = 0
         for nsteps, u in schedule:
-            while nsteps > 0 and done < periods * self._ratio:
-                # split at period boundaries so events apply where they belong
-                to_boundary = self._ratio - done % self._ratio
-                m = min(nsteps, to_boundary)
-                try:
-                    u_last, v_sat, i_sat = self.plant.advance(u, m * self.plant.h)
-                    finite = bool(np.isfinite(self.plant.y).all())
-                except ValueError:      # hydrodynamics.solve_spd met a non-finite mass matrix
-                    finite = False
-                if not finite:
-                    raise FloatingPointError(
-                        f"the plant state became non-finite in the step from t = {self.k * self.dt:.4f} s "
-                        f"(command {np.asarray(u).tolist()}); internal_step or coulomb_width too large?")
-                v_any |= v_sat
-                i_any |= i_sat
-                self.max_abs_u = max(self.max_abs_u, float(np.max(np.abs(u_last))))
-                nsteps -= m
-                done += m
-                if done % self._ratio == 0:
-                    self.k += 1
-                    self._apply_events()
-        self.u_applied = u_last
-        self.saturated = v_any | i_any
-        self.voltage_saturations += v_any
-        self.current_saturations += i_any
+            self.advance_steps(nsteps, u)
+
+    def advance_steps(self, nsteps: int, u) -> None:
+        """Advance ``nsteps`` internal steps with u held, from wherever inside its control
+        period the plant stands (real time: up to a command's arrival, then on); at each period
+        boundary k += 1, the period's saturations are booked and events take effect. Stops at
+        the run's end."""
+        while nsteps > 0 and not self.finished:
+            m = min(nsteps, self._ratio - self.substep)
+            try:
+                u_last, v_sat, i_sat = self.plant.advance(u, m * self.plant.h)
+                finite = bool(np.isfinite(self.plant.y).all())
+            except ValueError:      # hydrodynamics.solve_spd met a non-finite mass matrix
+                finite = False
+            if not finite:
+                raise FloatingPointError(
+                    f"the plant state became non-finite in the step from t = {self.k * self.dt:.4f} s "
+                    f"(command {np.asarray(u).tolist()}); internal_step or coulomb_width too large?")
+            self._v_period |= v_sat
+            self._i_period |= i_sat
+            self.max_abs_u = max(self.max_abs_u, float(np.max(np.abs(u_last))))
+            self.u_applied = u_last
+            nsteps -= m
+            self.substep += m
+            if self.substep == self._ratio:
+                self.substep = 0
+                self.saturated = self._v_period | self._i_period
+                self.voltage_saturations += self._v_period
+                self.current_saturations += self._i_period
+                self._v_period = np.zeros(self.n, dtype=bool)
+                self._i_period = np.zeros(self.n, dtype=bool)
+                self.k += 1
+                self._apply_events()
+
+    def snapshot(self) -> tuple:
+        """What :meth:`advance_steps` changes, to :meth:`restore` it (real time: a command
+        integrated ahead to the next deadline, taken back when another command arrives)."""
+        return (self.plant.y.copy(), self.k, self.substep, self.plant.drives, self.u_applied, self.saturated,
+                self._v_period.copy(), self._i_period.copy(), self.voltage_saturations.copy(),
+                self.current_saturations.copy(), self.max_abs_u)
+
+    def restore(self, snap: tuple) -> None:
+        (y, self.k, self.substep, drives, self.u_applied, self.saturated, self._v_period, self._i_period,
+         self.voltage_saturations, self.current_saturations, self.max_abs_u) = snap
+        self.plant.y[:] = y
+        if drives is not self.plant.drives:
+            self.plant.set_drives(drives)
 
     def _apply_events(self) -> None:
         if self.k in self._event_steps or self.k == 0:
