@@ -88,3 +88,45 @@ def test_realtime_scheduling_puts_every_thread_on_fifo_and_restores_it():
     assert sys.getswitchinterval() == pytest.approx(switch)
     with realtime_scheduling(0, report=lines.append) as applied:   # 0: nothing at all
         assert not applied and os.sched_getscheduler(0) == before
+
+
+def test_input_wait_answers_each_state_once_and_stops_waiting_for_a_dead_input():
+    """InputWait (no ROS): a state waits for its own P and D; the inputs complete it (the
+    timer disarmed); a wait that ends without D answers from the freshest and D is not waited
+    for until one comes in time; a newer state answers a waiting one first; each state is
+    answered exactly once."""
+    from umm_common.timing import InputWait
+    answers, timer = [], {"armed": 0, "cancelled": 0}
+    w = InputWait(("P", "D"), 0.5, lambda s, p: answers.append((s, p, dict(w.latest))),
+                  lambda: timer.__setitem__("armed", timer["armed"] + 1),
+                  lambda: timer.__setitem__("cancelled", timer["cancelled"] + 1))
+    w.state(1, "a")                       # nothing yet: waits
+    assert answers == [] and timer["armed"] == 1
+    w.input("P", 1, 10.0)
+    assert answers == []
+    w.input("D", 1, 20.0)                 # complete: answered with its own inputs
+    assert [a[:2] for a in answers] == [(1, "a")] and answers[0][2] == {"P": (1, 10.0), "D": (1, 20.0)}
+    assert timer["cancelled"] >= 1 and w.pending is None
+    w.input("P", 2, 11.0)
+    w.state(2, "b")                       # D of 2 missing: waits, then the wait ends
+    w.over()
+    assert answers[-1][:2] == (2, "b") and answers[-1][2]["D"] == (1, 20.0)
+    assert w.late == {"D"} and w.waited_out == 1
+    w.input("P", 3, 12.0)
+    w.state(3, "c")                       # D not waited for: answered at once
+    assert answers[-1][:2] == (3, "c") and w.waited_out == 1
+    w.input("D", 1, 0.0)                  # an old D: still late
+    assert w.late == {"D"}
+    w.input("D", 4, 21.0)                 # ahead of its state: waited for again
+    assert w.late == set()
+    w.state(5, "e")                       # waits (no P, D of 5) ...
+    w.state(6, "f")                       # ... a newer state answers it first; P and D missed
+    assert [a[:2] for a in answers][-2:] == [(5, "e"), (6, "f")] and w.late == {"P", "D"}
+    w.input("P", 7, 13.0)
+    w.input("D", 7, 22.0)                 # both in time again
+    w.state(8, "h")
+    assert w.pending[0] == 8 and w.take_pending() == (8, "h") and w.pending is None
+    assert [a[0] for a in answers] == [1, 2, 3, 5, 6]
+    now = InputWait(("P",), 0.0, lambda s, p: answers.append((s, p)))
+    now.state(7, "g")                     # wait 0: at once, no timer needed
+    assert answers[-1] == (7, "g")

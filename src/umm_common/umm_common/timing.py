@@ -2,13 +2,15 @@
 
 :class:`LatencyStats` keeps the last ``window`` samples (s) and gives percentiles for
 /diagnostics; :class:`MissRate` counts missed periods over the last second of periods, the
-quantity the WARN threshold (more than 1 % missed) is about. :func:`realtime_scheduling`
-puts a process on SCHED_FIFO.
+quantity the WARN threshold (more than 1 % missed) is about. :class:`InputWait` lets a
+real-time consumer wait, boundedly, for the inputs of a state's own stamp.
+:func:`realtime_scheduling` puts a process on SCHED_FIFO.
 """
 from __future__ import annotations
 
 import os
 import sys
+import time
 from collections import deque
 from contextlib import contextmanager
 
@@ -88,6 +90,94 @@ MIN_SAMPLE_INTERVAL = 1e-9
 
 #: s, sys.setswitchinterval while a process runs on SCHED_FIFO (realtime_scheduling)
 GIL_SWITCH_INTERVAL = 0.0002
+
+
+class InputWait:
+    """Real time: a state waits at most ``wait`` s (wall clock) for the inputs that carry its
+    own stamp (``keys``: e.g. P and D^ for the controller, P for the observer), then is answered
+    from the freshest there are; it never blocks: ``start_timer()`` / ``cancel_timer()`` arm and
+    disarm a one-shot timer the node owns, whose callback is :meth:`over`. ``answer(stamp,
+    payload)`` is called exactly once per state, from :meth:`state`, :meth:`input` or
+    :meth:`over`; a newer state answers a waiting one first. An input that missed a wait is not
+    waited for again until one of its messages comes within the wait of its state (a dead
+    producer costs one wait, not one per state). ``wait`` 0: every state answered at once."""
+
+    def __init__(self, keys, wait: float, answer, start_timer=None, cancel_timer=None):
+        self.keys = tuple(keys)
+        self.wait = float(wait)
+        self._answer = answer
+        self._start, self._cancel = start_timer, cancel_timer
+        self.latest = {}         # key -> (stamp, value), the freshest of each input
+        self.late = set()        # inputs that missed a wait: not waited for until they come in time
+        self.waited_out = 0      # states answered at the end of a wait without all their inputs
+        self.pending = None      # (stamp, payload, wall time in) of the waiting state
+        self._answered = None    # (stamp, wall time in) of the last answered state
+
+    def waits_for(self) -> tuple:
+        return tuple(k for k in self.keys if k not in self.late)
+
+    def fresh(self, stamp: int) -> bool:
+        """Every input waited for carries ``stamp``."""
+        return all(self.latest.get(k, (None,))[0] == stamp for k in self.waits_for())
+
+    def get(self, key):
+        """(stamp, value) of the freshest ``key``, or None."""
+        return self.latest.get(key)
+
+    def state(self, stamp: int, payload) -> None:
+        if self.pending is not None:
+            self.over()
+        now = time.monotonic()
+        if self.wait > 0.0 and not self.fresh(stamp):
+            self.pending = (stamp, payload, now)
+            self._start()
+            return
+        self._done(stamp, payload, now)
+
+    def input(self, key: str, stamp: int, value) -> None:
+        old = self.latest.get(key)
+        if old is None or stamp > old[0] or stamp == 0:
+            self.latest[key] = (stamp, value)
+        if key in self.late:
+            a = self._answered
+            if a is None or stamp > a[0] or (stamp == a[0] and time.monotonic() - a[1] <= self.wait):
+                self.late.discard(key)             # in time again: waited for
+        if self.pending is not None and stamp == self.pending[0] and self.fresh(stamp):
+            self._cancel()
+            stamp, payload, t_in = self.pending
+            self._done(stamp, payload, t_in)
+
+    def over(self) -> None:
+        """The wait ended (the timer's callback, or a newer state): answered from the freshest."""
+        if self.pending is None:
+            return
+        self._cancel()
+        stamp, payload, t_in = self.pending
+        self.late.update(k for k in self.waits_for() if self.latest.get(k, (None,))[0] != stamp)
+        self.waited_out += 1
+        self._done(stamp, payload, t_in)
+
+    def take_pending(self):
+        """The waiting state's (stamp, payload), no longer waiting (deactivation), or None."""
+        if self.pending is None:
+            return None
+        self._cancel()
+        stamp, payload, _t = self.pending
+        self.pending = None
+        return stamp, payload
+
+    def reset(self) -> None:
+        if self.pending is not None:
+            self._cancel()
+        self.latest.clear()
+        self.late.clear()
+        self.pending = None
+        self._answered = None
+
+    def _done(self, stamp: int, payload, t_in: float) -> None:
+        self.pending = None
+        self._answered = (stamp, t_in)
+        self._answer(stamp, payload)
 
 
 @contextmanager

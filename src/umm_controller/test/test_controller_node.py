@@ -237,18 +237,18 @@ def test_realtime_state_waits_for_its_own_inputs(ctx):
     input_wait x control_period, here 1 s) instead of using the previous state's; the command
     is the core's with the state's own inputs, and their age is 0."""
     node, helper, ex, got, pubs = make(ctx, mode="acd_observer", timing="realtime", control_period=1.0,
-                                       input_wait=1.0)
+                                       input_wait=1.0, delay_compensation=False)
     pubs["ref"].publish(messages.reference_to_msg(REF))
     assert spin_until(ex, lambda: node.reference.ready)
     old_P, old_D = P + 5.0, np.full(3, -7.0)
     publish_inputs(pubs, 400_000_000, old_P, old_D)          # the previous state's inputs
-    assert spin_until(ex, lambda: "P" in node._latest and "D" in node._latest)
+    assert spin_until(ex, lambda: "P" in node._fresh_inputs.latest and "D" in node._fresh_inputs.latest)
     pubs["/joint_states"].publish(messages.arrays_to_joint_state(500_000_000, NAMES, Q, QD, np.zeros(3)))
-    assert spin_until(ex, lambda: node._pending is not None)
+    assert spin_until(ex, lambda: node._fresh_inputs.pending is not None)
     assert got == []                                          # waiting, not answered from the old ones
     publish_inputs(pubs, 500_000_000, P, np.full(3, 3.0))
     assert spin_until(ex, lambda: len(got) == 1)
-    assert node.waited_out == 0 and node.degraded == 0
+    assert node._fresh_inputs.waited_out == 0 and node.degraded == 0
     assert node.ages["P"].max == 0.0 and node.ages["D"].max == 0.0
     np.testing.assert_allclose(got[0], core_command(1.0, P, np.full(3, 3.0) / 100.0), rtol=1e-12)
     assert not np.allclose(got[0], core_command(1.0, old_P, old_D / 100.0))
@@ -261,26 +261,53 @@ def test_realtime_wait_ends_then_a_late_input_is_not_waited_for(ctx):
     its age counted) when the wait ends; the next states do not wait for D^ again until a D^
     comes ahead of its state (a dead observer costs one wait, not one per state)."""
     node, helper, ex, got, pubs = make(ctx, mode="acd_observer", timing="realtime", control_period=1.0,
-                                       input_wait=0.2, max_input_age=5.0)
+                                       input_wait=0.2, max_input_age=5.0, delay_compensation=False)
     pubs["ref"].publish(messages.reference_to_msg(REF))
     assert spin_until(ex, lambda: node.reference.ready)
     D_old = np.full(3, -7.0)
     publish_inputs(pubs, 1_000_000_000, P, D_old)
-    assert spin_until(ex, lambda: "D" in node._latest and "P" in node._latest)
+    assert spin_until(ex, lambda: "D" in node._fresh_inputs.latest and "P" in node._fresh_inputs.latest)
     publish_inputs(pubs, 2_000_000_000, P)                    # P of the state, no D^
-    assert spin_until(ex, lambda: node._latest["P"][0] == 2_000_000_000)
+    assert spin_until(ex, lambda: node._fresh_inputs.latest["P"][0] == 2_000_000_000)
     pubs["/joint_states"].publish(messages.arrays_to_joint_state(2_000_000_000, NAMES, Q, QD, np.zeros(3)))
     assert spin_until(ex, lambda: len(got) == 1)              # after the 0.2 s wait
-    assert node.waited_out == 1 and node._late == {"D"}
+    assert node._fresh_inputs.waited_out == 1 and node._fresh_inputs.late == {"D"}
     assert node.ages["D"].max == pytest.approx(1.0)
     np.testing.assert_allclose(got[0], core_command(1.0, P, D_old / 100.0), rtol=1e-12)
     publish_inputs(pubs, 3_000_000_000, P)
-    assert spin_until(ex, lambda: node._latest["P"][0] == 3_000_000_000)
+    assert spin_until(ex, lambda: node._fresh_inputs.latest["P"][0] == 3_000_000_000)
     pubs["/joint_states"].publish(messages.arrays_to_joint_state(3_000_000_000, NAMES, Q, QD, np.zeros(3)))
     assert spin_until(ex, lambda: len(got) == 2)
-    assert node.waited_out == 1                               # answered without a second wait
+    assert node._fresh_inputs.waited_out == 1                               # answered without a second wait
     publish_inputs(pubs, 4_000_000_000, P, np.full(3, 3.0))   # D^ ahead of its state: waited for again
-    assert spin_until(ex, lambda: node._latest["D"][0] == 4_000_000_000)
-    assert node._late == set()
+    assert spin_until(ex, lambda: node._fresh_inputs.latest["D"][0] == 4_000_000_000)
+    assert node._fresh_inputs.late == set()
+    node.destroy_node()
+    helper.destroy_node()
+
+
+def test_realtime_delay_compensation_predicts_the_state_to_when_the_command_acts(ctx):
+    """delay_compensation: a state 0.2 s old (wall clock) when its command is computed is
+    predicted 0.2 s (+ command_transport 0.05 s) ahead with the reference's acceleration and
+    the reference sampled there: the command equals the core's on the predicted state."""
+    a = np.array([0.4, -0.3, 0.2])
+    ref = JointReference(NAMES, [0.0, 2.0], [Q, Q + 0.8 * a], [QD, QD + 2.0 * a], [a, a])
+    node, helper, ex, got, pubs = make(ctx, mode="acd_observer", timing="realtime", control_period=1.0,
+                                       input_wait=0.0, command_transport=0.05)
+    pubs["ref"].publish(messages.reference_to_msg(ref))
+    assert spin_until(ex, lambda: node.reference.ready)
+    stamp = time.time_ns() - 200_000_000
+    publish_inputs(pubs, stamp, P, np.full(3, 3.0))
+    assert spin_until(ex, lambda: "P" in node._fresh_inputs.latest and "D" in node._fresh_inputs.latest)
+    pubs["/joint_states"].publish(messages.arrays_to_joint_state(stamp, NAMES, Q, QD, np.zeros(3)))
+    assert spin_until(ex, lambda: len(got) == 1)
+    lead = node.leads.max
+    assert 0.25 <= lead < 0.25 + 5.0                         # 0.2 s old + 0.05 s, plus the test's delivery
+    qs, qds, qdds = ref.sample(lead)
+    qp, qdp = Q + lead * QD + 0.5 * lead ** 2 * a, QD + lead * a
+    drives = load_drives("config/paper_drives.yaml", NAMES)
+    core = TACDController(drives, ControllerParams(mode="acd_observer"))
+    want = core.step(1.0, qp, qdp, 100 * qdp, qs, qds, qdds, np.zeros(3), P, np.full(3, 3.0) / 100.0)
+    np.testing.assert_allclose(got[0], want, rtol=1e-9)
     node.destroy_node()
     helper.destroy_node()

@@ -45,7 +45,7 @@ from umm_common.lifecycle import ManagedNode
 from umm_common.parameters import Param, ParameterTable
 from umm_common.runtime import declare_parameters, run_node, warn_throttled
 from umm_common.stamps import StampPolicy
-from umm_common.timing import LatencyStats
+from umm_common.timing import InputWait, LatencyStats
 from umm_dynamics import load_arm, load_drives
 from umm_dynamics.drive import COMMAND_INTERFACES, COMMAND_UNITS
 from umm_dynamics.trajectory import AnchoredReference, JointReference
@@ -169,10 +169,6 @@ class ControllerNode(ManagedNode):
         self.ages = {"P": LatencyStats(), "D": LatencyStats()}
         self.compute_time = LatencyStats()
         self.leads = LatencyStats()  # realtime: the lead of delay_compensation
-        self._latest = {}           # realtime: key -> (stamp, value)
-        self._pending = None        # realtime: (stamp, q, qd, t_in) of a state waiting for its inputs
-        self._late = set()          # realtime: inputs that missed a wait, not waited for until they catch up
-        self.waited_out = 0         # realtime: states answered at the end of the wait without their inputs
         self._inputs = {}           # lockstep: stamp -> {"js": (q, qd), "ds": alpha', "P": .., "D": .., "t0": wall}
         self._last_stamp = None
         self._missing = set()       # inputs that timed out: not waited for until they come back
@@ -189,10 +185,15 @@ class ControllerNode(ManagedNode):
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         if not self.realtime:
             self.create_timer(min(0.02, p["input_timeout"] / 2), self._check_timeouts, clock=wall)
-        self._wait_timer = None
-        if self.realtime and p["input_wait"] > 0.0:
-            self._wait_timer = self.create_timer(p["input_wait"] * p["control_period"], self._wait_over, clock=wall)
-            self._wait_timer.cancel()   # armed (reset) by a state that waits
+        # real time: the freshest inputs, and a state's bounded wait for its own (umm_common.timing)
+        wait = p["input_wait"] * p["control_period"] if self.realtime else 0.0
+        timer = None
+        if wait > 0.0:
+            timer = self.create_timer(wait, lambda: self._fresh_inputs.over(), clock=wall)
+            timer.cancel()              # armed (reset) by a state that waits
+        self._fresh_inputs = InputWait((("ds",) if p["use_drive_states"] else ()) + NEEDS[self.mode], wait,
+                             lambda stamp, payload: self._compute_realtime(stamp, *payload),
+                             timer.reset if timer else None, timer.cancel if timer else None)
         self.create_timer(p["diagnostics_period"], self._report, clock=wall)
 
     def _on_change(self, changed: dict) -> None:
@@ -242,7 +243,7 @@ class ControllerNode(ManagedNode):
         if not self.active:
             return self._publish_safe(stamp)
         if self.realtime:
-            return self._on_state_realtime(stamp, q, qd, t_in)
+            return self._fresh_inputs.state(stamp, (q, qd, t_in))
         # a newer state: older states still waiting will not get their inputs in time
         for s in sorted(self._inputs):
             if s < stamp and "js" in self._inputs[s]:
@@ -266,15 +267,7 @@ class ControllerNode(ManagedNode):
         self._arrived(key)           # the source is alive, even if this message is too late
         value = a[field] if divide_by is None else a[field] / divide_by
         if self.realtime:
-            old = self._latest.get(key)
-            if old is None or stamp > old[0] or stamp == 0:
-                self._latest[key] = (stamp, value)
-            if key in self._late and (self._last_stamp is None or stamp > self._last_stamp):
-                self._late.discard(key)                 # ahead of the answered state again: waited for
-            if self._pending is not None and stamp == self._pending[0] and self._fresh(stamp):
-                self._wait_timer.cancel()
-                self._answer_pending()
-            return
+            return self._fresh_inputs.input(key, stamp, value)
         if not self._stale(stamp):
             self._bucket(stamp)[key] = value
             self._try(stamp)
@@ -319,11 +312,7 @@ class ControllerNode(ManagedNode):
 
     def _reset_run(self) -> None:
         self._inputs.clear()
-        self._latest.clear()
-        self._late.clear()
-        self._pending = None
-        if self._wait_timer is not None:
-            self._wait_timer.cancel()
+        self._fresh_inputs.reset()
         self._last_stamp = None
         self._hold = None
         self.reference.new_run()
@@ -339,10 +328,9 @@ class ControllerNode(ManagedNode):
         for s in pending:
             self._inputs.pop(s)
             self._publish_safe(s)
-        if self.realtime and self._pending is not None:
-            self._wait_timer.cancel()
-            stamp, self._pending = self._pending[0], None
-            self._publish_safe(stamp)
+        waiting = self._fresh_inputs.take_pending()
+        if waiting is not None:
+            self._publish_safe(waiting[0])
         elif self.realtime and not pending:
             self._publish_safe(self._last_stamp or 0)
 
@@ -353,45 +341,11 @@ class ControllerNode(ManagedNode):
         self.published += 1
 
     # ------------------------------------------------------------------ core
-    def _waits_for(self) -> tuple:
-        first = ("ds",) if self.params["use_drive_states"] else ()
-        return tuple(k for k in first + NEEDS[self.mode] if k not in self._late)
-
-    def _fresh(self, stamp: int) -> bool:
-        """Every input this state waits for carries its stamp."""
-        return all(self._latest.get(k, (None,))[0] == stamp for k in self._waits_for())
-
-    def _on_state_realtime(self, stamp: int, q, qd, t_in: float) -> None:
-        if self._pending is not None:           # a newer state: the waiting one is answered now
-            self._wait_timer.cancel()
-            self._wait_over()
-        if self._wait_timer is not None and not self._fresh(stamp):
-            self._pending = (stamp, q, qd, t_in)
-            self._wait_timer.reset()
-            return
-        self._compute_realtime(stamp, q, qd, t_in)
-
-    def _wait_over(self) -> None:
-        """The wait of the pending state ended without all its inputs: answered from the
-        freshest; the inputs that missed it are not waited for until they catch up."""
-        if self._wait_timer is not None:
-            self._wait_timer.cancel()
-        if self._pending is None:
-            return
-        stamp = self._pending[0]
-        self._late.update(k for k in self._waits_for() if self._latest.get(k, (None,))[0] != stamp)
-        self.waited_out += 1
-        self._answer_pending()
-
-    def _answer_pending(self) -> None:
-        pending, self._pending = self._pending, None
-        self._compute_realtime(*pending)
-
     def _compute_realtime(self, stamp: int, q, qd, t_in: float) -> None:
         inputs = {}
         limit = int(self.params["max_input_age"] * 1e9)
         for key in ("P", "D", "ds"):
-            got = self._latest.get(key)
+            got = self._fresh_inputs.get(key)
             if got is None:
                 continue
             age = stamp - got[0]
@@ -470,8 +424,8 @@ class ControllerNode(ManagedNode):
         if self.realtime:
             for key, stats in self.ages.items():
                 values.update(stats.fields_ms(f"{key}_age"))
-            values["waited_out"] = self.waited_out
-            values["not_waited_for"] = ",".join(sorted(self._late)) or "-"
+            values["waited_out"] = self._fresh_inputs.waited_out
+            values["not_waited_for"] = ",".join(sorted(self._fresh_inputs.late)) or "-"
             values.update(self.compute_time.fields_ms("compute"))
             values.update(self.leads.fields_ms("lead"))
         return [diagnostics.diagnostic_status(diagnostics.status_prefix(self), "control", level,
