@@ -100,20 +100,23 @@ def in_process(a, periods) -> list:
     for k, ms in enumerate(periods):
         sc = scenario_with_period(a.duration, ms * 1e-3, out)
         kept = {}
-        r = run_in_process(sc, a.mode, run_dir=os.path.join(out, f"bag_{ms:g}ms"), extra=with_priority(a.priority) + a.param,
+        r = run_in_process(sc, a.mode, run_dir=os.path.join(out, f"bag_{ms:g}ms"),
+                           extra=with_priority(a.priority) + a.param,
                            domain_id=60 + k, record=not a.no_record, intra_process=not a.no_intra_process,
                            keep=lambda nodes: kept.update(sim=nodes["sim_node"].counters(),
                                                                ctl=nodes["controller_node"].statuses()))
         s = kept["sim"]
-        print({v.key: v.value for v in kept["ctl"][0].values if "lead" in v.key or "age" in v.key or "wait" in v.key})
+        ctl = {v.key: v.value for v in kept["ctl"][0].values}
         steps = s["steps"]
         emax, erms, nrms = run_stats(r.bag) if r.bag else (float("nan"),) * 3
         rows.append(f"| {ms:g} ms | {emax:.2f} / {erms:.2f} | {nrms:.1f} % | {s['latency_p50_ms']} / "
                     f"{s['latency_p99_ms']} / {s['latency_p99.9_ms']} / {s['latency_max_ms']} | "
-                    f"{100.0 * s['missed_periods'] / max(steps, 1):.1f} % | {1e3 * r.cpu_time / steps:.2f} |")
+                    f"{100.0 * s['missed_periods'] / max(steps, 1):.1f} % | {1e3 * r.cpu_time / steps:.2f} | "
+                    f"{ctl.get('lead_p50_ms', '-')} / {ctl.get('lead_p99_ms', '-')} |")
         print(rows[-1], flush=True)
     return ["| period | tool error max / RMS, mm | worst observer NRMS | latency p50 / p99 / p99.9 / max, ms "
-            "(last 1000 periods) | missed periods | CPU per period, ms |", "|---|---|---|---|---|---|"] + rows
+            "(last 1000 periods) | missed periods | CPU per period, ms | controller lead p50 / p99, ms |",
+            "|---|---|---|---|---|---|---|"] + rows
 
 
 def main() -> int:

@@ -26,8 +26,11 @@ controller_node:
     id_shared: true             # one hydrodynamic (and payload) factor for the arm, from all joints
     id_payload: true            # also identify a point payload at the tool (kg)
     id_payload_max: 5.0         # kg, projection bound
-    control_period: 0.001       # s, dt of the very first step
-    timing: lockstep            # lockstep: wait for P and D^ of each state | realtime: never wait
+    control_period: 0.001       # s, dt of the very first step (the launcher passes the scenario's)
+    timing: lockstep            # lockstep: wait for P and D^ of each state | realtime: wait at most input_wait
+    input_wait: 0.3             # realtime: x control_period, longest wait of a state for its own P and D^
+    delay_compensation: true    # realtime: predict the state to when the command acts (its age)
+    command_transport: 0.0      # s, realtime: command publish -> drive applies it (added to the age)
     use_drive_states: false     # true: alpha' from drive_states instead of ip q'
     max_input_age: 0.05         # s, realtime: an older P or D^ counts as missing
     input_timeout: 1.0          # s wall time before a state is computed with the inputs it has

@@ -32,7 +32,9 @@ observer_node:
     detect_reversal_hold: 0.05 # s after a speed reversal not counted as evidence
     detect_lag_weight: 3.0     # sigma^2 = sigma_0^2 + (3 (L/R) d(P/ip)/dt)^2: eq. 23 leaves the lag out
     detect_ignore_before: 0.8  # s, start-up transient (the arm catching up with the reference) neither judged nor learnt
-    timing: lockstep           # lockstep: pair each state with its P | realtime: never wait
+    timing: lockstep           # lockstep: pair each state with its P | realtime: wait at most input_wait
+    control_period: 0.001      # s, the drive stack's period (the launcher passes the scenario's)
+    input_wait: 0.3            # realtime: x control_period, longest wait of a state for its own P
     use_drive_states: false    # true: alpha' and km I from drive_states instead of joint_states
     publish_residual: true     # observer/residual (analysis)
     pairing_timeout: 0.5       # s wall time to wait for the /idp/torques of a state

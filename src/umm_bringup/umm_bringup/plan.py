@@ -177,7 +177,7 @@ def plan(scenario_path: str, mode: str, run_dir: str, config_dir: str = "config/
     by_name = {s.name: s for s in specs}
     by_name["reference_node"].overrides.update(scenario=scenario_path)
     by_name["idp_node"].overrides.update(arm)
-    by_name["observer_node"].overrides.update(drives)
+    by_name["observer_node"].overrides.update(drives, control_period=scenario.control_period)
     by_name["controller_node"].overrides.update({**drives, **arm}, mode=mode,
                                                control_period=scenario.control_period)
     expected = sum(1 for n in GRAPH["/joint_states"][1] if n in by_name)

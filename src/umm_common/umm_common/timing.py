@@ -166,10 +166,12 @@ class InputWait:
         self.pending = None
         return stamp, payload
 
-    def reset(self) -> None:
+    def reset(self, keep_from: int | None = None) -> None:
+        """A new run: nothing pending, nothing late; the inputs stamped ``keep_from`` or later
+        are kept (a new run's first inputs may come before its first state)."""
         if self.pending is not None:
             self._cancel()
-        self.latest.clear()
+        self.latest = {k: v for k, v in self.latest.items() if keep_from is not None and v[0] >= keep_from}
         self.late.clear()
         self.pending = None
         self._answered = None

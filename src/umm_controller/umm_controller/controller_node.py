@@ -12,16 +12,17 @@ the mode uses). After ``input_timeout`` s of wall time (or when a newer state ar
 computed with what is there, in the mode those inputs allow (modes.degraded_mode), with WARN;
 an input that timed out is then not waited for again until one of its messages arrives.
 
-``timing: realtime`` (a plant that does not wait): a state whose own P and D^ (the inputs its
-mode needs, carrying its stamp) are in is answered at once; else it waits for them at most
-``input_wait`` x ``control_period`` of wall time (a cancelled one-shot timer, never blocking
-the executor), then is answered from the freshest there are (normally one period old; their
-stamps say so). ``delay_compensation``: the command acts from when it reaches the drive, not from
-the state's stamp, so the state is predicted that far ahead (lead = the state's age when the
-command is computed + ``command_transport``, at most one period: q + q' lead + q*'' lead^2 / 2,
-q' + q*'' lead) and the reference sampled there. An input that missed the wait is not waited for again until it catches up
-(a dead node costs no latency). An input older than ``max_input_age`` counts as missing
-(degraded mode). dt is the measured time between states. The age of the inputs used and the node's own state-to-command time are on
+``timing: realtime`` (a plant that does not wait): a state whose own inputs (those its mode
+needs, carrying its stamp) are in is answered at once; else it waits for them at most
+``input_wait`` x ``control_period`` of wall time (umm_common.timing.InputWait: a one-shot timer,
+never blocking the executor), then is answered from the freshest there are (their stamps say
+how old). An input that missed a wait is not waited for again until one comes within the wait
+of its state (a dead node costs one wait). ``delay_compensation``: the command acts when it
+reaches the drive, not at the state's stamp, so the state is predicted that far ahead (lead =
+the state's age when the command is computed + ``command_transport``, at most one period:
+q + q' lead + q*'' lead^2 / 2, q' + q*'' lead) and the reference sampled there. An input older
+than ``max_input_age`` counts as missing (degraded mode). dt is the measured time between
+states. The age of the inputs used, the lead and the node's own state-to-command time are on
 /diagnostics.
 
 No reference yet: hold the first measured position (q* = q0, q*' = 0). A non-finite command is
@@ -236,7 +237,7 @@ class ControllerNode(ManagedNode):
             return self._drop(topics.JOINT_STATES, exc)
         if verdict == StampPolicy.NEW_RUN:
             early = self._inputs.get(stamp)   # inputs of the new run's first state that came first
-            self._reset_run()
+            self._reset_run(keep_from=stamp)
             if early is not None:
                 self._inputs[stamp] = early
         q, qd = a["position"], a["velocity"]
@@ -310,9 +311,9 @@ class ControllerNode(ManagedNode):
                 self._missing.update(k for k in self._needs() if k not in b)
                 self._compute(s)
 
-    def _reset_run(self) -> None:
+    def _reset_run(self, keep_from: int | None = None) -> None:
         self._inputs.clear()
-        self._fresh_inputs.reset()
+        self._fresh_inputs.reset(keep_from)
         self._last_stamp = None
         self._hold = None
         self.reference.new_run()

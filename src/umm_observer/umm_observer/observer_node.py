@@ -16,8 +16,9 @@ file's conversion) or from ``drive_states`` (rotor speed and km I measured by th
 ``timing: lockstep``: a state is processed once the ``idp/torques`` of the same stamp is in; if
 it does not come within ``pairing_timeout`` s of wall time (or a P of a newer stamp arrives
 first), with the latest P (zeros if none yet), WARN (counter ``p_fallbacks``).
-``timing: realtime``: every state is processed at once with the freshest P there is (normally
-one period old; its age is reported). Stamps follow umm_common.stamps (duplicates and stale
+``timing: realtime``: a state is processed as soon as the P of its stamp is in, waiting for it
+at most ``input_wait`` x ``control_period`` (umm_common.timing.InputWait, as controller_node),
+else with the freshest P there is (its age is reported). Stamps follow umm_common.stamps (duplicates and stale
 states dropped and counted; only a new run resets the observers). docs/observer.md.
 """
 from __future__ import annotations
@@ -34,7 +35,7 @@ from umm_common.lifecycle import ManagedNode
 from umm_common.parameters import Param, ParameterTable
 from umm_common.runtime import declare_parameters, run_node, warn_throttled
 from umm_common.stamps import StampPolicy
-from umm_common.timing import LatencyStats
+from umm_common.timing import InputWait, LatencyStats
 from umm_dynamics import load_drives
 
 from .observer import (CONTROL_ESTIMATES, DETECTOR_METHODS, DIAGNOSIS, DIAGNOSIS_OBSERVERS, ESTIMATE_FILTERS,
@@ -98,8 +99,12 @@ PARAMETERS = ParameterTable(
           target=(DetectorParams, "lag_weight"), min=0.0),
     Param("detect_ignore_before", "s, start-up transient not judged", target=(DetectorParams, "ignore_before"),
           min=0.0),
-    Param("timing", "lockstep: pair each state with its own P; realtime: never wait, use the freshest P",
-          "lockstep", choices=TIMINGS),
+    Param("timing", "lockstep: pair each state with its own P; realtime: wait for it at most input_wait, "
+          "then use the freshest P", "lockstep", choices=TIMINGS),
+    Param("control_period", "s, the drive stack's period (real time: the unit of input_wait)", 0.001,
+          min=0.0, above=True),
+    Param("input_wait", "realtime: longest wait of a state for its own P, as a fraction of control_period "
+          "(0: at once with the freshest)", 0.3, min=0.0, max=1.0),
     Param("use_drive_states", "read alpha' and km I from drive_states instead of joint_states", False),
     Param("publish_residual", "publish observer/residual (analysis; one more message per step)", True),
     Param("pairing_timeout", "s of wall time to wait for the idp/torques of a state (lockstep)", 0.5,
@@ -163,6 +168,13 @@ class ObserverNode(ManagedNode):
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         if not self.realtime:
             self.create_timer(min(0.05, p["pairing_timeout"] / 2), self._check_timeouts, clock=wall)
+        wait = p["input_wait"] * p["control_period"] if self.realtime else 0.0
+        timer = None
+        if wait > 0.0:
+            timer = self.create_timer(wait, lambda: self._fresh_inputs.over(), clock=wall)
+            timer.cancel()              # armed (reset) by a state that waits
+        self._fresh_inputs = InputWait(("P",), wait, self._process_realtime,
+                                       timer.reset if timer else None, timer.cancel if timer else None)
         self.create_timer(p["diagnostics_period"], self._report, clock=wall)
 
     def _on_change(self, changed: dict) -> None:
@@ -199,6 +211,7 @@ class ObserverNode(ManagedNode):
     def deactivate(self) -> None:
         """Nothing more is estimated or published: the states still waiting for their P go."""
         self._pending.clear()
+        self._fresh_inputs.take_pending()
 
     def activate(self) -> None:
         if self.stamps.last is not None:
@@ -214,16 +227,9 @@ class ObserverNode(ManagedNode):
         except messages.BadMessage as exc:
             return self._drop(topic, exc)
         if verdict == StampPolicy.NEW_RUN:
-            self._new_run()
+            self._new_run(keep_from=stamp)
         if self.realtime:
-            P = self._latest_P
-            if P is None:
-                self.p_fallbacks += 1
-                P = np.zeros(self.drives.n)
-            else:
-                self.p_age.add((stamp - self._latest_P_stamp) * 1e-9)
-            self._pending[stamp] = (alpha_dot, motor_torque, 0.0, alpha)
-            return self._process(stamp, P)
+            return self._fresh_inputs.state(stamp, (alpha_dot, motor_torque, 0.0, alpha))
         self._pending[stamp] = (alpha_dot, motor_torque, time.monotonic(), alpha)
         self._flush()
 
@@ -235,7 +241,7 @@ class ObserverNode(ManagedNode):
         self._latest_P = a["effort"]
         self._latest_P_stamp = stamp
         if self.realtime:
-            return
+            return self._fresh_inputs.input("P", stamp, a["effort"])
         self._torques[stamp] = a["effort"]
         if len(self._torques) > 100:
             for s in sorted(self._torques)[:-100]:
@@ -246,14 +252,26 @@ class ObserverNode(ManagedNode):
                 self._process(s, self._latest_P, fallback=True)
         self._flush()
 
+    def _process_realtime(self, stamp: int, state) -> None:
+        got = self._fresh_inputs.get("P")
+        if got is None:
+            self.p_fallbacks += 1
+            P = np.zeros(self.drives.n)
+        else:
+            self.p_age.add((stamp - got[0]) * 1e-9)
+            P = got[1]
+        self._pending[stamp] = state
+        self._process(stamp, P)
+
     def _drop(self, topic: str, exc) -> None:
         self.dropped += 1
         warn_throttled(self, "dropped", f"{topic} dropped ({self.dropped} so far): {exc}")
 
-    def _new_run(self) -> None:
+    def _new_run(self, keep_from: int | None = None) -> None:
         """A new run (stamp 0 again, or a new time base): observers and detector restart."""
         self.new_runs += 1
         self.core.new_run()
+        self._fresh_inputs.reset(keep_from)
         self._pending.clear()
 
     def _flush(self) -> None:
