@@ -44,15 +44,22 @@ def joint_reference(scenario):
     return ik_reference(arm, tool_path(scenario.path, scenario.file), scenario.duration)
 
 
-def plant_run(scenario, ref, h, width=COULOMB_WIDTH):
-    """(q trajectory, wall s of the stepping) of the PD-driven run at internal step h."""
-    sim = Simulation(scenario, internal_step=h, coulomb_width=width)
+def plant_run(scenario, ref, h, width=COULOMB_WIDTH, integration_step=None, arrival=None):
+    """(q trajectory, wall s of the stepping) of the PD-driven run at internal step h.
+    ``arrival`` (fraction of the period, real time): each command acts from there, the previous
+    one before it; ``integration_step``: the real-time RK4 step bound (Plant)."""
+    sim = Simulation(scenario, internal_step=h, coulomb_width=width, integration_step=integration_step)
     sim.start(ref.q[0])
     qs = [sim.plant.q]
+    ratio = sim.steps_per_period
+    j = None if arrival is None else int(round(arrival * ratio))
+    u_prev = np.zeros(sim.n)
     t0 = time.perf_counter()
     while not sim.finished:
         q_ref, qd_ref, _ = ref.sample(sim.k * sim.dt)
-        sim.step(KP * (q_ref - sim.plant.q) + KD * (qd_ref - sim.plant.qd))
+        u = KP * (q_ref - sim.plant.q) + KD * (qd_ref - sim.plant.qd)
+        sim.step_held([(ratio, u)] if j is None else [(j, u_prev), (ratio - j, u)])
+        u_prev = u
         qs.append(sim.plant.q)
     return np.array(qs), time.perf_counter() - t0
 
@@ -124,6 +131,20 @@ def main() -> int:
         mark = "  (default)" if h == INTERNAL_STEP else ""
         print(f"{h:>16.1e} {sim_time / h / wall:>10.0f} {sim_time / wall:>10.2f} "
               f"{np.max(np.abs(q - fine)):>13.2e}{mark}", flush=True)
+    # real time: each command acts 0.3 of a period after its state (a split span), the 1e-4 s
+    # command grid integrated with RK4 steps of at most integration_step (sim_node's parameter)
+    fine_rt, _ = plant_run(sc, ref, FINE_STEP, arrival=0.3)
+    print(f"real time (each command from 0.3 of the period on), against the same at {FINE_STEP} s:")
+    print(f"{'integration step s':>19} {'spans/s':>10} {'plant RTF':>10} {'max |dq| rad':>13}")
+    for hi in (None, 2.5e-4, 5e-4):
+        walls, q = [], None
+        for _ in range(a.repeats):
+            q, w = plant_run(sc, ref, INTERNAL_STEP, integration_step=hi, arrival=0.3)
+            walls.append(w)
+        wall = statistics.median(walls)
+        label = f"{hi:.1e}" if hi is not None else f"{INTERNAL_STEP:.1e} (grid)"
+        print(f"{label:>19} {2 * sc.steps / wall:>10.0f} {sim_time / wall:>10.2f} "
+              f"{np.max(np.abs(q - fine_rt)):>13.2e}", flush=True)
     if not a.no_node:
         rtf = node_rtf(a.scenario, ref, INTERNAL_STEP, a.repeats)
         print(f"sim_node lockstep vs instant responder (internal step {INTERNAL_STEP} s): real-time factor {rtf:.2f}")

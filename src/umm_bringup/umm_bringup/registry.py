@@ -40,6 +40,9 @@ REALTIME_PRIORITIES = {"sim_node": REALTIME_PRIORITY, "controller_node": REALTIM
 REALTIME_OVERRIDES = (
     "sim_node:mode:=realtime", "controller_node:timing:=realtime", "observer_node:timing:=realtime",
     "idp_node:timing:=realtime", "observer_node:publish_residual:=false",
+    # RK4 steps of at most 0.25 ms over each held command's span (commands still act on the
+    # 0.1 ms grid): 1.9e-6 rad from the 1e-5 s reference, the plant 1.8x cheaper (bench_sim)
+    "sim_node:integration_step:=0.00025",
 ) + tuple(f"{n}:realtime_priority:={p}" for n, p in REALTIME_PRIORITIES.items()) + tuple(
     f"{n}:use_sim_time:=false" for n in ("idp_node", "observer_node", "controller_node", "reference_node",
                                          "recorder_node"))

@@ -33,6 +33,8 @@ compiled hydrodynamics and drive kernels but is invalidated only when this file 
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -175,6 +177,33 @@ def advance(K, w_all, w_drag, energy, dp, width, amp, u, y, h, nsteps, limited, 
 
 
 @njit(cache=True)
+def advance_voltage(K, w_all, w_drag, energy, dp, width, u, y, h, nsteps, u_applied, v_sat, limited):
+    """:func:`advance` of the voltage interface with the command's limit in the same call:
+    u_applied = clip(u, -u_max, u_max), v_sat = |u| > u_max (NaN passes as NaN, unsaturated);
+    returns (max |u_applied|, whether y is still finite): what a control period's step books."""
+    n = dp.shape[0]
+    peak = 0.0
+    for i in range(n):
+        um = dp[i, P_UMAX]
+        x = u[i]
+        v_sat[i] = abs(x) > um
+        if x > um:
+            x = um
+        elif x < -um:
+            x = -um
+        u_applied[i] = x
+        if abs(x) > peak:
+            peak = abs(x)
+    vlimited = np.zeros(n, dtype=np.bool_)
+    advance(K, w_all, w_drag, energy, dp, width, AMP_VOLTAGE, u_applied, y, h, nsteps, limited, vlimited)
+    finite = True
+    for j in range(y.shape[0]):
+        if not np.isfinite(y[j]):
+            finite = False
+    return peak, finite
+
+
+@njit(cache=True)
 def acceleration_and_load(K, w_all, w_drag, dp, width, y, n):
     """(q'', P) of the state y: the arm's acceleration (rates with M_h(q); :meth:`Plant.acceleration`)
     and its inverse dynamics there (hd.rnea, as ``arm.inverse_dynamics``), in one call: the
@@ -211,16 +240,23 @@ class Plant:
     :func:`umm_sim.simulation.plant_arm`); ``drives``: the drive parameters in force (the
     plant's copy, changed by events through :meth:`set_drives`).
     ``energy=True`` also integrates the energy bookkeeping (one more kernel call per stage).
+    ``integration_step`` (real time): a held command's span of m internal steps is integrated
+    with ceil(m h / integration_step) equal RK4 steps instead of m (the command grid stays h);
+    None: one RK4 step per internal step, the lockstep experiment's.
     """
 
     def __init__(self, arm, drives: Drives, *, internal_step: float = INTERNAL_STEP,
-                 coulomb_width: float = COULOMB_WIDTH, energy: bool = False, command_interface: str = "voltage"):
+                 coulomb_width: float = COULOMB_WIDTH, energy: bool = False, command_interface: str = "voltage",
+                 integration_step: float | None = None):
         if list(drives.joint_names) != list(arm.joint_names):
             raise ValueError(f"drives {list(drives.joint_names)} do not match the arm's joints {arm.joint_names}")
         if not internal_step > 0.0:
             raise ValueError(f"internal_step must be > 0, got {internal_step}")
         if not coulomb_width >= 0.0:
             raise ValueError(f"coulomb_width must be >= 0, got {coulomb_width}")
+        if integration_step is not None and not integration_step > 0.0:
+            raise ValueError(f"integration_step must be > 0, got {integration_step}")
+        self.integration_step = None if integration_step is None else float(integration_step)
         self.arm = arm
         self.n = arm.n
         self.h = float(internal_step)
@@ -287,19 +323,37 @@ class Plant:
         nsteps = int(round(duration / self.h))
         if nsteps < 1 or abs(nsteps * self.h - duration) > 1e-9 * max(duration, 1.0):
             raise ValueError(f"duration {duration} s is not a whole number of internal steps of {self.h} s")
+        return self.advance_steps(u, nsteps)[:3]
+
+    def advance_steps(self, u, nsteps: int):
+        """:meth:`advance` over ``nsteps`` internal steps; returns (u_applied, voltage_saturated,
+        current_saturated, max |u_applied|, whether the state is still finite). With
+        ``integration_step`` the span is integrated with ceil(nsteps h / integration_step) equal
+        RK4 steps."""
+        h = self.h
+        if self.integration_step is not None and self.integration_step != self.h:
+            duration = nsteps * self.h
+            nsteps = max(1, math.ceil(duration / self.integration_step - 1e-9))
+            h = duration / nsteps
+        limited = np.zeros(self.n, dtype=np.bool_)
+        if self._amp == AMP_VOLTAGE:      # the paper's interface: one compiled call
+            u_applied = np.empty(self.n)
+            v_sat = np.zeros(self.n, dtype=np.bool_)
+            peak, finite = advance_voltage(self.arm.K, self.arm.weights, self._w_drag, self.energy, self._dp,
+                                           self.width, np.ascontiguousarray(u, dtype=float), self.y, h, nsteps,
+                                           u_applied, v_sat, limited)
+            return u_applied, v_sat, limited, peak, finite
         u = np.asarray(u, dtype=float)
         d = self.drives
         u_max = d.command_limit(self.command_interface)
         u_applied = np.clip(u, -u_max, u_max)
         v_sat = np.abs(u) > u_max
-        setpoint = u_applied if self._amp == AMP_VOLTAGE else d.current_from_command(self.command_interface, u_applied)
-        limited = np.zeros(self.n, dtype=np.bool_)
+        setpoint = d.current_from_command(self.command_interface, u_applied)
         vlimited = np.zeros(self.n, dtype=np.bool_)
         advance(self.arm.K, self.arm.weights, self._w_drag, self.energy, self._dp, self.width, self._amp,
-                np.ascontiguousarray(setpoint), self.y, self.h, nsteps, limited, vlimited)
-        if self._amp == AMP_CURRENT:
-            v_sat = v_sat | vlimited
-        return u_applied, v_sat, limited
+                np.ascontiguousarray(setpoint), self.y, h, nsteps, limited, vlimited)
+        return (u_applied, v_sat | vlimited, limited, float(np.max(np.abs(u_applied))),
+                bool(np.isfinite(self.y).all()))
 
     # ------------------------------------------------------------------ outputs
     def acceleration(self) -> np.ndarray:

@@ -54,8 +54,10 @@ PARAMETERS = ParameterTable(
     Param("scenario", "the scenario file (docs/scenarios.md)", "config/scenarios/paper_sine.yaml", kind="path"),
     Param("mode", "lockstep: wait for one command per state (deterministic); realtime: wall clock",
           "lockstep", choices=MODES),
-    Param("internal_step", "s, RK4 step of the plant; must divide the control period", INTERNAL_STEP,
-          min=0.0, above=True),
+    Param("internal_step", "s, RK4 step of the plant and the grid a command is applied on (from the first "
+          "internal step after its arrival); must divide the control period", INTERNAL_STEP, min=0.0, above=True),
+    Param("integration_step", "s, real time: the longest RK4 step over a span of one held command (0: "
+          "internal_step); commands still act on the internal_step grid", 0.0, min=0.0),
     Param("coulomb_width", "rad/s at the rotor: Mc = Mfr tanh(alpha'/width); 0 = sign()", COULOMB_WIDTH, min=0.0),
     Param("command_timeout", "wall s without a valid command -> 0 V and ERROR", 1.0, min=0.0, above=True),
     Param("expected_subscribers", "start once joint_states has this many subscribers", 1, min=0),
@@ -113,6 +115,7 @@ class SimNode(ManagedNode):
         if p["arm_urdf"]:
             scenario = replace(scenario, arm_urdf=p["arm_urdf"], arm_hydro=p["arm_hydro"])
         self.sim = Simulation(scenario, internal_step=p["internal_step"], coulomb_width=p["coulomb_width"],
+                              integration_step=p["integration_step"] or None,
                               drives_file=p["drives"] or None, command_interface=p["command_interface"],
                               source=parameters_label(self))
         self.scenario = scenario

@@ -59,7 +59,7 @@ class Simulation:
 
     def __init__(self, scenario, *, internal_step: float = INTERNAL_STEP,
                  coulomb_width: float = COULOMB_WIDTH, energy: bool = False, arm=None, drives_file=None,
-                 command_interface: str = "voltage", source: str | None = None):
+                 command_interface: str = "voltage", source: str | None = None, integration_step=None):
         self.scenario = scenario
         nominal_arm = arm if arm is not None else load_arm(scenario.arm_urdf, scenario.arm_hydro)
         self.arm = plant_arm(scenario, nominal_arm)
@@ -86,10 +86,11 @@ class Simulation:
         # need the drives file's current loop: a ConfigError naming ``source`` otherwise
         self.nominal.check_interface(command_interface, source or (drives_file or scenario.drives))
         self.command_interface = command_interface
-        self.plant = Plant(self.arm, self.nominal, internal_step=internal_step,
-                           coulomb_width=coulomb_width, energy=energy, command_interface=command_interface)
+        self.plant = Plant(self.arm, self.nominal, internal_step=internal_step, coulomb_width=coulomb_width,
+                           energy=energy, command_interface=command_interface, integration_step=integration_step)
         self._kwargs = dict(internal_step=internal_step, coulomb_width=coulomb_width, energy=energy, arm=nominal_arm,
-                            drives_file=drives_file, command_interface=command_interface, source=source)
+                            drives_file=drives_file, command_interface=command_interface, source=source,
+                            integration_step=integration_step)
         self.sensors = SensorModel(scenario.sensors, self.n, self.nominal.ip, self.dt)
         # event i takes effect at the first step boundary at or after its time
         self._event_steps = [int(math.ceil(ev.time / self.dt - 1e-9)) for ev in scenario.events]
@@ -166,8 +167,7 @@ class Simulation:
         while nsteps > 0 and not self.finished:
             m = min(nsteps, self._ratio - self.substep)
             try:
-                u_last, v_sat, i_sat = self.plant.advance(u, m * self.plant.h)
-                finite = bool(np.isfinite(self.plant.y).all())
+                u_last, v_sat, i_sat, peak, finite = self.plant.advance_steps(u, m)
             except ValueError:      # hydrodynamics.solve_spd met a non-finite mass matrix
                 finite = False
             if not finite:
@@ -176,7 +176,8 @@ class Simulation:
                     f"(command {np.asarray(u).tolist()}); internal_step or coulomb_width too large?")
             self._v_period |= v_sat
             self._i_period |= i_sat
-            self.max_abs_u = max(self.max_abs_u, float(np.max(np.abs(u_last))))
+            if peak > self.max_abs_u:
+                self.max_abs_u = peak
             self.u_applied = u_last
             nsteps -= m
             self.substep += m
