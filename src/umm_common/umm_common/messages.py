@@ -7,6 +7,7 @@ Joint-name reordering (a JointState's names in any order) is defined here once.
 from __future__ import annotations
 
 import array
+import math
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -46,16 +47,24 @@ def permutation(names, joint_names) -> np.ndarray | None:
 
 def joint_state_to_arrays(msg: JointState, joint_names: list, fields=("position", "velocity", "effort")):
     """(stamp_ns, {field: array in joint_names order}) from a JointState; BadMessage on any
-    mismatch. Only the listed ``fields`` are required (and checked finite)."""
+    mismatch. Only the listed ``fields`` are required (and checked finite). Per state on every
+    node: the checks run on the message's own array.array (math.isfinite per value is ~4x
+    cheaper than numpy's on 3 values)."""
     n = len(joint_names)
-    perm = permutation(msg.name, joint_names)
+    names = msg.name
+    perm = None if names == joint_names else permutation(names, joint_names)
     out = {}
     for f in fields:
-        arr = np.asarray(getattr(msg, f), dtype=float)
-        if arr.shape != (n,):
-            raise BadMessage(f"{f} has {arr.shape[0] if arr.ndim else 0} values, expected {n}")
-        if not np.isfinite(arr).all():
+        raw = getattr(msg, f)
+        if len(raw) != n:
+            raise BadMessage(f"{f} has {len(raw)} values, expected {n}")
+        try:
+            finite = all(map(math.isfinite, raw))
+        except TypeError:
+            finite = False
+        if not finite:
             raise BadMessage(f"{f} has non-finite values")
+        arr = np.asarray(raw, dtype=float)
         out[f] = arr if perm is None else arr[perm]
     return stamp_to_ns(msg.header.stamp), out
 
@@ -113,12 +122,16 @@ def answered_stamp(msg: Float64MultiArray) -> int | None:
 
 def float_array_to_vector(msg: Float64MultiArray, n: int) -> np.ndarray:
     """The ``data`` of a command of exactly ``n`` finite values, else BadMessage."""
-    arr = np.asarray(msg.data, dtype=float)
-    if arr.shape != (n,):
-        raise BadMessage(f"expected {n} values, got {arr.shape[0] if arr.ndim else 0}")
-    if not np.isfinite(arr).all():
+    raw = msg.data
+    if len(raw) != n:
+        raise BadMessage(f"expected {n} values, got {len(raw)}")
+    try:
+        finite = all(map(math.isfinite, raw))
+    except TypeError:
+        finite = False
+    if not finite:
         raise BadMessage("non-finite values")
-    return arr
+    return np.array(raw, dtype=float)
 
 
 def reference_to_msg(ref, stamp_ns: int = 0) -> JointTrajectory:
