@@ -118,3 +118,49 @@ def test_bag_write_records_is_write_one_by_one(tmp_path):
         return (d / "run_0.mcap").read_bytes(), (d / "metadata.yaml").read_text()
 
     assert bag("one", False) == bag("many", True)
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(st.lists(st.tuples(st.text("abc u0123456789,", max_size=9), st.integers(0, 2**32 - 1),
+                          st.integers(0, 2**32 - 1)), max_size=3),
+       st.integers(0, 2**32 - 1), st.lists(st.floats(allow_nan=False), max_size=50))
+def test_float64_multi_array_encoder_is_rosbags_serializer(dims, offset, values):
+    """The composed recorder's encoder of rclpy Float64MultiArray objects (commands, ground
+    truth): rosbags' CDR byte for byte, and rclpy reads it back as the same message."""
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    from umm_bringup.cdr import encode_float64_multi_array_msg, serialize
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=lab, size=a, stride=b) for lab, a, b in dims]
+    msg.layout.data_offset = offset
+    msg.data = values
+    T = TS.types
+    ref_msg = T["std_msgs/msg/Float64MultiArray"](
+        layout=T["std_msgs/msg/MultiArrayLayout"](
+            dim=[T["std_msgs/msg/MultiArrayDimension"](label=lab, size=a, stride=b) for lab, a, b in dims],
+            data_offset=offset), data=np.array(values, float))
+    reference = bytes(TS.serialize_cdr(ref_msg, "std_msgs/msg/Float64MultiArray"))
+    assert encode_float64_multi_array_msg(msg) == reference == serialize(msg)
+    assert deserialize_message(reference, Float64MultiArray) == msg
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(st.integers(0, 2**31 * 10**9 - 1), st.lists(st.text("abcxyz_12", min_size=1, max_size=7), max_size=4),
+       st.text("abc", max_size=5), st.data())
+def test_joint_state_message_encoder_is_rosbags_serializer(stamp, names, frame, data):
+    """serialize() of rclpy JointState objects: rosbags' CDR byte for byte; another type goes
+    through rclpy's serialize_message."""
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+
+    from umm_bringup.cdr import serialize
+    from umm_common.messages import arrays_to_joint_state
+    n = len(names)
+    vals = [data.draw(st.sampled_from([0, n])) for _ in range(3)]
+    arrays = [data.draw(st.lists(st.floats(allow_nan=False), min_size=k, max_size=k)) for k in vals]
+    msg = arrays_to_joint_state(stamp, names, *[a if a else None for a in arrays], frame_id=frame)
+    reference = bytes(TS.serialize_cdr(joint_state(stamp, names, *arrays, frame=frame), "sensor_msgs/msg/JointState"))
+    assert serialize(msg) == reference
+    s = String(data="hello")
+    assert serialize(s) == serialize_message(s)

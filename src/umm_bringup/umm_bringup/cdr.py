@@ -1,4 +1,5 @@
-"""sensor_msgs/msg/JointState <-> CDR bytes without rclpy, fast (offline tools: umm_observer.replay).
+"""sensor_msgs/msg/JointState <-> CDR bytes without rclpy, fast (offline tools: umm_observer.replay;
+the composed recorder: :func:`serialize`, std_msgs/msg/Float64MultiArray too).
 
 The byte layout is the one rmw_fastrtps puts on the wire and the recorder writes into bags
 (little-endian CDR, encapsulation header ``00 01 00 00``, alignment counted from the end of
@@ -10,6 +11,7 @@ serializer (test_cdr.py). A generic decoder costs ~25 us a message; this one ~3 
 """
 from __future__ import annotations
 
+import array
 import struct
 
 import numpy as np
@@ -146,11 +148,65 @@ class JointStateEncoder:
         return struct.Struct("".join(fmt))
 
     def encode(self, stamp_ns: int, position=(), velocity=(), effort=()) -> bytes:
-        arrays = [a.tolist() if type(a) is np.ndarray and a.ndim == 1 else np.asarray(a, dtype=float).ravel().tolist()
-                  for a in (position, velocity, effort)]
+        arrays = [a.tolist() if type(a) is array.array or (type(a) is np.ndarray and a.ndim == 1)
+                  else np.asarray(a, dtype=float).ravel().tolist() for a in (position, velocity, effort)]
         sizes = (len(arrays[0]), len(arrays[1]), len(arrays[2]))
         s = self._structs.get(sizes)
         if s is None:
             s = self._structs[sizes] = self._struct(sizes)
         return s.pack(ENCAPSULATION, stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000, self._prefix,
                       sizes[0], *arrays[0], sizes[1], *arrays[1], sizes[2], *arrays[2])
+
+
+_JOINT_STATE_ENCODERS = {}      # (names, frame_id) -> JointStateEncoder
+
+
+def encode_joint_state_msg(msg) -> bytes:
+    """The CDR bytes of a JointState message object (what rclpy's serialize_message gives, but for
+    the padding bytes, which rclpy leaves unset): ~2.5x faster, an encoder kept per names and
+    frame id."""
+    key = (tuple(msg.name), msg.header.frame_id)
+    enc = _JOINT_STATE_ENCODERS.get(key)
+    if enc is None:
+        if len(_JOINT_STATE_ENCODERS) > 256:
+            _JOINT_STATE_ENCODERS.clear()
+        enc = _JOINT_STATE_ENCODERS[key] = JointStateEncoder(*key)
+    st = msg.header.stamp
+    return enc.encode(st.sec * 1_000_000_000 + st.nanosec, msg.position, msg.velocity, msg.effort)
+
+
+def encode_float64_multi_array_msg(msg) -> bytes:
+    """The CDR bytes of a std_msgs/Float64MultiArray message object: layout.dim (uint32 count,
+    per dim: align 4, label as a string, uint32 size, uint32 stride), layout.data_offset (uint32),
+    data (align 4, uint32 count, align 8 when not empty, float64 values)."""
+    out = bytearray(ENCAPSULATION)
+    dims = msg.layout.dim
+    out += _U32.pack(len(dims))
+    for d in dims:
+        out += b"\x00" * _pad(len(out) - 4, 4)
+        b = d.label.encode("utf-8") + b"\x00"
+        out += _U32.pack(len(b)) + b
+        out += b"\x00" * _pad(len(out) - 4, 4)
+        out += _DIM.pack(d.size, d.stride)
+    out += b"\x00" * _pad(len(out) - 4, 4)
+    data = msg.data
+    out += _DIM.pack(msg.layout.data_offset, len(data))
+    if len(data):
+        out += b"\x00" * _pad(len(out) - 4, 8)
+        out += data.tobytes() if type(data) is array.array else np.asarray(data, dtype="<f8").tobytes()
+    return bytes(out)
+
+
+_DIM = struct.Struct("<II")
+
+
+def serialize(msg) -> bytes:
+    """CDR bytes of a message object: the fast encoders above for JointState and
+    Float64MultiArray, rclpy's serialize_message for any other type."""
+    name = type(msg).__name__
+    if name == "JointState" and type(msg).__module__.startswith("sensor_msgs"):
+        return encode_joint_state_msg(msg)
+    if name == "Float64MultiArray" and type(msg).__module__.startswith("std_msgs"):
+        return encode_float64_multi_array_msg(msg)
+    from rclpy.serialization import serialize_message
+    return serialize_message(msg)

@@ -10,7 +10,7 @@ loop back through the transport, wake the executor, take, deserialize: ~20-50 us
 in one process, measured in issue 8). The local DDS subscriptions are then removed, so nothing
 is delivered twice, and a publish with no subscriber outside the process skips the
 middleware altogether. A recorder composed into the process (recorder_node) takes the
-per-step topics by call too, serialised (``serialize_message``, ~6 us, against ~50 us for a
+per-step topics by call too, serialised (``umm_bringup.cdr.serialize``, ~4 us, against ~50 us for a
 publish to another process over UDP, measured here); /diagnostics stays on the middleware. What
 a chain publishes to the middleware and hands to the recorder goes out in publish order once
 the chain has run, after the command: the serialisation, sending and recording of the chain's
@@ -144,10 +144,11 @@ class IntraProcess:
 
 
 def _serialised(callback):
-    """A raw subscription's callback (CDR bytes) fed with a message object."""
-    from rclpy.serialization import serialize_message
+    """A raw subscription's callback (CDR bytes) fed with a message object (the fast encoders of
+    umm_bringup.cdr for the per-step types, ~4 us a message against ~10 us through rclpy)."""
+    from .cdr import serialize
 
-    return lambda msg: callback(serialize_message(msg))
+    return lambda msg: callback(serialize(msg))
 
 
 def write_parameters(specs, path: str) -> str:
