@@ -258,7 +258,8 @@ def interface_runs(paths, modes, a, notes, t_all, lockstep_sweep=()) -> list:
     The period sweep's lockstep points (``lockstep_sweep``: (name, period), the circle in
     acd_observer_ff) go through the same executor. Returns the bags."""
     points = [study.Point(name=f"iface_{i}_{p}_{m}", path=p, mode=m, axis="command_interface", value=i,
-                          overrides={"controller_node:command_interface": i, "sim_node:command_interface": i},
+                          overrides={"controller_node:command_interface": i, "sim_node:command_interface": i,
+                                     "observer_node:command_interface": i},
                           duration=a.duration, bags=a.bags, root=ROOT)
               for i in INTERFACES for p in paths for m in modes]
     points += [study.Point(name=name, path="circle", mode="acd_observer_ff", axis="control_period", value=period,

@@ -32,6 +32,8 @@ observer_node:
     detect_reversal_hold: 0.05 # s after a speed reversal not counted as evidence
     detect_lag_weight: 3.0     # sigma^2 = sigma_0^2 + (3 (L/R) d(P/ip)/dt)^2: eq. 23 leaves the lag out
     detect_ignore_before: 0.8  # s, start-up transient (the arm catching up with the reference) neither judged nor learnt
+    use_drive_commands: true   # the angle filter predicts the current from /drive_commands (eq. 1's L I' = kg u - kw alpha' - R I)
+    command_interface: voltage # what /drive_commands carries, as controller_node's: voltage (V) | current (A) | effort (N m)
     timing: lockstep           # lockstep: pair each state with its P | realtime: never wait
     use_drive_states: false    # true: alpha' and km I from drive_states instead of joint_states
     publish_residual: true     # observer/residual (analysis)

@@ -267,6 +267,14 @@ def check_files(scenario, specs: list, values: dict) -> None:
                               f"({field('controller_node', 'command_interface')[0]}): the simulator's amplifiers "
                               f"must take what the controller sends")
 
+    if "controller_node" in values and "observer_node" in values:
+        ctrl, obs = values["controller_node"]["command_interface"], values["observer_node"]["command_interface"]
+        if values["observer_node"]["use_drive_commands"] and ctrl != obs:
+            raise ConfigError(*field("observer_node", "command_interface"),
+                              f"{obs!r}, but controller_node commands {ctrl!r} "
+                              f"({field('controller_node', 'command_interface')[0]}): the observer's current "
+                              f"prediction must read what the controller sends")
+
     # the arm idp_node models (the scenario's unless overridden)
     idp = values.get("idp_node", {})
     if idp and (idp["arm_urdf"], idp["arm_hydro"]) != (scenario.arm_urdf, scenario.arm_hydro):

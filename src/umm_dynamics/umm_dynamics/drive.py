@@ -82,6 +82,28 @@ def armature_current_rate(armature_voltage, kw, alpha_dot, R, current, L):
     return (armature_voltage - kw * alpha_dot - R * current) / L
 
 
+#: the amplifier's input: 0 = voltage u (V, the paper's), 1 = current set-point I* (A)
+AMP_VOLTAGE, AMP_CURRENT = 0, 1
+
+
+@njit(cache=True)
+def amplifier_voltage(amp, command, kg, u_max, wc, L, R, kw, alpha_dot, current):
+    """Armature voltage V of the amplifier. Voltage input: V = kg u (u already clipped to
+    u_max). Current input (set-point I*, A): an ideal current loop of bandwidth wc, i.e. a
+    proportional loop with back-EMF and resistive feed-forward, V = L wc (I* - I) + kw alpha' + R I,
+    so that L I' = L wc (I* - I): I/I* = wc / (s + wc); limited to the armature's +-kg u_max
+    (then I' follows eq. 1 with the limited voltage). Returns (V, voltage-limited)."""
+    if amp == AMP_VOLTAGE:
+        return kg * command, False
+    V = L * wc * (command - current) + kw * alpha_dot + R * current
+    vmax = kg * u_max
+    if V > vmax:
+        return vmax, True
+    if V < -vmax:
+        return -vmax, True
+    return V, False
+
+
 @njit(cache=True)
 def _coulomb_flat(Mfr, alpha_dot, width, out):
     for i in range(out.shape[0]):

@@ -30,7 +30,8 @@ import numpy as np
 from numba import njit
 
 from umm_common.timing import MIN_SAMPLE_INTERVAL
-from umm_dynamics.drive import coulomb_torque
+from umm_dynamics.drive import (AMP_CURRENT, AMP_VOLTAGE, COMMAND_INTERFACES, amplifier_voltage,
+                                armature_current_rate, coulomb_torque)
 
 VARIANTS = ("sign", "boundary_layer")
 #: the speed the nominal friction kv alpha' + Mc(alpha') of eq. 17 is evaluated at
@@ -369,6 +370,11 @@ class AngleObserverParams:
     scale_min: float = 0.01
     scale_max: float = 10.0
     max_interval: float = 0.05                      # s, a longer gap between samples restarts the filter
+    #: with the drive command (ObserverBank ``use_drive_commands``): the electrical model's error,
+    #: std of the current per sample (A), and the least current noise the mechanical filter keeps,
+    #: as a fraction of the measured current's
+    current_model_noise: float = 0.004              # A per sample
+    command_noise_floor: float = 0.0
 
     def __post_init__(self):
         q = tuple(float(v) for v in self.jerk_intensities)
@@ -376,13 +382,13 @@ class AngleObserverParams:
         if not (self.angle_resolution > 0 and self.current_noise > 0 and len(q) >= 1 and all(v > 0 for v in q)
                 and (0 < self.p_stay <= 1 if len(q) > 1 else True) and self.friction_width > 0
                 and self.sign_width > 0 and self.noise_window > 0 and 0 < self.scale_min < self.scale_max
-                and self.max_interval > 0):
+                and self.max_interval > 0 and self.current_model_noise > 0 and 0 <= self.command_noise_floor <= 1):
             raise ValueError(f"bad angle observer parameters {self}")
 
 
 @njit(cache=True)
 def _angle_step(dt, alpha, vel, m1, P1, st, X, C, mu, qd, p_stay, sa_nom, sg_nom, J, kv, Mfr, ip, w_f, w_s, lam,
-                inv_sig_nom, s_min, s_max):
+                inv_sig_nom, s_min, s_max, cmd, cmd_ok, amp, el, q_el, c_floor):
     """One sample of the IMM angle filter per joint, compiled. ``X`` (M, 4, n) the models'
     states (alpha, alpha', d, d'), ``C`` (M, 4, 4, n) their covariances, ``mu`` (M, n) the model
     probabilities, all in place. ``st`` rows (in place): 0 alpha^, 1 alpha'^, 2 d^, 3 d'^ (the
@@ -391,7 +397,21 @@ def _angle_step(dt, alpha, vel, m1, P1, st, X, C, mu, qd, p_stay, sa_nom, sg_nom
     9 samples, 10 noise scale s, 11 estimate D^ (rotor N m), 12 noise level (std of km I per
     sample, rotor N m), 13 estimate noise (std of D^ from the combined covariance, rotor N m),
     14 bandwidth (rad/s, (K_d' / dt)^(1/4) of the combined gain: the pole of a chain with all
-    four poles there), 15 probability of the slow model."""
+    four poles there), 15 probability of the slow model, 16 the current estimate I^ (A, with the
+    command), 17 its variance (A^2), 18 1 while I^ is running, 19 the km I the mechanical
+    prediction used at the previous sample (rotor N m), 20 the measured angle of the previous
+    sample.
+
+    The drive command (``cmd_ok[i]`` > 0: ``cmd[i]`` held over the interval ending at this
+    sample, the amplifier's input ``amp`` (AMP_VOLTAGE: u clipped to u_max, V; AMP_CURRENT: I*
+    clipped, A), ``el`` (8, n) rows kg, u_max, wc, L, R, kw, km, i_max): the current is predicted
+    by eq. 1's electrical equation through the amplifier (``umm_dynamics.drive.amplifier_voltage``
+    and ``armature_current_rate``, the plant's, 10 Heun substeps, |I| <= i_max), at the mean speed
+    of the interval from the measured angles, with model noise ``q_el`` (A per sample, std) and corrected by the measured current
+    (a scalar Kalman filter, noise std s sigma_I); the mechanical filter then takes km I^ as
+    its known input, with a current noise of km sqrt(var I^), at least ``c_floor`` times the
+    measured current's. Without a command (``cmd_ok[i]`` = 0) the measured current is the
+    input, as without the option; I^ starts again from the measurement at the next command."""
     n = alpha.shape[0]
     M = qd.shape[0]
     A = np.eye(4)
@@ -428,8 +448,54 @@ def _angle_step(dt, alpha, vel, m1, P1, st, X, C, mu, qd, p_stay, sa_nom, sg_nom
         st[10, i] = s
         R = (s * sa_nom) ** 2
         sg2 = (s * sg_nom / J[i]) ** 2
-        g0 = (st[4, i] - st[6, i] / ip[i]) / J[i]
-        g1 = (m1[i] - P1[i] / ip[i]) / J[i]
+        mu1 = m1[i]
+        if cmd_ok[i] > 0.0:
+            km_i = el[6, i]
+            i_meas = m1[i] / km_i
+            r_i = (s * sg_nom / km_i) ** 2
+            if st[18, i] > 0.0:
+                # the electrical equation over the interval, command held, at the filter's speed
+                kg_i, umax_i, wc_i, L_i, R_i, kw_i, imax_i = el[0, i], el[1, i], el[2, i], el[3, i], el[4, i], \
+                    el[5, i], el[7, i]
+                # the back-EMF's speed: the mean over the interval from the measured angles (its
+                # integral over the interval is what drives the current; the quantisation error
+                # does not accumulate, unlike the filter's speed error would)
+                om = (alpha[i] - st[20, i]) / dt
+                cur = st[16, i]
+                h = dt / 10.0
+                a_i = 1.0
+                for _k in range(10):
+                    V, vlim = amplifier_voltage(amp, cmd[i], kg_i, umax_i, wc_i, L_i, R_i, kw_i, om, cur)
+                    k1 = armature_current_rate(V, kw_i, om, R_i, cur, L_i)
+                    c2 = cur + h * k1
+                    V2, vlim2 = amplifier_voltage(amp, cmd[i], kg_i, umax_i, wc_i, L_i, R_i, kw_i, om, c2)
+                    k2 = armature_current_rate(V2, kw_i, om, R_i, c2, L_i)
+                    cur = cur + 0.5 * h * (k1 + k2)
+                    if cur > imax_i:
+                        cur = imax_i
+                    elif cur < -imax_i:
+                        cur = -imax_i
+                    # d I_k / d I_k-1 (for the variance): -R/L at a voltage input or a limited
+                    # current loop, -wc in the current loop
+                    rate = wc_i if (amp != 0 and not vlim) else R_i / L_i
+                    a_i *= 1.0 - h * rate + 0.5 * (h * rate) ** 2
+                pp = a_i * a_i * st[17, i] + q_el * q_el
+                kk = pp / (pp + r_i)
+                st[16, i] = cur + kk * (i_meas - cur)
+                st[17, i] = (1.0 - kk) * pp
+            else:
+                st[16, i] = i_meas
+                st[17, i] = r_i
+                st[18, i] = 1.0
+            mu1 = km_i * st[16, i]
+            sgc = km_i * np.sqrt(st[17, i])
+            if sgc < c_floor * s * sg_nom:
+                sgc = c_floor * s * sg_nom
+            sg2 = (sgc / J[i]) ** 2
+        else:
+            st[18, i] = 0.0
+        g0 = (st[19, i] - st[6, i] / ip[i]) / J[i]
+        g1 = (mu1 - P1[i] / ip[i]) / J[i]
         # IMM mixing
         for m in range(M):
             c = 0.0
@@ -523,6 +589,8 @@ def _angle_step(dt, alpha, vel, m1, P1, st, X, C, mu, qd, p_stay, sa_nom, sg_nom
         st[15, i] = mu[0, i]
         st[5, i] = st[4, i]
         st[4, i] = m1[i]
+        st[19, i] = mu1
+        st[20, i] = alpha[i]
         st[6, i] = P1[i]
         st[9, i] += 1.0
 
@@ -537,11 +605,12 @@ class AngleObserver:
     ``bandwidth`` (rad/s, see _angle_step), ``slow_probability`` (of the slow model). The first
     sample starts the filter at the measured angle and speed, d = 0."""
 
-    _ROWS = 16
+    _ROWS = 21
     #: initial covariance of every state (the prototype's; the filter converges within ~20 ms)
     P_START = 1e-6
 
-    def __init__(self, drives, params: AngleObserverParams = AngleObserverParams()):
+    def __init__(self, drives, params: AngleObserverParams = AngleObserverParams(),
+                 command_interface: str = "voltage"):
         self.drives = drives
         self.params = params
         n = drives.n
@@ -550,6 +619,19 @@ class AngleObserver:
         d = drives
         self._drive = tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=float), (n,)))
                             for v in (d.J, d.kv, d.Mfr, d.ip))
+        # the drive command (update's ``command``): what it means at the amplifier input
+        if command_interface not in COMMAND_INTERFACES:
+            raise ValueError(f"command_interface must be one of {COMMAND_INTERFACES}, got {command_interface!r}")
+        if command_interface != "voltage" and (d.current_bandwidth is None or not np.all(d.current_bandwidth > 0)):
+            raise ValueError(f"a {command_interface} command needs every drive's current_bandwidth")
+        self.command_interface = command_interface
+        self._amp = AMP_VOLTAGE if command_interface == "voltage" else AMP_CURRENT
+        self._limit = np.ascontiguousarray(np.broadcast_to(d.command_limit(command_interface), (n,)), dtype=float)
+        wc = d.current_bandwidth if d.current_bandwidth is not None else np.zeros(n)
+        self._el = np.ascontiguousarray(np.stack([np.broadcast_to(np.asarray(v, dtype=float), (n,))
+                                                  for v in (d.kg, d.u_max, wc, d.L, d.R, d.kw, d.km, d.i_max)]))
+        self._no_cmd = np.zeros(n)
+        self._cmd_ok = np.ones(n)
         self._alloc()
 
     def _alloc(self) -> None:
@@ -581,6 +663,8 @@ class AngleObserver:
         st[5] = motor_torque
         st[6] = P
         st[9] = 1.0
+        st[19] = motor_torque
+        st[20] = alpha
         M = self._X.shape[0]
         self._X[:] = 0.0
         self._X[:, 0, :] = alpha
@@ -592,7 +676,18 @@ class AngleObserver:
         st[15] = self._mu[0]
         self._started = True
 
-    def update(self, dt: float, alpha, alpha_dot, motor_torque, P) -> np.ndarray:
+    current_estimate = property(lambda self: self._st[16].copy())
+
+    def amplifier_input(self, command) -> np.ndarray:
+        """A command of ``command_interface`` as the amplifier takes it (the plant's limits:
+        clipped to the command limit; current or effort: the set-point I*, A)."""
+        c = np.clip(np.asarray(command, dtype=float), -self._limit, self._limit)
+        return c if self.command_interface == "voltage" else \
+            np.asarray(self.drives.current_from_command(self.command_interface, c), dtype=float)
+
+    def update(self, dt: float, alpha, alpha_dot, motor_torque, P, command=None) -> np.ndarray:
+        """``command``: the drive command held over the interval ending at this sample (units of
+        ``command_interface``), or None: the measured current is the input (as without it)."""
         p = self.params
         if not self._started or not dt > MIN_SAMPLE_INTERVAL or dt > p.max_interval:
             # (re)start here: at the first sample, after a restart, or after a gap the model
@@ -600,11 +695,16 @@ class AngleObserver:
             self._start(alpha, alpha_dot, motor_torque, P)
             return self.estimate
         J, kv, Mfr, ip = self._drive
+        if command is None:
+            cmd, ok = self._no_cmd, self._no_cmd
+        else:
+            cmd, ok = np.ascontiguousarray(self.amplifier_input(command)), self._cmd_ok
         _angle_step(dt, np.ascontiguousarray(alpha, dtype=float), np.ascontiguousarray(alpha_dot, dtype=float),
                     np.ascontiguousarray(motor_torque, dtype=float), np.ascontiguousarray(P, dtype=float), self._st,
                     self._X, self._C, self._mu, self._qd, p.p_stay, p.angle_resolution / math.sqrt(12.0),
                     p.current_noise, J, kv, Mfr, ip, p.friction_width, p.sign_width,
-                    math.exp(-dt / p.noise_window), 1.0 / p.current_noise, p.scale_min, p.scale_max)
+                    math.exp(-dt / p.noise_window), 1.0 / p.current_noise, p.scale_min, p.scale_max,
+                    cmd, ok, self._amp, self._el, p.current_model_noise, p.command_noise_floor)
         return self.estimate
 
 
@@ -820,7 +920,8 @@ class ObserverBank:
 
     def __init__(self, drives, observer: ObserverParams = ObserverParams(), diagnosis: ObserverParams | None = None,
                  detector: DetectorParams = DetectorParams(), diagnosis_observer: str = "angle",
-                 control_estimate: str = "sliding_mode", angle: AngleObserverParams = AngleObserverParams()):
+                 control_estimate: str = "sliding_mode", angle: AngleObserverParams = AngleObserverParams(),
+                 use_drive_commands: bool = False, command_interface: str = "voltage"):
         if diagnosis_observer not in DIAGNOSIS_OBSERVERS:
             raise ValueError(f"diagnosis_observer must be one of {DIAGNOSIS_OBSERVERS}, got {diagnosis_observer!r}")
         if control_estimate not in CONTROL_ESTIMATES or (control_estimate == "diagnosis"
@@ -832,7 +933,9 @@ class ObserverBank:
         self.drives = drives
         self.observer = SlidingModeObserver(drives, observer)
         self.on_angle = diagnosis_observer == "angle"
-        self.diagnosis = AngleObserver(drives, angle) if self.on_angle else \
+        #: the drive command in the angle filter's model (``step``'s ``command``); ignored otherwise
+        self.use_drive_commands = bool(use_drive_commands) and self.on_angle
+        self.diagnosis = AngleObserver(drives, angle, command_interface) if self.on_angle else \
             SlidingModeObserver(drives, diagnosis if diagnosis is not None else diagnosis_params(observer))
         self.detector = FaultDetector(drives, detector)
         self.levels = np.zeros(drives.n, dtype=int)
@@ -841,7 +944,7 @@ class ObserverBank:
         self._alpha = np.zeros(drives.n)     # the angle integrated from the speed, when no angle is given
 
     def set_params(self, observer: ObserverParams, diagnosis: ObserverParams, detector: DetectorParams,
-                   diagnosis_observer: str | None = None, control_estimate: str | None = None) -> None:
+                   diagnosis_observer: str | None = None, control_estimate: str | None = None, *_fixed) -> None:
         """New gains while running: the observers and the detector keep their state (the kind of
         diagnosis observer and the control estimate's source are fixed at construction)."""
         self.observer.params = observer
@@ -856,17 +959,20 @@ class ObserverBank:
         self.last_stamp = None
         self.levels = np.zeros(self.drives.n, dtype=int)
 
-    def step(self, stamp: int, alpha_dot, motor_torque, P, alpha=None) -> ObserverStep | None:
+    def step(self, stamp: int, alpha_dot, motor_torque, P, alpha=None, command=None) -> ObserverStep | None:
         """``alpha``: the measured rotor angle (rad), the diagnosis observer's measurement; None:
         the speed integrated (alpha_k = alpha_k-1 + alpha'_k dt, which is the encoder's angle
-        again when the speed is its difference quotient)."""
+        again when the speed is its difference quotient). ``command``: the drive command held
+        since the previous state (the answer to it, :class:`DriveCommands`), used with
+        ``use_drive_commands``; None: the measured current alone, as without the option."""
         dt = 0.0 if self.last_stamp is None else (stamp - self.last_stamp) * 1e-9
         D_hat = self.observer.update(dt, alpha_dot, motor_torque, P)
         if self.on_angle:
             if alpha is None:
                 alpha = self._alpha = (self._alpha + np.asarray(alpha_dot, dtype=float) * dt) if dt > 0 else \
                     np.zeros(self.drives.n)
-            D_diag = self.diagnosis.update(dt, alpha, alpha_dot, motor_torque, P)
+            D_diag = self.diagnosis.update(dt, alpha, alpha_dot, motor_torque, P,
+                                           command if self.use_drive_commands else None)
         else:
             D_diag = self.diagnosis.update(dt, alpha_dot, motor_torque, P)
         if not (np.isfinite(D_hat).all() and np.isfinite(D_diag).all()):
@@ -911,6 +1017,70 @@ class ObserverBank:
         return out
 
 
+class DriveCommands:
+    """Which drive command was held over the interval before a state (observer_node and the
+    replay: the same pairing). The simulator (and a drive stack) holds the answer to state k-1
+    until state k, so state k's command is the one that answers the previous state. A command
+    says which state it answers in its label (``umm_common.messages.command_label``, what
+    controller_node sends); one without a label answers the newest state received before it
+    (the simulator's own convention, docs/topics.md "Lockstep"). ``add`` one per message (values
+    None: rejected, counted); ``held_before(stamp)``: the command that answers ``stamp`` (the
+    previously processed state), None when there is none (counted as missing: the observer then
+    uses the measured current). Commands older than the last processed state are dropped
+    (counted stale); at most ``keep`` are kept."""
+
+    def __init__(self, keep: int | None = 100):
+        self.keep = keep
+        self._by_stamp = {}
+        self.received = 0
+        self.rejected = 0
+        self.stale = 0
+        self.missing = 0
+        self.used = 0
+        self._done = None        # the stamp whose command was last asked for
+
+    def reset(self) -> None:
+        """A new run: what was held for the old one is gone (the counters stay)."""
+        self._by_stamp.clear()
+        self._done = None
+
+    def add(self, values, answers: int | None, newest_state: int | None) -> None:
+        self.received += 1
+        if values is None:
+            self.rejected += 1
+            return
+        stamp = answers if answers is not None else newest_state
+        if stamp is None or (self._done is not None and stamp <= self._done):
+            self.stale += 1
+            return
+        self._by_stamp[stamp] = values
+        if self.keep is not None and len(self._by_stamp) > self.keep:
+            for s in sorted(self._by_stamp)[:-self.keep]:
+                del self._by_stamp[s]
+
+    def has(self, stamp: int | None) -> bool:
+        return stamp is None or stamp in self._by_stamp
+
+    def held_before(self, previous: int | None):
+        """The command answering the previous processed state ``previous`` (None at a run's first
+        state: nothing was held before it, not counted)."""
+        if previous is None:
+            return None
+        for s in [s for s in self._by_stamp if s < previous]:
+            del self._by_stamp[s]
+        self._done = previous
+        c = self._by_stamp.pop(previous, None)
+        if c is None:
+            self.missing += 1
+        else:
+            self.used += 1
+        return c
+
+    def counters(self) -> dict:
+        return {"commands_received": self.received, "commands_rejected": self.rejected,
+                "commands_stale": self.stale, "commands_missing": self.missing, "commands_used": self.used}
+
+
 def rehearse(drives, *params, states: int = 300, period: float = 0.01) -> None:
     """A throwaway ObserverBank(drives, *params) through ``states`` synthetic states ``period``
     s apart (a drive turning, 3 s: its detector past its healthy learning), so that the first
@@ -920,5 +1090,6 @@ def rehearse(drives, *params, states: int = 300, period: float = 0.01) -> None:
     n = drives.n
     speed = np.full(n, 20.0)
     torque = drives.kv * speed + drives.coulomb(speed)
+    command = np.zeros(n) if bank.use_drive_commands else None
     for k in range(states):
-        bank.step(k * int(round(period * 1e9)), speed, torque, np.zeros(n))
+        bank.step(k * int(round(period * 1e9)), speed, torque, np.zeros(n), None, command)

@@ -29,17 +29,21 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
+from std_msgs.msg import Float64MultiArray
+
 from umm_common import diagnostics, messages, topics
+from umm_common.config import ConfigError, as_section
 from umm_common.lifecycle import ManagedNode
 from umm_common.parameters import Param, ParameterTable
 from umm_common.runtime import declare_parameters, run_node, warn_throttled
 from umm_common.stamps import StampPolicy
 from umm_common.timing import LatencyStats
 from umm_dynamics import load_drives
+from umm_dynamics.drive import COMMAND_INTERFACES
 
 from .observer import (CONTROL_ESTIMATES, DETECTOR_METHODS, DIAGNOSIS, DIAGNOSIS_OBSERVERS, ESTIMATE_FILTERS,
-                       FRICTION_SPEEDS, VARIANTS,
-                       DetectorParams, ObserverBank, ObserverParams, diagnosis_params, rehearse)
+                       FRICTION_SPEEDS, VARIANTS, AngleObserverParams,
+                       DetectorParams, DriveCommands, ObserverBank, ObserverParams, diagnosis_params, rehearse)
 
 TIMINGS = ("lockstep", "realtime")
 PARAMETERS = ParameterTable(
@@ -98,6 +102,10 @@ PARAMETERS = ParameterTable(
           target=(DetectorParams, "lag_weight"), min=0.0),
     Param("detect_ignore_before", "s, start-up transient not judged", target=(DetectorParams, "ignore_before"),
           min=0.0),
+    Param("use_drive_commands", "the angle filter predicts the current from drive_commands (eq. 1's electrical "
+          "equation through the amplifier); false: the measured current alone", True),
+    Param("command_interface", "what drive_commands carries (as controller_node and sim_node): voltage (V) | "
+          "current (A) | effort (N m, output shaft)", "voltage", choices=COMMAND_INTERFACES),
     Param("timing", "lockstep: pair each state with its own P; realtime: never wait, use the freshest P",
           "lockstep", choices=TIMINGS),
     Param("use_drive_states", "read alpha' and km I from drive_states instead of joint_states", False),
@@ -109,17 +117,28 @@ PARAMETERS = ParameterTable(
 
 
 def core_params(values: dict) -> tuple:
-    """(control observer, sliding-mode diagnosis observer, detector, diagnosis observer kind)
-    parameters of the ObserverBank from the node's validated parameter values (node and offline
-    replay)."""
+    """(control observer, sliding-mode diagnosis observer, detector, diagnosis observer kind,
+    control estimate, angle filter, drive commands on, command interface) parameters of the
+    ObserverBank from the node's validated parameter values (node and offline replay)."""
     observer = PARAMETERS.build(ObserverParams, values)
     return (observer, diagnosis_params(observer, boundary=values["diagnosis_boundary"]),
-            PARAMETERS.build(DetectorParams, values), values["diagnosis_observer"], values["control_estimate"])
+            PARAMETERS.build(DetectorParams, values), values["diagnosis_observer"], values["control_estimate"],
+            AngleObserverParams(), values["use_drive_commands"], values["command_interface"])
 
 
 def validate_parameters(s) -> dict:
-    """observer_node's parameters (Section or dict), validated; ConfigError naming the field."""
-    return PARAMETERS.validate(s)
+    """observer_node's parameters (Section or dict), validated with the drives file they name (the
+    drive command of a current or effort interface needs the current loop); ConfigError naming the
+    file and field."""
+    s = as_section(s, "observer_node parameters")
+    p = PARAMETERS.validate(s)
+    if p["use_drive_commands"] and p["command_interface"] != "voltage":
+        drives = load_drives(p["drives"], p["joint_names"] or None)
+        try:
+            drives.check_interface(p["command_interface"], s.file, s.field("command_interface"))
+        except ConfigError as exc:
+            raise ConfigError(exc.file, exc.field, f"{exc.message}: {p['drives']}") from None
+    return p
 
 
 class ObserverNode(ManagedNode):
@@ -143,6 +162,8 @@ class ObserverNode(ManagedNode):
         self.published = 0
         self.p_fallbacks = 0
         self.new_runs = 0
+        self.use_commands = p["use_drive_commands"] and p["diagnosis_observer"] == "angle"
+        self.commands = DriveCommands()   # the drive command held before each state (use_drive_commands)
         self.p_age = LatencyStats()
         self.stamps = StampPolicy()
         self._pending = {}       # stamp_ns -> (alpha_dot, motor_torque, wall time)
@@ -160,6 +181,8 @@ class ObserverNode(ManagedNode):
         else:
             self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_state, qos)
         self.create_subscription(JointState, topics.IDP_TORQUES, self._on_torques, qos)
+        if self.use_commands:
+            self.create_subscription(Float64MultiArray, topics.DRIVE_COMMANDS, self._on_command, topics.state_qos())
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         if not self.realtime:
             self.create_timer(min(0.05, p["pairing_timeout"] / 2), self._check_timeouts, clock=wall)
@@ -246,6 +269,27 @@ class ObserverNode(ManagedNode):
                 self._process(s, self._latest_P, fallback=True)
         self._flush()
 
+    def _on_command(self, msg: Float64MultiArray) -> None:
+        """A drive command: kept for the state after the one it answers (DriveCommands); a bad
+        one (wrong length, non-finite) is counted and leaves that state to the measured current."""
+        try:
+            values = messages.float_array_to_vector(msg, self.drives.n)
+        except messages.BadMessage as exc:
+            values = None
+            warn_throttled(self, "command_rejected", f"{topics.DRIVE_COMMANDS} rejected "
+                                                     f"({self.commands.rejected + 1} so far): {exc}")
+        self.commands.add(values, messages.answered_stamp(msg), self.stamps.last)
+        if not self.realtime:
+            self._flush()
+
+    def _command_ready(self) -> bool:
+        """Lockstep: the command held before the next state (the answer to the last processed
+        one) is in, or none is used. Nothing is waited for before the first command (a stack
+        without a commander on drive_commands, e.g. remapped away: the measured current, at once);
+        once commands flow, a missing one is waited for up to pairing_timeout."""
+        return (not self.use_commands or self.commands.received == 0
+                or self.commands.has(self.core.last_stamp))
+
     def _drop(self, topic: str, exc) -> None:
         self.dropped += 1
         warn_throttled(self, "dropped", f"{topic} dropped ({self.dropped} so far): {exc}")
@@ -254,11 +298,12 @@ class ObserverNode(ManagedNode):
         """A new run (stamp 0 again, or a new time base): observers and detector restart."""
         self.new_runs += 1
         self.core.new_run()
+        self.commands.reset()
         self._pending.clear()
 
     def _flush(self) -> None:
         for s in sorted(self._pending):
-            if s in self._torques:
+            if s in self._torques and self._command_ready():
                 self._process(s, self._torques.pop(s))
             else:
                 break
@@ -268,6 +313,10 @@ class ObserverNode(ManagedNode):
         for s in sorted(self._pending):
             if now - self._pending[s][2] < self.params["pairing_timeout"]:
                 break
+            own = self._torques.pop(s, None)     # (a state that waited for its command has its P)
+            if own is not None:
+                self._process(s, own)
+                continue
             P = self._latest_P if self._latest_P is not None else np.zeros(self.drives.n)
             self._process(s, P, fallback=True)
 
@@ -278,7 +327,8 @@ class ObserverNode(ManagedNode):
             self.p_fallbacks += 1
             warn_throttled(self, "p_fallback", f"no {topics.IDP_TORQUES} for stamp {stamp * 1e-9:.3f} s: latest P used "
                                    f"({self.p_fallbacks} so far)")
-        r = self.core.step(stamp, alpha_dot, motor_torque, P, alpha)   # ObserverBank: the per-state maths
+        command = self.commands.held_before(self.core.last_stamp) if self.use_commands else None
+        r = self.core.step(stamp, alpha_dot, motor_torque, P, alpha, command)   # ObserverBank: the per-state maths
         if r is None:
             # inputs finite but absurd (|alpha'| ~ 1e300): the estimate overflowed. Start the
             # observers again from the next state; nothing is published for this one
@@ -307,10 +357,14 @@ class ObserverNode(ManagedNode):
             problems.append(f"{self.p_fallbacks} P fallbacks")
         if self.nonfinite:
             problems.append(f"{self.nonfinite} non-finite estimates (observers restarted)")
+        if self.commands.rejected:
+            problems.append(f"{self.commands.rejected} drive commands rejected")
         level = diagnostics.WARN if problems else diagnostics.OK
         values = {"published": self.published, "dropped": self.dropped, "p_fallbacks": self.p_fallbacks,
                   "nonfinite": self.nonfinite,
                   "new_runs": self.new_runs, **self.stamps.counters()}
+        if self.use_commands:
+            values.update(self.commands.counters())
         if self.realtime:
             values.update(self.p_age.fields_ms("P_age"))
         out.append(diagnostics.diagnostic_status(name, "inputs", level, "; ".join(problems) or "ok",

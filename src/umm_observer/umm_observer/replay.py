@@ -50,7 +50,7 @@ from umm_dynamics import load_drives
 
 from umm_bringup.cdr import JointStateEncoder
 
-from .observer import ObserverBank
+from .observer import DriveCommands, ObserverBank
 from .observer_node import PARAMETERS, core_params   # the node's table (imports rclpy's module; no node)
 
 NODE = "observer_node"
@@ -62,6 +62,7 @@ class topics:
     IDP_TORQUES, REFERENCE_TRAJECTORY = "/idp/torques", "/reference_trajectory"
     DISTURBANCE, RESIDUAL, DIAGNOSTICS = "/observer/disturbance", "/observer/residual", "/diagnostics"
     DIAGNOSIS_ESTIMATE = "/observer/diagnosis"
+    DRIVE_COMMANDS = "/drive_commands"
 
 EXIT_BAD_INPUT = 2
 #: the topics the replay writes itself (the input's are not copied)
@@ -82,6 +83,7 @@ class ReplayResult:
     p_fallbacks: int = 0         # states without the P of their own stamp
     nonfinite: int = 0
     p_source: str = ""           # recorded | computed
+    commands: dict = field(default_factory=dict)   # DriveCommands counters (use_drive_commands)
     parameters: dict = field(default_factory=dict)
     wall_time: float = 0.0       # s, read + replay + write
     duration: float = 0.0        # s of stamps replayed
@@ -366,8 +368,17 @@ def _replay(bag, out, overrides, overwrite, log) -> ReplayResult:
         _compute_P(arm, _idp_evaluation(bag, record), messages, by_topic, joint_names, P_by_stamp, outputs, enc)
     P_stamps = sorted(P_by_stamp)
 
-    # pass 2: the observers, state by state in the order they were recorded
+    # the drive commands (use_drive_commands), paired as the node pairs them (DriveCommands): by
+    # the state a command says it answers, else the newest state recorded before it
     bank = ObserverBank(drives, *core_params(p))
+    commands = DriveCommands(keep=None)
+    if bank.use_drive_commands:
+        if not by_topic.get(topics.DRIVE_COMMANDS):
+            raise ReplayError(f"{bag}: no {topics.DRIVE_COMMANDS} in the bag: use_drive_commands needs them "
+                              f"(or -p use_drive_commands:=false)")
+        _collect_commands(messages, by_topic, state_topic, states, drives.n, commands)
+
+    # pass 2: the observers, state by state in the order they were recorded
     policy = StampPolicy()
     zeros = np.zeros(drives.n)
     publish_residual = p["publish_residual"]
@@ -393,7 +404,9 @@ def _replay(bag, out, overrides, overwrite, log) -> ReplayResult:
             res.p_fallbacks += 1
             k = bisect.bisect_left(P_stamps, s_)
             P = P_by_stamp[P_stamps[k - 1]] if k > 0 else zeros
-        r = bank.step(s_, alpha_dot, motor_torque, P, q if q is None or not from_joint_states else drives.ip * q)
+        command = commands.held_before(bank.last_stamp) if bank.use_drive_commands else None
+        r = bank.step(s_, alpha_dot, motor_torque, P, q if q is None or not from_joint_states else drives.ip * q,
+                      command)
         if r is None:
             continue
         res.states += 1
@@ -411,6 +424,8 @@ def _replay(bag, out, overrides, overwrite, log) -> ReplayResult:
         if r.levels_changed:
             out_i.append((topics.DIAGNOSTICS, s_, _diagnostic_bytes(ts, s_, _statuses(bank, joint_names))))
     res.nonfinite = bank.nonfinite
+    if bank.use_drive_commands:
+        res.commands = commands.counters()
     res.duration = 0.0 if first is None else (last - first) * 1e-9
     final = [] if first is None else [(topics.DIAGNOSTICS, last, _diagnostic_bytes(ts, last, _statuses(
         bank, joint_names, res)))]
@@ -421,6 +436,35 @@ def _replay(bag, out, overrides, overwrite, log) -> ReplayResult:
             f"{res.wall_time:.3f} s ({res.real_time_factor:.0f}x real time); {res.dropped} dropped, "
             f"{res.p_fallbacks} P fallbacks, {res.nonfinite} non-finite")
     return res
+
+
+def _collect_commands(messages, by_topic, state_topic, states, n, commands) -> None:
+    """Every recorded /drive_commands into ``commands`` (a DriveCommands without a size limit):
+    the state it answers from its label, else the newest state recorded before it; a bad one
+    (wrong length, non-finite) counted as rejected, as the node does."""
+    from umm_common.messages import answered_stamp, float_array_to_vector
+    ts = _typestore()
+    idx = sorted(list(by_topic[topics.DRIVE_COMMANDS]) + list(by_topic[state_topic]))
+    cmd_set = set(by_topic[topics.DRIVE_COMMANDS])
+    newest = None
+    for i in idx:
+        data = messages[i][3]
+        if i not in cmd_set:
+            try:
+                newest, _ = states.arrays(data, ("velocity",))
+            except BadMessage:
+                pass
+            continue
+        try:
+            msg = ts.deserialize_cdr(data, "std_msgs/msg/Float64MultiArray")
+        except Exception:
+            commands.add(None, None, newest)
+            continue
+        try:
+            values = float_array_to_vector(msg, n)
+        except BadMessage:
+            values = None
+        commands.add(values, answered_stamp(msg), newest)
 
 
 def _compute_P(arm, evaluation, messages, by_topic, joint_names, P_by_stamp, outputs, enc) -> None:
@@ -561,7 +605,7 @@ def _write(bag, out, channels, messages, outputs, final, recorded_P, p, res, rec
         f.write(f"# the parameters {NODE} was replayed with (umm_observer.replay of {os.path.abspath(bag)})\n")
         _dump({NODE: {"ros__parameters": params}}, f)
     how = {"of": os.path.abspath(bag), "p_source": res.p_source, "states": res.states, "dropped": res.dropped,
-           "p_fallbacks": res.p_fallbacks, "nonfinite": res.nonfinite}
+           "p_fallbacks": res.p_fallbacks, "nonfinite": res.nonfinite, **res.commands}
     launch = dict(record)
     launch.setdefault("parameters", {})
     launch["parameters"] = dict(launch["parameters"] or {})

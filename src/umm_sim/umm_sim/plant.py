@@ -37,7 +37,10 @@ import numpy as np
 from numba import njit
 
 from umm_dynamics import hydrodynamics as hd
-from umm_dynamics.drive import PARAMETERS, Drives, armature_current_rate, coulomb_torque, rotor_drive_torque
+# the amplifier (voltage input or current loop) is part of the one drive model, shared with the
+# diagnosis observer's current prediction (umm_observer)
+from umm_dynamics.drive import (AMP_CURRENT, AMP_VOLTAGE, PARAMETERS, Drives, amplifier_voltage,  # noqa: F401
+                                armature_current_rate, coulomb_torque, rotor_drive_torque)
 
 #: Default width of the smoothed Coulomb friction, rad/s at the rotor (0.001 rad/s at the
 #: output of the paper's ip = 100); docs/sim.md gives the reasons and the numbers.
@@ -50,8 +53,6 @@ _COL = {k: i for i, k in enumerate(PARAMETERS)}
 P_J, P_R, P_L, P_KG, P_IP, P_KW, P_KM, P_KV, P_MFR, P_UMAX, P_IMAX = (
     _COL[k] for k in ("J", "R", "L", "kg", "ip", "kw", "km", "kv", "Mfr", "u_max", "i_max"))
 P_WC = len(PARAMETERS)          # the current loop's bandwidth (0: not given), appended
-#: the amplifier's input: 0 = voltage u (V, the paper's), 1 = current set-point I* (A)
-AMP_VOLTAGE, AMP_CURRENT = 0, 1
 #: energy integrals appended to the state: electrical input, copper loss, friction loss, drag
 E_IN, E_COPPER, E_FRICTION, E_DRAG = range(4)
 N_ENERGY = 4
@@ -62,24 +63,6 @@ def pack_drives(drives: Drives) -> np.ndarray:
     loop's bandwidth (0 when the drives file gives none), for the kernel."""
     wc = drives.current_bandwidth if drives.current_bandwidth is not None else np.zeros(drives.n)
     return np.ascontiguousarray(np.stack([getattr(drives, k) for k in PARAMETERS] + [wc], axis=1), dtype=float)
-
-
-@njit(cache=True)
-def amplifier_voltage(amp, command, kg, u_max, wc, L, R, kw, alpha_dot, current):
-    """Armature voltage V of the amplifier. Voltage input: V = kg u (u already clipped to
-    u_max). Current input (set-point I*, A): an ideal current loop of bandwidth wc, i.e. a
-    proportional loop with back-EMF and resistive feed-forward, V = L wc (I* - I) + kw alpha' + R I,
-    so that L I' = L wc (I* - I): I/I* = wc / (s + wc); limited to the armature's +-kg u_max
-    (then I' follows eq. 1 with the limited voltage). Returns (V, voltage-limited)."""
-    if amp == AMP_VOLTAGE:
-        return kg * command, False
-    V = L * wc * (command - current) + kw * alpha_dot + R * current
-    vmax = kg * u_max
-    if V > vmax:
-        return vmax, True
-    if V < -vmax:
-        return -vmax, True
-    return V, False
 
 
 @njit(cache=True)
