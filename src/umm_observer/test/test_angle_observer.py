@@ -152,3 +152,139 @@ def test_bad_parameters():
         AngleObserverParams(jerk_intensities=(1e9, -1.0))
     with pytest.raises(ValueError):
         ObserverBank(load_drives("config/paper_drives.yaml", ["joint1"]), diagnosis_observer="kalman")
+
+
+# -- the drive command (use_drive_commands) ---------------------------------------------------
+def electrical_run(drive, T=1.0, seed=3, interface="voltage"):
+    """A drive of eq. 1 with a known D(t) (D = 0.01 sin(2 pi 2 t) + 0.005 N m rotor) turning
+    forward under a speed PI through its command, integrated here (RK4, 50 us, the plant's
+    smooth Coulomb tanh(alpha'/0.1)), with the nominal sensors: the angle quantised, its
+    difference quotient, 0.4 A white current noise. Returns the samples and the command held
+    over the interval before each (the answer to the previous state)."""
+    J, R, L, kg, kw, km, kv, Mfr = (float(getattr(drive, k)[0]) for k in ("J", "R", "L", "kg", "kw", "km", "kv", "Mfr"))
+    wc = float(drive.current_bandwidth[0])
+    h, n = 5e-5, int(round(T / DT))
+    a = w = cur = integ = 0.0
+    u = 0.0
+    rows = []
+
+    def Dfun(t):
+        return 0.01 * math.sin(2 * math.pi * 2 * t) + 0.005
+
+    def f(w_, i_, t):
+        if interface == "voltage":
+            V = kg * u
+        else:       # the current loop of the amplifier (docs/sim.md), effort command in N m
+            V = L * wc * (u / (drive.ip[0] * km) - i_) + kw * w_ + R * i_
+        return (km * i_ - kv * w_ - Mfr * math.tanh(w_ / 0.1) - Dfun(t)) / J, (V - kw * w_ - R * i_) / L
+
+    for k in range(n + 1):
+        t = k * DT
+        rows.append((t, a, w, cur, u, Dfun(t) + Mfr * (math.tanh(w / 0.1) - np.sign(w))))
+        e = 60.0 + 30.0 * math.sin(2 * math.pi * 0.7 * t) - w
+        integ += e * DT
+        u = 0.05 * e + 0.5 * integ
+        if interface == "effort":
+            u = drive.ip[0] * km * (kg * u - kw * w) / R
+        for s in range(int(round(DT / h))):
+            ts = t + s * h
+            k1 = f(w, cur, ts)
+            k2 = f(w + h / 2 * k1[0], cur + h / 2 * k1[1], ts + h / 2)
+            k3 = f(w + h / 2 * k2[0], cur + h / 2 * k2[1], ts + h / 2)
+            k4 = f(w + h * k3[0], cur + h * k3[1], ts + h)
+            a += h / 6 * ((w) + 2 * (w + h / 2 * k1[0]) + 2 * (w + h / 2 * k2[0]) + (w + h * k3[0]))
+            w += h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+            cur += h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+    t, a, w, cur, u, D = np.array(rows).T
+    assert np.all(w[t > 0.1] > 5.0)         # no reversal: the friction's sign is not in question
+    return t, a, w, cur, u, D
+
+
+def command_observer(drive, t, angle, speed, current, u, use, interface="voltage"):
+    obs = AngleObserver(drive, AngleObserverParams(), interface)
+    km = drive.km[0]
+    est, cur = [], []
+    for k in range(len(t)):
+        c = np.full(3, u[k]) if (use and k) else None
+        est.append(obs.update(DT if k else 0.0, np.full(3, angle[k]), np.full(3, speed[k]),
+                              np.full(3, km * current[k]), np.zeros(3), c)[0])
+        cur.append(obs.current_estimate[0])
+    return np.array(est), np.array(cur)
+
+
+def steady_current_error_std(drive, q, r):
+    """The scalar Kalman filter's steady-state error std of I for I_k = a I_k-1 + b V (a =
+    exp(-R dt / L)), model noise q, measurement noise r (A): the Riccati recursion."""
+    a = math.exp(-float(drive.R[0]) * DT / float(drive.L[0]))
+    P = r * r
+    for _ in range(10000):
+        Pp = a * a * P + q * q
+        P = Pp * r * r / (Pp + r * r)
+    return math.sqrt(P)
+
+
+def test_command_predicts_the_current_and_lowers_the_error(drive):
+    """With u the current is eq. 1's electrical solution: the filter's I^ is within a few times
+    the scalar Kalman filter's steady-state std of the true current (far below the 0.4 A noise,
+    and the 0.04 A bias is rejected), and the estimate's error variance drops by at least half
+    the current noise's share (independent sources add in variance: the share measured on the
+    same run with the exact angle and the noisy current, without the command)."""
+    d = load_drives("config/paper_drives.yaml", ["joint1", "joint2", "joint3"])
+    t, a, w, cur, u, D = electrical_run(d)
+    rng = np.random.default_rng(5)
+    aq = np.round(a / Q) * Q
+    wq = np.concatenate([[w[0]], np.diff(aq) / DT])
+    noisy = cur + 0.4 * rng.standard_normal(len(t)) + 0.04
+    m = t > 0.2
+    est0, _ = command_observer(d, t, aq, wq, noisy, u, False)
+    est1, cur1 = command_observer(d, t, aq, wq, noisy, u, True)
+    est_cur, _ = command_observer(d, t, a, w, noisy, u, False)        # the current's share alone
+    theory = steady_current_error_std(d, AngleObserverParams().current_model_noise, 0.4)
+    err_I = cur1[m] - cur[m]
+    assert np.sqrt(np.mean(err_I ** 2)) < 3.0 * theory + 0.01 and 3.0 * theory < 0.1 * 0.4
+    assert abs(np.mean(err_I)) < 0.1 * 0.04          # the measured current's bias is not in I^
+
+    def ms(x):
+        return float(np.mean((x[m] - D[m]) ** 2))
+    assert ms(est1) < ms(est0) - 0.5 * ms(est_cur)
+    assert ms(est_cur) > 0.2 * ms(est0)              # the share is not negligible (the test means something)
+
+
+def test_current_loop_command(drive):
+    """An effort command into the amplifier's current loop (wc from the drives file): I^ follows
+    the exact electrical solution as closely, the D^ error is no larger than without it."""
+    d = load_drives("config/paper_drives.yaml", ["joint1", "joint2", "joint3"])
+    t, a, w, cur, u, D = electrical_run(d, T=0.6, interface="effort")
+    rng = np.random.default_rng(6)
+    noisy = cur + 0.4 * rng.standard_normal(len(t))
+    aq = np.round(a / Q) * Q
+    wq = np.concatenate([[w[0]], np.diff(aq) / DT])
+    m = t > 0.2
+    est0, _ = command_observer(d, t, aq, wq, noisy, u, False, "effort")
+    est1, cur1 = command_observer(d, t, aq, wq, noisy, u, True, "effort")
+    assert np.sqrt(np.mean((cur1[m] - cur[m]) ** 2)) < 0.05
+    assert np.mean((est1[m] - D[m]) ** 2) < np.mean((est0[m] - D[m]) ** 2)
+
+
+def test_without_a_command_it_is_the_measured_current():
+    """command None at every sample: exactly the observer without the option (same numbers)."""
+    d = load_drives("config/paper_drives.yaml", ["joint1", "joint2", "joint3"])
+    t, a, w, cur, u, D = electrical_run(d, T=0.3)
+    e0, _ = command_observer(d, t, a, w, cur, u, False)
+    obs = AngleObserver(d)
+    e1 = np.array([obs.update(DT if k else 0.0, np.full(3, a[k]), np.full(3, w[k]), np.full(3, d.km[0] * cur[k]),
+                              np.zeros(3))[0] for k in range(len(t))])
+    assert np.array_equal(e0, e1)
+
+
+def test_drive_commands_pairing():
+    from umm_observer.observer import DriveCommands
+    c = DriveCommands()
+    assert c.held_before(None) is None and c.missing == 0       # a run's first state: nothing held
+    c.add(np.ones(3), 0, 0)                                      # labelled: answers state 0
+    c.add(2 * np.ones(3), None, 1)                               # unlabelled: the newest state, 1
+    c.add(None, 2, 2)                                            # bad: rejected
+    assert np.all(c.held_before(0) == 1.0) and np.all(c.held_before(1) == 2.0)
+    assert c.held_before(2) is None and c.missing == 1 and c.rejected == 1
+    c.add(np.ones(3), 1, 3)                                      # answers a state already done: stale
+    assert c.stale == 1 and c.used == 2

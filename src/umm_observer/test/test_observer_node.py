@@ -90,3 +90,40 @@ def test_duplicate_or_stale_state_is_dropped_not_a_reset(rig):
     pt.publish(messages.arrays_to_joint_state(200_000_000, NAMES, effort=np.ones(3)))
     assert spin_until(ex, lambda: len(got) == 201)
     np.testing.assert_allclose(got[-1].effort, before, rtol=0.05, atol=0.05)   # continues, no spike
+
+
+def test_drive_commands_taken_and_bad_ones_counted(rig):
+    """observer_node subscribes /drive_commands (use_drive_commands, default on): a labelled
+    command answering state k is the one held before state k + 1 (used, counted); a bad one
+    (wrong length, non-finite) is rejected and counted, never a crash, and that state falls back
+    to the measured current (counted missing); states go on being estimated."""
+    from std_msgs.msg import Float64MultiArray
+    node, ex, got, ds, pt = rig
+    assert node.use_commands
+    cmd = node.create_publisher(Float64MultiArray, "/drive_commands", 10)
+    a = np.array([100.0, -50.0, 10.0])
+    bad = {2: [0.1, 0.2], 4: [0.1, float("nan"), 0.3]}
+    for k in range(8):
+        stamp = k * 1_000_000
+        ds.publish(messages.arrays_to_joint_state(stamp, NAMES, np.zeros(3), a, np.full(3, 0.01)))
+        pt.publish(messages.arrays_to_joint_state(stamp, NAMES, effort=np.ones(3)))
+        assert spin_until(ex, lambda: len(got) == k + 1)
+        cmd.publish(messages.float_array(bad.get(k, [0.5, -0.2, 0.1]), messages.command_label(stamp)))
+        assert spin_until(ex, lambda: node.commands.received == k + 1)
+    c = node.commands.counters()
+    assert c["commands_rejected"] == 2 and c["commands_received"] == 8
+    assert c["commands_used"] == 5 and c["commands_missing"] == 2     # states 1..7: 3 and 5 without
+    assert all(np.all(np.isfinite(m.effort)) for m in got)
+    status = node.statuses()[-1]
+    assert status.level == diagnostics.WARN and "2 drive commands rejected" in status.message
+
+
+def test_validate_command_interface(tmp_path):
+    with pytest.raises(ConfigError, match="command_interface: must be one of"):
+        validate_parameters({"command_interface": "torque"})
+    f = tmp_path / "drives.yaml"
+    f.write_text("defaults: {J: 1.0e-4, R: 0.2, L: 0.002, kg: 35.0, ip: 100.0, kw: 0.02, km: 0.02, kv: 0.005, "
+                 "Mfr: 0.06, u_max: 10.0, i_max: 200.0}\njoints: {joint1: {}}\n")
+    with pytest.raises(ConfigError, match="command_interface.*current_bandwidth"):
+        validate_parameters({"drives": str(f), "command_interface": "current"})
+    validate_parameters({"drives": str(f), "command_interface": "current", "use_drive_commands": False})
