@@ -189,6 +189,13 @@ def plan(scenario_path: str, mode: str, run_dir: str, config_dir: str = "config/
             raise ConfigError("command line", f"--param {node}:{key}", f"unknown node (nodes: {', '.join(by_name)})")
         by_name[node].overrides[key] = value
     values = {spec.name: validate(spec) for spec in specs[1:]}
+    # observer_node reads the controller's commands (use_drive_commands): unless given, its
+    # command_interface is the controller's (an explicit different one is refused in check_files)
+    obs = by_name.get("observer_node")
+    if (obs is not None and "controller_node" in values and "command_interface" not in obs.overrides
+            and values["observer_node"]["command_interface"] != values["controller_node"]["command_interface"]):
+        obs.overrides["command_interface"] = values["controller_node"]["command_interface"]
+        values["observer_node"] = validate(obs)
     # the recorder checks the stamps of the per-step topics for gaps (lost messages) when the
     # run is in lockstep (stamps exactly k x control_period); real time has jitter
     if values["sim_node"]["mode"] == "lockstep":
