@@ -402,16 +402,17 @@ def _angle_step(dt, alpha, vel, m1, P1, st, X, C, mu, qd, p_stay, sa_nom, sg_nom
     prediction used at the previous sample (rotor N m), 20 the measured angle of the previous
     sample.
 
-    The drive command (``cmd_ok[i]`` > 0: ``cmd[i]`` held over the interval ending at this
-    sample, the amplifier's input ``amp`` (AMP_VOLTAGE: u clipped to u_max, V; AMP_CURRENT: I*
-    clipped, A), ``el`` (8, n) rows kg, u_max, wc, L, R, kw, km, i_max): the current is predicted
-    by eq. 1's electrical equation through the amplifier (``umm_dynamics.drive.amplifier_voltage``
-    and ``armature_current_rate``, the plant's, 10 Heun substeps, |I| <= i_max), at the mean speed
-    of the interval from the measured angles, with model noise ``q_el`` (A per sample, std) and
-    corrected by the measured current (a scalar Kalman filter, noise std s sigma_I); the
-    mechanical filter then takes km I^ as its known input, with a current noise of km sqrt(var I^), at least ``c_floor`` times the
-    measured current's. Without a command (``cmd_ok[i]`` = 0) the measured current is the
-    input, as without the option; I^ starts again from the measurement at the next command."""
+    The drive command (``cmd_ok[i]`` > 0: ``cmd[i]`` held over the interval ending at this sample,
+    the amplifier's input ``amp`` (AMP_VOLTAGE: u clipped to u_max, V; AMP_CURRENT: I* clipped, A),
+    ``el`` (8, n) rows kg, u_max, wc, L, R, kw, km, i_max): the current is predicted by eq. 1's
+    electrical equation through the amplifier (``umm_dynamics.drive.amplifier_voltage`` and
+    ``armature_current_rate``, the plant's, 10 Heun substeps, |I| <= i_max), at the mean speed of
+    the interval from the measured angles, with model noise ``q_el`` (A per sample, std) and
+    corrected by the measured current (a scalar Kalman filter, noise std s sigma_I); the mechanical
+    filter then takes km I^ as its known input, with a current noise of km sqrt(var I^), at least
+    ``c_floor`` times the measured current's. Without a command (``cmd_ok[i]`` = 0) the measured
+    current is the input, as without the option; I^ starts again from the measurement at the next
+    command."""
     n = alpha.shape[0]
     M = qd.shape[0]
     A = np.eye(4)
