@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import sys
+import threading
 import time
 from collections import deque
 from contextlib import contextmanager
@@ -100,9 +101,12 @@ class InputWait:
     payload)`` is called exactly once per state, from :meth:`state`, :meth:`input` or
     :meth:`over`; a newer state answers a waiting one first. An input that missed a wait is not
     waited for again until one of its messages comes within the wait of its state (a dead
-    producer costs one wait, not one per state). ``wait`` 0: every state answered at once."""
+    producer costs one wait, not one per state). ``wait`` 0: every state answered at once.
+    Thread-safe: composed, the timer's callback runs on the executor's thread while states and
+    inputs come on the loop thread (a re-entrant lock, held while answering)."""
 
     def __init__(self, keys, wait: float, answer, start_timer=None, cancel_timer=None):
+        self._lock = threading.RLock()
         self.keys = tuple(keys)
         self.wait = float(wait)
         self._answer = answer
@@ -125,8 +129,12 @@ class InputWait:
         return self.latest.get(key)
 
     def state(self, stamp: int, payload) -> None:
+        with self._lock:
+            self._state(stamp, payload)
+
+    def _state(self, stamp: int, payload) -> None:
         if self.pending is not None:
-            self.over()
+            self._over()
         now = time.monotonic()
         if self.wait > 0.0 and not self.fresh(stamp):
             self.pending = (stamp, payload, now)
@@ -135,6 +143,10 @@ class InputWait:
         self._done(stamp, payload, now)
 
     def input(self, key: str, stamp: int, value) -> None:
+        with self._lock:
+            self._input(key, stamp, value)
+
+    def _input(self, key: str, stamp: int, value) -> None:
         old = self.latest.get(key)
         if old is None or stamp > old[0] or stamp == 0:
             self.latest[key] = (stamp, value)
@@ -149,6 +161,10 @@ class InputWait:
 
     def over(self) -> None:
         """The wait ended (the timer's callback, or a newer state): answered from the freshest."""
+        with self._lock:
+            self._over()
+
+    def _over(self) -> None:
         if self.pending is None:
             return
         self._cancel()
@@ -159,19 +175,21 @@ class InputWait:
 
     def take_pending(self):
         """The waiting state's (stamp, payload), no longer waiting (deactivation), or None."""
-        if self.pending is None:
-            return None
-        self._cancel()
-        stamp, payload, _t = self.pending
-        self.pending = None
-        return stamp, payload
+        with self._lock:
+            if self.pending is None:
+                return None
+            self._cancel()
+            stamp, payload, _t = self.pending
+            self.pending = None
+            return stamp, payload
 
     def reset(self, keep_from: int | None = None) -> None:
-        """A new run: nothing pending, nothing late; the inputs stamped ``keep_from`` or later
-        are kept (a new run's first inputs may come before its first state)."""
-        if self.pending is not None:
-            self._cancel()
-        self.latest = {k: v for k, v in self.latest.items() if keep_from is not None and v[0] >= keep_from}
+        """A new run: a waiting state (of the old run) is answered first; nothing late; only the
+        inputs stamped ``keep_from`` (the new run's first state, whose inputs may come before
+        it) are kept: the old run's, stamped later on a clock that stepped back, are not."""
+        with self._lock:
+            self._over()
+            self.latest = {k: v for k, v in self.latest.items() if keep_from is not None and v[0] == keep_from}
         self.late.clear()
         self.pending = None
         self._answered = None

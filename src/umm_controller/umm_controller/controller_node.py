@@ -352,7 +352,7 @@ class ControllerNode(ManagedNode):
             age = stamp - got[0]
             if key in self.ages:
                 self.ages[key].add(age * 1e-9)
-            if age <= limit:
+            if 0 <= age <= limit:          # (a negative age: not this run's)
                 inputs[key] = got[1]
         lead = 0.0
         if self.params["delay_compensation"]:

@@ -314,8 +314,8 @@ class ObserverNode(ManagedNode):
     def _new_run(self, keep_from: int | None = None) -> None:
         """A new run (stamp 0 again, or a new time base): observers and detector restart."""
         self.new_runs += 1
+        self._fresh_inputs.reset(keep_from)    # a waiting state of the old run answered first
         self.core.new_run()
-        self._fresh_inputs.reset(keep_from)
         self.commands.reset()
         self._pending.clear()
 

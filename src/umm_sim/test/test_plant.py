@@ -304,3 +304,17 @@ def test_integrating_ahead_and_taking_it_back_is_the_lockstep_schedule(tmp_path)
     assert ref.k == 20 and ref.voltage_saturations.tolist() == [20, 0, 20]
     np.testing.assert_array_equal(ahead.voltage_saturations, ref.voltage_saturations)
     assert ahead.plant.drives.kv[1] == pytest.approx(1.2 * ref.nominal.kv[1], rel=1e-15)
+
+
+def test_a_scalar_command_is_every_joints_as_before(tmp_path):
+    """Plant.advance with one value for a 3-joint plant: that value on every joint (numpy's
+    broadcasting, as np.clip gave before the compiled voltage step), never unread memory; a
+    command of the wrong length is an error."""
+    a, b = Simulation(short_scenario(tmp_path)), Simulation(short_scenario(tmp_path))
+    for sim in (a, b):
+        sim.start([0.1, 0.6, -1.0])
+    a.plant.advance(2.0, 1e-3)
+    b.plant.advance([2.0, 2.0, 2.0], 1e-3)
+    np.testing.assert_array_equal(a.plant.y, b.plant.y)
+    with pytest.raises(ValueError):
+        a.plant.advance([1.0, 2.0], 1e-3)

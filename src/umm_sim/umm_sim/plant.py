@@ -320,6 +320,9 @@ class Plant:
             h = duration / nsteps
         limited = np.zeros(self.n, dtype=np.bool_)
         if self._amp == AMP_VOLTAGE:      # the paper's interface: one compiled call
+            u = np.asarray(u, dtype=float)
+            if u.shape != (self.n,):
+                u = np.broadcast_to(u, (self.n,))     # a scalar for every joint, as np.clip did
             u_applied = np.empty(self.n)
             v_sat = np.zeros(self.n, dtype=np.bool_)
             peak, finite = advance_voltage(self.arm.K, self.arm.weights, self._w_drag, self.energy, self._dp,

@@ -469,7 +469,9 @@ class SimNode(ManagedNode):
                         sim.restore(ahead[0])
                         self._u_hold, self._last_valid = ahead[1:]
                     start = sim.substep
-                    schedule, _last = self._schedule(self._take_arrivals(), t_k, start, periods * ratio)
+                    # commands after the last deadline (a late wake-up) act from the next period
+                    late = self._take_arrivals(before=t_k + periods * dt - h)
+                    schedule, _last = self._schedule(late, t_k, start, periods * ratio)
                     for nsteps, u in schedule:
                         sim.advance_steps(nsteps, u)
             except FloatingPointError as exc:
