@@ -140,11 +140,11 @@ def _publish_to(proc, domain, n):
         time.sleep(0.3)
         for k in range(1, n + 1):
             publish_step(pubs, k)
-            # ~2 kHz of steps (3 topics): what the recorder is measured to take with nothing lost
+            # ~1 kHz of steps (3 topics), well within what the recorder is measured to take with nothing lost
             # (docs/recording.md, ~10k messages/s) with room for a loaded machine; at 0.2 ms a
             # step (~10k/s) this test lost 60 of 1500 on a loaded run, a throughput limit, not the
             # drain on SIGINT/SIGTERM it checks
-            time.sleep(0.0005)
+            time.sleep(0.001)
         time.sleep(0.5)
     finally:
         rclpy.shutdown(context=ctx)
