@@ -43,6 +43,10 @@ REALTIME_OVERRIDES = (
     # RK4 steps of at most 0.25 ms over each held command's span (commands still act on the
     # 0.1 ms grid): 1.9e-6 rad from the 1e-5 s reference, the plant 1.8x cheaper (bench_sim)
     "sim_node:integration_step:=0.00025",
+    # the angle filter's current model holds command k over the whole interval to state k+1, as
+    # lockstep does; in real time it acts from its arrival (0.3-1 ms in): with the model, the
+    # worst diagnosis NRMS of the composed 4 ms circle read 80-87 %, without it 64-67 %
+    "observer_node:use_drive_commands:=false",
 ) + tuple(f"{n}:realtime_priority:={p}" for n, p in REALTIME_PRIORITIES.items()) + tuple(
     f"{n}:use_sim_time:=false" for n in ("idp_node", "observer_node", "controller_node", "reference_node",
                                          "recorder_node"))
