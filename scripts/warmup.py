@@ -28,7 +28,10 @@ try:
 except ImportError:
     Plant = None
 if Plant is not None:
-    Plant(arm.scaled(1.2, 1.2, 1.2), drives).advance(z, 0.001)
+    from dataclasses import replace
+    Plant(arm.scaled(1.2, 1.2, 1.2), drives).advance(z, 0.001)            # the voltage step (advance_voltage)
+    looped = replace(drives, current_bandwidth=np.full(arm.n, 1000.0))   # and the generic one (current loop)
+    Plant(arm.scaled(1.2, 1.2, 1.2), looped, command_interface="current").advance(z, 0.001)
 try:
     from umm_observer.observer import rehearse as observer_rehearse
 except ImportError:
