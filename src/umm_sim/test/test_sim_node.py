@@ -93,8 +93,10 @@ def run(tmp_path, scenario, domain, misbehave=None, reference=None, extra_params
         end = time.monotonic() + 60.0
         while not sim.done and time.monotonic() < end:
             ex.spin_once(timeout_sec=0.05)
-        for _ in range(20):        # deliver what is still in flight
-            ex.spin_once(timeout_sec=0.01)
+        # deliver what is still in flight: on a loaded machine the executor may be tens of
+        # callbacks behind a real-time run (20 spins left the last 14 states of one CI run)
+        for _ in range(300):
+            ex.spin_once(timeout_sec=0.005)
         assert sim.done, "sim_node did not finish"
         result = {"states": ctl.states, "counters": sim.counters(), "diags": ctl.diags,
                   "summary": sim.summary_line, "exit_code": sim.exit_code, "q0": sim.initial_q}
