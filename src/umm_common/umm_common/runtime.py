@@ -26,7 +26,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from umm_common.config import ConfigError, Section, load_yaml
-from umm_common.timing import realtime_scheduling
+from umm_common.timing import InputWait, realtime_scheduling
 
 EXIT_CONFIG = 2
 
@@ -107,6 +107,18 @@ def declare_parameters(node: Node, table, validator: Callable | None = None,
     if hasattr(node, "keep_parameter_callbacks"):    # a managed node: cleanup removes them
         node.keep_parameter_callbacks(("on_set", validate_set), ("post_set", apply_set))
     return checked
+
+
+def input_wait(node: Node, keys, wait: float, answer) -> InputWait:
+    """The node's InputWait (umm_common.timing) with its one-shot wall-clock timer (created
+    cancelled, armed by a state that waits); ``wait`` 0: no timer, every state answered at once."""
+    from rclpy.clock import Clock, ClockType
+    timer = None
+    if wait > 0.0:
+        timer = node.create_timer(wait, lambda: fresh.over(), clock=Clock(clock_type=ClockType.STEADY_TIME))
+        timer.cancel()
+    fresh = InputWait(keys, wait, answer, timer.reset if timer else None, timer.cancel if timer else None)
+    return fresh
 
 
 def make_executor(kind: str | None = None, context=None):

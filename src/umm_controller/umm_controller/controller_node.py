@@ -44,9 +44,9 @@ from umm_common.config import ConfigError, as_section
 from umm_common.modes import MODES, NEEDS, degraded_mode
 from umm_common.lifecycle import ManagedNode
 from umm_common.parameters import Param, ParameterTable
-from umm_common.runtime import declare_parameters, run_node, warn_throttled
+from umm_common.runtime import declare_parameters, input_wait, run_node, warn_throttled
 from umm_common.stamps import StampPolicy
-from umm_common.timing import InputWait, LatencyStats
+from umm_common.timing import LatencyStats
 from umm_dynamics import load_arm, load_drives
 from umm_dynamics.drive import COMMAND_INTERFACES, COMMAND_UNITS
 from umm_dynamics.trajectory import AnchoredReference, JointReference
@@ -187,14 +187,9 @@ class ControllerNode(ManagedNode):
         if not self.realtime:
             self.create_timer(min(0.02, p["input_timeout"] / 2), self._check_timeouts, clock=wall)
         # real time: the freshest inputs, and a state's bounded wait for its own (umm_common.timing)
-        wait = p["input_wait"] * p["control_period"] if self.realtime else 0.0
-        timer = None
-        if wait > 0.0:
-            timer = self.create_timer(wait, lambda: self._fresh_inputs.over(), clock=wall)
-            timer.cancel()              # armed (reset) by a state that waits
-        self._fresh_inputs = InputWait((("ds",) if p["use_drive_states"] else ()) + NEEDS[self.mode], wait,
-                             lambda stamp, payload: self._compute_realtime(stamp, *payload),
-                             timer.reset if timer else None, timer.cancel if timer else None)
+        self._fresh_inputs = input_wait(self, (("ds",) if p["use_drive_states"] else ()) + NEEDS[self.mode],
+                                        p["input_wait"] * p["control_period"] if self.realtime else 0.0,
+                                        lambda stamp, payload: self._compute_realtime(stamp, *payload))
         self.create_timer(p["diagnostics_period"], self._report, clock=wall)
 
     def _on_change(self, changed: dict) -> None:

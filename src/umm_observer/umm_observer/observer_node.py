@@ -36,9 +36,9 @@ from umm_common import diagnostics, messages, topics
 from umm_common.config import ConfigError, as_section
 from umm_common.lifecycle import ManagedNode
 from umm_common.parameters import Param, ParameterTable
-from umm_common.runtime import declare_parameters, run_node, warn_throttled
+from umm_common.runtime import declare_parameters, input_wait, run_node, warn_throttled
 from umm_common.stamps import StampPolicy
-from umm_common.timing import InputWait, LatencyStats
+from umm_common.timing import LatencyStats
 from umm_dynamics import load_drives
 from umm_dynamics.drive import COMMAND_INTERFACES
 
@@ -191,13 +191,8 @@ class ObserverNode(ManagedNode):
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         if not self.realtime:
             self.create_timer(min(0.05, p["pairing_timeout"] / 2), self._check_timeouts, clock=wall)
-        wait = p["input_wait"] * p["control_period"] if self.realtime else 0.0
-        timer = None
-        if wait > 0.0:
-            timer = self.create_timer(wait, lambda: self._fresh_inputs.over(), clock=wall)
-            timer.cancel()              # armed (reset) by a state that waits
-        self._fresh_inputs = InputWait(("P",), wait, self._process_realtime,
-                                       timer.reset if timer else None, timer.cancel if timer else None)
+        self._fresh_inputs = input_wait(self, ("P",), p["input_wait"] * p["control_period"] if self.realtime else 0.0,
+                                        self._process_realtime)
         self.create_timer(p["diagnostics_period"], self._report, clock=wall)
 
     def _on_change(self, changed: dict) -> None:
