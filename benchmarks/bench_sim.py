@@ -136,7 +136,7 @@ def main() -> int:
     fine_rt, _ = plant_run(sc, ref, FINE_STEP, arrival=0.3)
     print(f"real time (each command from 0.3 of the period on), against the same at {FINE_STEP} s:")
     print(f"{'integration step s':>19} {'spans/s':>10} {'plant RTF':>10} {'max |dq| rad':>13}")
-    for hi in (None, 2.5e-4, 5e-4):
+    for hi in (None, 2.5e-4, 5e-4, 1e-3):
         walls, q = [], None
         for _ in range(a.repeats):
             q, w = plant_run(sc, ref, INTERNAL_STEP, integration_step=hi, arrival=0.3)

@@ -5,7 +5,7 @@ sim_node:
     scenario: config/scenarios/paper_sine.yaml
     mode: lockstep               # lockstep (deterministic) | realtime (wall clock)
     internal_step: 1.0e-4        # s, RK4 step of the plant (control_period must be a multiple)
-    integration_step: 0.0        # s, real time: longest RK4 step over a held command (0 = internal_step; --realtime: 2.5e-4)
+    integration_step: 0.0        # s, real time: longest RK4 step over a held command (0 = internal_step; --realtime: 5e-4)
     coulomb_width: 0.1           # rad/s at the rotor: Mc = Mfr tanh(alpha'/width); 0 = sign()
     command_timeout: 1.0         # wall s without a valid /drive_commands -> 0 V and ERROR
     expected_subscribers: 1      # start once /joint_states has this many subscribers ...

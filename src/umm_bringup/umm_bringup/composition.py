@@ -36,6 +36,10 @@ from collections import deque
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
 
+#: publishes between two looks for subscribers outside the process (IntraProcess._wrap)
+REFRESH = 64
+
+
 def _per_step(qos) -> bool:
     return qos.reliability == ReliabilityPolicy.RELIABLE and qos.durability == DurabilityPolicy.VOLATILE
 
@@ -95,8 +99,16 @@ class IntraProcess:
         dds_publish = pub.publish
         later = tuple(_serialised(cb) for cb in recorders)
 
+        outside = [0, 0]                    # [publishes until the next look, subscribers outside]
+
         def publish(msg, _dds=dds_publish, _cbs=callbacks, _count=pub.get_subscription_count, _later=later):
-            if _count():                    # subscribers outside this process (tools, a recorder elsewhere)
+            # subscribers outside this process (tools, a recorder elsewhere): asked of the
+            # middleware every REFRESH publishes (~3 us a call), so one that joins mid-run gets
+            # the topic within REFRESH messages
+            if outside[0] <= 0:
+                outside[0], outside[1] = REFRESH, _count()
+            outside[0] -= 1
+            if outside[1]:
                 _later = (_dds,) + _later
             if _later:
                 if not _cbs and self._owner != threading.get_ident():

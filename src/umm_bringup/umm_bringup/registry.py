@@ -40,9 +40,10 @@ REALTIME_PRIORITIES = {"sim_node": REALTIME_PRIORITY, "controller_node": REALTIM
 REALTIME_OVERRIDES = (
     "sim_node:mode:=realtime", "controller_node:timing:=realtime", "observer_node:timing:=realtime",
     "idp_node:timing:=realtime", "observer_node:publish_residual:=false",
-    # RK4 steps of at most 0.25 ms over each held command's span (commands still act on the
-    # 0.1 ms grid): 1.9e-6 rad from the 1e-5 s reference, the plant 1.8x cheaper (bench_sim)
-    "sim_node:integration_step:=0.00025",
+    # RK4 steps of at most 0.5 ms over each held command's span (commands still act on the
+    # 0.1 ms grid): 7.8e-7 rad from the 1e-5 s reference, the plant 2.2x cheaper (bench_sim;
+    # 1 ms: 1.1e-5 rad, over the plant's 1e-5 bound)
+    "sim_node:integration_step:=0.0005",
     # the angle filter's current model holds command k over the whole interval to state k+1, as
     # lockstep does; in real time it acts from its arrival (0.3-1 ms in): with the model, the
     # worst diagnosis NRMS of the composed 4 ms circle read 80-87 %, without it 64-67 %

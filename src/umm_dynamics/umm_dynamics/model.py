@@ -225,6 +225,12 @@ class Arm:
         return hd.rnea(self.K, q, qd, qdd, w)
 
     # ------------------------------------------------------------------ kinematics
+    @property
+    def tool_joint_point(self) -> tuple:
+        """(joint index, point in that joint's frame) of the tool point: what
+        :meth:`tool_position` evaluates, for compiled callers (hd.point_position)."""
+        return self._tool_joint, self._tool_point
+
     def tool_position(self, q) -> np.ndarray:
         """Tool point in the base frame (m)."""
         return hd.point_position(self.K, check_array("q", q, self.n), self._tool_joint, self._tool_point)

@@ -318,3 +318,31 @@ def test_a_scalar_command_is_every_joints_as_before(tmp_path):
     np.testing.assert_array_equal(a.plant.y, b.plant.y)
     with pytest.raises(ValueError):
         a.plant.advance([1.0, 2.0], 1e-3)
+
+
+def test_ground_truth_against_pinocchio_and_eq1(tmp_path):
+    """The compiled ground truth (Plant.truth_into): the tool point against Pinocchio's frame
+    placement, the loads against eq. 1's friction terms and the arm's inverse dynamics at the
+    plant's own acceleration."""
+    sim = Simulation(short_scenario(tmp_path))
+    sim.start([0.1, 0.6, -1.0])
+    for _ in range(3):
+        sim.step([2.0, -1.5, 1.0])
+    plant, n = sim.plant, sim.n
+    gt = sim.ground_truth()
+    labels = sim.ground_truth_labels()
+    col = {g: [labels.index(f"{g}.{j}") for j in sim.joint_names] for g in ("viscous", "coulomb", "arm_load")}
+    arm, d = plant.arm, plant.drives
+    q, qd = plant.q, plant.qd
+    data = arm.model.createData()
+    pin.forwardKinematics(arm.model, data, q)
+    pin.updateFramePlacements(arm.model, data)
+    np.testing.assert_allclose(gt[1:4], data.oMf[arm._tool_fid].translation, rtol=0, atol=1e-14)
+    alpha_dot = d.ip * qd
+    assert np.all(np.abs(alpha_dot) > 0.01)            # a moving state: the friction terms are not 0
+    np.testing.assert_allclose(gt[col["viscous"]], d.kv * alpha_dot, rtol=1e-14)
+    np.testing.assert_allclose(gt[col["coulomb"]], d.Mfr * np.tanh(alpha_dot / plant.width), rtol=1e-14)
+    P = arm.inverse_dynamics(q, qd, plant.acceleration())
+    np.testing.assert_allclose(gt[col["arm_load"]], P / d.ip, rtol=1e-12, atol=1e-15)
+    assert gt[0] == pytest.approx(3 * sim.dt)
+    assert n == 3

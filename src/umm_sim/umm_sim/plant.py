@@ -202,6 +202,23 @@ def acceleration_and_load(K, w_all, w_drag, dp, width, y, n):
 
 
 @njit(cache=True)
+def truth_into(K, w_all, w_drag, dp, width, y, n, tool_joint, tool_point, out):
+    """The plant's part of a ground-truth vector in one call (:meth:`Plant.truth_into`):
+    out[0:3] the tool point (hd.point_position, as ``arm.tool_position``), then per joint the
+    rotor-side viscous kv alpha', Coulomb Mc(alpha') and arm load P/ip of :meth:`Plant.loads`,
+    the same kernels and the same arithmetic."""
+    _qdd, P = acceleration_and_load(K, w_all, w_drag, dp, width, y, n)
+    tool = hd.point_position(K, y[0:n].copy(), tool_joint, tool_point)
+    out[0], out[1], out[2] = tool[0], tool[1], tool[2]
+    for j in range(n):
+        ip = dp[j, P_IP]
+        alpha_dot = ip * y[n + j]
+        out[3 + j] = dp[j, P_KV] * alpha_dot
+        out[3 + n + j] = coulomb_torque(dp[j, P_MFR], alpha_dot, width)
+        out[3 + 2 * n + j] = P[j] / ip
+
+
+@njit(cache=True)
 def potential_energy(K, q, w_all):
     """Gravity minus buoyancy potential (J): sum m g.z_cm - rho V g.z_cb over the links."""
     grav, env = K[7], K[9]
@@ -359,6 +376,14 @@ class Plant:
 
     def tool_position(self) -> np.ndarray:
         return self.arm.tool_position(self.q)
+
+    def truth_into(self, out) -> None:
+        """Write the tool position and :meth:`loads` (viscous, Coulomb, arm load, n each)
+        into ``out`` (a float vector of 3 + 3n) in one compiled call: the ground truth of every
+        state, the same values as those two calls."""
+        joint, point = self.arm.tool_joint_point
+        truth_into(self.arm.K, self.arm.weights, self._w_drag, self._dp, self.width, self.y, self.n, joint,
+                   point, out)
 
     def kinetic_energy(self) -> float:
         """0.5 q'^T (M_h(q) + J ip^2) q' (J): arm with added mass, plus rotors."""

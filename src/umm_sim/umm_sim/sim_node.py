@@ -512,7 +512,7 @@ class SimNode(ManagedNode):
             self.drive_pub.publish(messages.arrays_to_joint_state(stamp, self.sim.joint_names, m["alpha"],
                                                                   m["alpha_dot"], m["rotor_effort"]))
         self.truth_pub.publish(messages.float_array(self.sim.ground_truth(), self._truth_label))
-        saturated = bool(np.any(self.sim.saturated))
+        saturated = bool(self.sim.saturated.any())
         if saturated:
             joints = [j for j, s in zip(self.sim.joint_names, self.sim.saturated) if s]
             warn_throttled(self, "saturation", f"saturation at t = {self.sim.k * self.sim.dt:.3f} s on {joints}")

@@ -225,14 +225,12 @@ class Simulation:
     def ground_truth(self) -> np.ndarray:
         """The /sim/ground_truth vector of the present state (layout: docs/topics.md):
         u_applied and saturated refer to the step that led to this state (0 at state 0)."""
-        loads = self.plant.loads()
         d = self.plant.drives
         n = self.n
         out = np.empty(4 + n * len(GROUND_TRUTH_GROUPS))
         out[0] = self.k * self.dt
-        out[1:4] = self.plant.tool_position()
-        for g, values in enumerate((loads["viscous"], loads["coulomb"], loads["arm_load"], d.kv, d.Mfr,
-                                    self.u_applied, self.saturated)):
+        self.plant.truth_into(out[1:4 + 3 * n])     # tool position, viscous, coulomb, arm_load
+        for g, values in enumerate((d.kv, d.Mfr, self.u_applied, self.saturated), start=3):
             out[4 + g * n:4 + (g + 1) * n] = values
         return out
 
