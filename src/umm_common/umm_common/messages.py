@@ -12,7 +12,7 @@ import math
 import numpy as np
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension, MultiArrayLayout
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 
@@ -82,26 +82,68 @@ def doubles(values) -> array.array:
     return a
 
 
+#: the per-state messages are built field by field into the rosidl-generated slots (``_sec``,
+#: ``_header``, ..., ``_check_fields`` False: the setters' type checks skipped, the values being
+#: ours and of the right types): ~3 us a JointState against ~13 us through the constructor and
+#: setters (the constructor alone builds a Header, a Time and four sequences, each checked).
+#: Used where the generated classes have that layout (every ROS 2 release since Iron); else the
+#: constructors. test_messages checks both paths give equal messages and the same CDR bytes.
+_FAST = all("_check_fields" in cls.__slots__ for cls in (Time, Header, JointState, Float64MultiArray,
+                                                         MultiArrayLayout, MultiArrayDimension))
+
+
+def _blank(cls):
+    msg = cls.__new__(cls)
+    msg._check_fields = False
+    return msg
+
+
+def _stamp_header(stamp_ns: int, frame_id: str) -> Header:
+    t = _blank(Time)
+    t._sec = int(stamp_ns // 1_000_000_000)
+    t._nanosec = int(stamp_ns % 1_000_000_000)
+    h = _blank(Header)
+    h._stamp = t
+    h._frame_id = frame_id
+    return h
+
+
 def arrays_to_joint_state(stamp_ns: int, joint_names, position=None, velocity=None, effort=None,
                           frame_id: str = "") -> JointState:
-    msg = JointState()
-    msg.header.stamp = ns_to_stamp(stamp_ns)
-    msg.header.frame_id = frame_id
-    msg.name = list(joint_names)
-    if position is not None:
-        msg.position = doubles(position)
-    if velocity is not None:
-        msg.velocity = doubles(velocity)
-    if effort is not None:
-        msg.effort = doubles(effort)
+    if not _FAST:
+        msg = JointState()
+        msg.header.stamp = ns_to_stamp(stamp_ns)
+        msg.header.frame_id = frame_id
+        msg.name = list(joint_names)
+        if position is not None:
+            msg.position = doubles(position)
+        if velocity is not None:
+            msg.velocity = doubles(velocity)
+        if effort is not None:
+            msg.effort = doubles(effort)
+        return msg
+    msg = _blank(JointState)
+    msg._header = _stamp_header(stamp_ns, str(frame_id))
+    msg._name = [str(j) for j in joint_names]
+    msg._position = doubles(position) if position is not None else array.array("d")
+    msg._velocity = doubles(velocity) if velocity is not None else array.array("d")
+    msg._effort = doubles(effort) if effort is not None else array.array("d")
     return msg
 
 
 def float_array(values, label: str = "") -> Float64MultiArray:
-    msg = Float64MultiArray()
     vals = doubles(values)
-    msg.layout.dim = [MultiArrayDimension(label=label, size=len(vals), stride=len(vals))]
-    msg.data = vals
+    if not _FAST:
+        msg = Float64MultiArray()
+        msg.layout.dim = [MultiArrayDimension(label=label, size=len(vals), stride=len(vals))]
+        msg.data = vals
+        return msg
+    dim = _blank(MultiArrayDimension)
+    dim._label, dim._size, dim._stride = str(label), len(vals), len(vals)
+    layout = _blank(MultiArrayLayout)
+    layout._dim, layout._data_offset = [dim], 0
+    msg = _blank(Float64MultiArray)
+    msg._layout, msg._data = layout, vals
     return msg
 
 
