@@ -31,7 +31,7 @@ from numba import njit
 
 from umm_common.timing import MIN_SAMPLE_INTERVAL
 from umm_dynamics.drive import (AMP_CURRENT, AMP_VOLTAGE, COMMAND_INTERFACES, amplifier_voltage,
-                                armature_current_rate, coulomb_torque)
+                                armature_current_rate, coulomb_torque, rotor_drive_torque)
 
 VARIANTS = ("sign", "boundary_layer")
 #: the speed the nominal friction kv alpha' + Mc(alpha') of eq. 17 is evaluated at
@@ -41,19 +41,58 @@ ESTIMATE_FILTERS = ("lowpass", "tracking")
 NOISE_SKIP = 20
 
 
+#: indices of SlidingModeObserver's per-call constants (``_smo_step``'s ``c``, built once per
+#: (params, dt)): substeps N, h = dt / N, K, g*, phi, sign variant (1/0), friction at the
+#: estimate (1/0), lam = exp(-dt / noise_window), sqrt(pi) / 2, tracking filter (1/0),
+#: noise_target, bandwidth_min, bandwidth_max, 1 / filter_tau, dt / (2 filter_tau), the lowpass's
+#: 1 - exp(-dt / filter_tau), dt
+_C_N, _C_H, _C_K, _C_G, _C_PHI, _C_SIGN, _C_AT_EST, _C_LAM, _C_HSP, _C_TRACK, _C_TARGET, _C_BWMIN, _C_BWMAX, \
+    _C_INV_TAU, _C_HALF_GAIN, _C_KLP, _C_DT = range(17)
+
+
 @njit(cache=True)
-def _integrate(a0, a1, f0, f1, x0, N, h, K, g_star, phi, sign_variant, kv_J, Mfr_J, at_estimate):
-    """The ``N`` explicit Euler substeps of eq. 17 between two samples (inputs first-order
-    held): returns x at the new sample and the sum over the substeps of K e + v. Compiled, the
-    same arithmetic in the same order as the NumPy expressions it replaces (bit-identical).
-    ``at_estimate``: f0, f1 exclude the friction, which is evaluated at the estimate x
-    (-(kv x + Mc(x)) / J, ``kv_J`` = kv / J, ``Mfr_J`` = Mfr / J)."""
+def _model_acceleration(drv, a, m, P, at_estimate, out):
+    """SlidingModeObserver.model_acceleration per drive (``drv`` rows J, kv, Mfr, ip): the same
+    operations in the same order as ``Drives.rotor_acceleration``'s compiled per-step case, and
+    with ``at_estimate`` the friction added back as NumPy did."""
+    for i in range(out.shape[0]):
+        J, kv, Mfr, ip = drv[0, i], drv[1, i], drv[2, i], drv[3, i]
+        mc = coulomb_torque(Mfr, a[i], 0.0)
+        acc = (rotor_drive_torque(1.0, m[i], kv, a[i], mc) - P[i] / ip) / J
+        if at_estimate:
+            acc = acc + (kv * a[i] + coulomb_torque(Mfr, a[i], 0.0)) / J
+        out[i] = acc
+
+
+@njit(cache=True)
+def _smo_step(a0, a1, m0, m1, P0, P1, f0, f1, f_given, x0, drv, c, noise_on, st):
+    """One sample of SlidingModeObserver.update after its restart check, compiled: the model
+    accelerations f0 (``f_given`` bit 1: given in ``f0``) and f1 (bit 2: given in ``f1``, else
+    written there) of eq. 1, the ``N`` explicit Euler substeps of eq. 17 between the two samples
+    (inputs first-order held), then the noise level, the bandwidth and the estimate filter
+    (``st`` rows in place: 0 w_filtered, 1 rate, 2 mad, 3 prev_w, 4 noise_level, 5 bandwidth,
+    6 estimate_noise, 7 estimate). ``drv`` rows J, kv, Mfr, ip, kv / J, Mfr / J; ``c`` the
+    constants (_C_*). Returns (x, residual e = a1 - x, switching = mean K e + v, whether D^ is
+    finite). The same arithmetic in the same order as the NumPy expressions it replaced
+    (bit-identical)."""
     n = x0.shape[0]
+    at_estimate = c[_C_AT_EST] > 0.5
+    if not (f_given & 1):
+        _model_acceleration(drv, a0, m0, P0, at_estimate, f0)
+    if not (f_given & 2):
+        _model_acceleration(drv, a1, m1, P1, at_estimate, f1)
+    N = int(c[_C_N])
+    h = c[_C_H]
+    K = c[_C_K]
+    g_star = c[_C_G]
+    phi = c[_C_PHI]
+    sign_variant = c[_C_SIGN] > 0.5
+    # eq. 17's substeps (at_estimate: f0, f1 exclude the friction, evaluated at the estimate x)
     x = x0.copy()
     w_sum = np.zeros(n)
     for j in range(N):
         s = j / N
-        c = s + 0.5 / N
+        cc = s + 0.5 / N
         for i in range(n):
             e = (a0[i] + s * (a1[i] - a0[i])) - x[i]
             if sign_variant:
@@ -62,31 +101,31 @@ def _integrate(a0, a1, f0, f1, x0, N, h, K, g_star, phi, sign_variant, kv_J, Mfr
                 r = e / phi
                 v = g_star * (-1.0 if r < -1.0 else (1.0 if r > 1.0 else r))
             w = K * e + v
-            f = f0[i] + c * (f1[i] - f0[i])
+            f = f0[i] + cc * (f1[i] - f0[i])
             if at_estimate:
-                f = f - (kv_J[i] * x[i] + coulomb_torque(Mfr_J[i], x[i], 0.0))
+                f = f - (drv[4, i] * x[i] + coulomb_torque(drv[5, i], x[i], 0.0))
             x[i] = x[i] + h * (f + w)
             w_sum[i] += w
-    return x, w_sum
-
-
-@njit(cache=True)
-def _noise_and_filter(switching, J, dt, st, noise_on, lam, half_sqrt_pi, tracking, noise_target, bw_min,
-                      bw_max, inv_tau, half_gain_lowpass, k_lowpass):
-    """What follows eq. 17's substeps in one sample, compiled (the same arithmetic as the NumPy
-    it replaced): the noise level of z = J (K e + v) from the forgetting mean of |first
-    difference|, the filter's bandwidth and the noise it leaves, then the estimate filter.
-    ``st`` rows: 0 w_filtered, 1 rate, 2 mad, 3 prev_w, 4 noise_level, 5 bandwidth,
-    6 estimate_noise, 7 estimate (updated in place)."""
-    n = switching.shape[0]
+    residual = np.empty(n)
+    switching = np.empty(n)
+    for i in range(n):
+        residual[i] = a1[i] - x[i]
+        switching[i] = w_sum[i] / N
+    # the noise level of z = J (K e + v), the filter's bandwidth and the noise it leaves
+    dt = c[_C_DT]
+    lam = c[_C_LAM]
+    tracking = c[_C_TRACK] > 0.5
+    noise_target = c[_C_TARGET]
+    bw_min = c[_C_BWMIN]
+    bw_max = c[_C_BWMAX]
     wc_max = 0.0
     for i in range(n):
-        jw = J[i] * switching[i]
+        jw = drv[0, i] * switching[i]
         if noise_on:
             diff = abs(jw - st[3, i])
             if np.isfinite(diff):
                 st[2, i] = lam * st[2, i] + (1.0 - lam) * diff
-            st[4, i] = half_sqrt_pi * st[2, i]
+            st[4, i] = c[_C_HSP] * st[2, i]
         st[3, i] = jw
         if tracking:
             sigma2 = max(st[4, i] ** 2, 1e-300)
@@ -95,33 +134,54 @@ def _noise_and_filter(switching, J, dt, st, noise_on, lam, half_sqrt_pi, trackin
             st[5, i] = bw
             gain = 1.25 * bw * dt
         else:
-            st[5, i] = inv_tau
-            gain = half_gain_lowpass
+            st[5, i] = c[_C_INV_TAU]
+            gain = c[_C_HALF_GAIN]
         st[6, i] = st[4, i] * np.sqrt(min(gain, 1.0))
         if st[5, i] > wc_max:
             wc_max = st[5, i]
+    # the estimate filter
     if tracking:
         n_sub = max(1, int(np.ceil(wc_max * dt / 0.5)))    # explicit Euler, wc h <= 0.5: stable at any dt
-        h = dt / n_sub
+        hf = dt / n_sub
         for _ in range(n_sub):
             for i in range(n):
                 wc = st[5, i]
                 r = switching[i] - st[0, i]
-                st[1, i] = st[1, i] + h * wc * wc * r
-                st[0, i] = st[0, i] + h * (st[1, i] + 2.0 * wc * r)
+                st[1, i] = st[1, i] + hf * wc * wc * r
+                st[0, i] = st[0, i] + hf * (st[1, i] + 2.0 * wc * r)
     else:
+        k_lowpass = c[_C_KLP]
         for i in range(n):
             st[0, i] = st[0, i] + k_lowpass * (switching[i] - st[0, i])
+    finite = True
     for i in range(n):
-        st[7, i] = -J[i] * st[0, i]
+        st[7, i] = -drv[0, i] * st[0, i]
+        finite = finite and np.isfinite(st[7, i])
+    return x, residual, switching, finite
+
+
+#: FaultDetector's kernel modes: the per-sample part only (start-up, CUSUM learning), then the
+#: CUSUM and the levels, then the window test and the levels
+_DET_PRE, _DET_CUSUM, _DET_WINDOW = 0, 1, 2
+#: indices of FaultDetector's per-call constants (``_detector_step``'s ``c``, built once per
+#: (params, dt)): lam = exp(-dt / window), rise, reversal_hold, threshold, 0.8 threshold,
+#: hold_off, error_factor threshold
+_D_LAM, _D_RISE, _D_HOLD, _D_THR, _D_THR_LOW, _D_HOLD_OFF, _D_ERR = range(7)
 
 
 @njit(cache=True)
-def _detector_pre(t, dt, y, a, P, use_P, st, kv, Mfr, lag_coef, ip, lam, f, ok):
-    """FaultDetector.update's per-sample part before the test, compiled (the same arithmetic
-    as the NumPy it replaced). ``st`` rows (in place): 0 num, 1 den, 2 theta, 3 lag2, 4 sign,
-    5 reversal_t, 6 P_prev, 7 has_P_prev (1.0 / 0.0). Writes f = kv alpha' + Mc(alpha') and ok."""
+def _detector_step(mode, t, dt, y, a, P, use_P, st, drv, c, learnt, stats, level, first_detection, counts, f, ok):
+    """FaultDetector.update after its phase is known, compiled (the same arithmetic as the NumPy
+    it replaced). The per-sample part: ``st`` rows (in place) 0 num, 1 den, 2 theta, 3 lag2,
+    4 sign, 5 reversal_t, 6 P_prev, 7 has_P_prev (1.0 / 0.0); writes f = kv alpha' + Mc(alpha')
+    and ok. ``drv`` rows kv, Mfr, ip, lag_weight L/R; ``c`` the constants (_D_*). Then by
+    ``mode`` (_DET_*) the CUSUM (``learnt`` rows sigma, Tc, h; ``stats`` rows statistic,
+    clear statistic, in place) or the window test (``counts`` rows samples above, below, in
+    place), and the new levels (``first_detection`` in place). Returns the new levels (a copy of
+    ``level`` in _DET_PRE)."""
     n = a.shape[0]
+    kv, Mfr, ip, lag_coef = drv[0], drv[1], drv[2], drv[3]
+    lam = c[_D_LAM]
     for i in range(n):
         if use_P:
             if st[7, i] > 0.5 and dt > 0:
@@ -147,28 +207,42 @@ def _detector_pre(t, dt, y, a, P, use_P, st, kv, Mfr, lag_coef, ip, lam, f, ok):
             st[5, i] = t
         if sg != 0:
             st[4, i] = sg
-
-
-@njit(cache=True)
-def _cusum_step(t, dt, y, f, ok, nu, reversal_hold, sigma, tc, lag2, reversal_t, statistic, clear_stat,
-                threshold_h, level, raise_, clear):
-    """The CUSUM's per-sample update after learning (FaultDetector._cusum), compiled; statistic
-    and clear_stat in place, raise_ / clear written."""
-    for i in range(y.shape[0]):
-        y_ok = y[i] if (ok[i] and np.isfinite(y[i])) else 0.0
-        evidence = ok[i] and (t - reversal_t[i] >= reversal_hold) and dt > 0
-        sigma2 = sigma[i] ** 2 + lag2[i]
-        s = (nu * f[i] / sigma2) * (y_ok - 0.5 * nu * f[i]) * (dt / tc[i])
-        if not (evidence and np.isfinite(s)):
-            s = 0.0
-        statistic[i] = max(0.0, statistic[i] + s)
-        clear_stat[i] = max(0.0, clear_stat[i] - s)
-        raise_[i] = level[i] == 0 and statistic[i] > threshold_h[i]
-        clear[i] = level[i] > 0 and clear_stat[i] > threshold_h[i]
-        if raise_[i]:
-            clear_stat[i] = 0.0
-        if clear[i]:
-            statistic[i] = 0.0
+    new = level.copy()
+    if mode == _DET_PRE:
+        return new
+    for i in range(n):
+        if mode == _DET_CUSUM:
+            # Page's CUSUM of the log-likelihood ratio, both ways (DetectorParams)
+            nu = c[_D_RISE]
+            y_ok = y[i] if (ok[i] and np.isfinite(y[i])) else 0.0
+            evidence = ok[i] and (t - st[5, i] >= c[_D_HOLD]) and dt > 0
+            sigma2 = learnt[0, i] ** 2 + st[3, i]
+            s = (nu * f[i] / sigma2) * (y_ok - 0.5 * nu * f[i]) * (dt / learnt[1, i])
+            if not (evidence and np.isfinite(s)):
+                s = 0.0
+            stats[0, i] = max(0.0, stats[0, i] + s)
+            stats[1, i] = max(0.0, stats[1, i] - s)
+            raise_ = level[i] == 0 and stats[0, i] > learnt[2, i]
+            clear = level[i] > 0 and stats[1, i] > learnt[2, i]
+            if raise_:
+                stats[1, i] = 0.0
+            if clear:
+                stats[0, i] = 0.0
+        else:
+            counts[0, i] = counts[0, i] + 1 if st[2, i] > c[_D_THR] else 0
+            counts[1, i] = counts[1, i] + 1 if st[2, i] < c[_D_THR_LOW] else 0
+            raise_ = level[i] == 0 and counts[0, i] >= c[_D_HOLD_OFF]
+            clear = level[i] > 0 and counts[1, i] >= c[_D_HOLD_OFF]
+        # the levels: WARN on a raise, OK on a clear, ERROR while flagged with theta above
+        if raise_:
+            new[i] = 1
+        if clear:
+            new[i] = 0
+        if new[i] > 0:
+            new[i] = 2 if st[2, i] > c[_D_ERR] else 1
+        if raise_ and np.isnan(first_detection[i]):
+            first_detection[i] = t
+    return new
 
 
 @dataclass(frozen=True)
@@ -235,7 +309,7 @@ class SlidingModeObserver:
     leaves on D^ (rotor N m).
     """
 
-    #: rows of the state array the compiled kernel updates in place (_noise_and_filter)
+    #: rows of the state array the compiled kernel updates in place (_smo_step)
     _ROWS = ("w_filtered", "_rate", "_mad", "_prev_w", "noise_level", "bandwidth", "estimate_noise", "estimate")
 
     def __init__(self, drives, params: ObserverParams = ObserverParams()):
@@ -254,6 +328,14 @@ class SlidingModeObserver:
         self._drive = tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=float), (n,)))
                             for v in (d.J, d.kv, d.Mfr, d.ip))
         self._per_J = (self._drive[1] / self._drive[0], self._drive[2] / self._drive[0])   # kv / J, Mfr / J
+        #: the kernel's drive rows: J, kv, Mfr, ip, kv / J, Mfr / J
+        self._drv = np.ascontiguousarray(np.stack(self._drive + self._per_J))
+        #: the model acceleration in the kernel (the drives' per-step case of rotor_acceleration),
+        #: else by model_acceleration
+        self._flat = all(np.shape(v) == (n,) for v in (d.J, d.kv, d.Mfr, d.ip))
+        self._c_for = (None, None)   # (params, dt) the constants _c were built for
+        self._c = np.zeros(17)
+        self.estimate_finite = True  # whether D^ of the last update is finite
 
     # the filter's state and outputs, rows of _st that the kernel writes in place: read as
     # copies (a value kept from one sample must not change with the next)
@@ -279,7 +361,43 @@ class SlidingModeObserver:
             acc = acc + (d.kv * alpha_dot + d.coulomb(alpha_dot)) / d.J
         return acc
 
+    def _constants(self, dt: float) -> np.ndarray:
+        """_smo_step's per-call constants for the present params and dt (kept while neither changes)."""
+        p = self.params
+        if self._c_for[0] is p and self._c_for[1] == dt:
+            return self._c
+        N = p.substeps
+        h = dt / N
+        tau = p.filter_tau
+        tracking = p.estimate_filter == "tracking"
+        c = np.zeros(17)
+        c[_C_N], c[_C_H], c[_C_K], c[_C_G] = N, h, p.K, p.g_star
+        c[_C_PHI] = p.boundary if p.boundary > 0 else 2.0 * p.g_star * h
+        c[_C_SIGN] = p.variant == "sign"
+        c[_C_AT_EST] = p.friction_at == "estimate"
+        c[_C_LAM] = float(np.exp(-dt / p.noise_window))
+        c[_C_HSP] = float(np.sqrt(np.pi) / 2.0)
+        c[_C_TRACK] = tracking
+        c[_C_TARGET], c[_C_BWMIN], c[_C_BWMAX] = p.noise_target, p.bandwidth_min, p.bandwidth_max
+        c[_C_INV_TAU] = 1.0 / tau if tau > 0 else np.inf
+        c[_C_HALF_GAIN] = dt / (2.0 * tau) if tau > 0 else 1.0
+        c[_C_KLP] = 0.0 if tracking else (float(1.0 - np.exp(-dt / tau)) if tau > 0 else 1.0)
+        c[_C_DT] = dt
+        self._c, self._c_for = c, (p, dt)
+        return c
+
     def update(self, dt: float, alpha_dot, motor_torque, P) -> np.ndarray:
+        """One sample (compiled, _smo_step): eq. 17's substeps, then the noise level, the
+        bandwidth and the estimate filter. noise_level: sigma of the per-sample noise of
+        z = J (K e + v), from the forgetting mean of the magnitude of its first difference (robust
+        to the rare jumps of D at reversals; for white noise E|z_k - z_k-1| = 2 sigma / sqrt(pi);
+        z is the boundary layer's low-passed view of the inputs' noise, so this is a lower bound
+        of the noise z carries, calibrated by the noise_target default, docs/observer.md). From 0
+        at a start (and over the first NOISE_SKIP samples), so the filter starts at
+        bandwidth_max and narrows as the noise shows. Not fed back from the filter's output:
+        measured on the filter's input only (a level measured after the filter would include
+        its own lag and narrow it further). Then the bandwidth matched to it (ObserverParams),
+        and the estimate filter."""
         a1 = np.array(alpha_dot, dtype=float)
         m1 = np.array(motor_torque, dtype=float)
         P1 = np.array(P, dtype=float)
@@ -289,49 +407,33 @@ class SlidingModeObserver:
             self.x = a1.copy()
             self.residual = np.zeros_like(a1)
             self.switching = np.zeros_like(a1)
-            return self.estimate
+            est = self.estimate
+            self.estimate_finite = bool(np.isfinite(est).all())
+            return est
         a0, m0, P0 = self._prev
-        N = self.params.substeps
-        h = dt / N
         p = self.params
+        c = self._constants(dt)
         # f0 is the previous interval's f1 (the same inputs) while the parameters are the same
-        f0 = self._f_prev[1] if self._f_prev is not None and self._f_prev[0] is p else \
-            self.model_acceleration(a0, m0, P0)
-        f1 = self.model_acceleration(a1, m1, P1)
-        self._f_prev = (p, f1)
-        phi = p.boundary if p.boundary > 0 else 2.0 * p.g_star * h
-        x, w_sum = _integrate(a0, a1, f0, f1, self.x, N, h, p.K, p.g_star, phi, p.variant == "sign",
-                              self._per_J[0], self._per_J[1], p.friction_at == "estimate")
-        self.x = x
-        self.residual = a1 - x
-        self.switching = w_sum / N
-        self._noise_and_filter(dt)
-        self._prev = (a1, m1, P1)
-        return self.estimate
-
-    def _noise_and_filter(self, dt: float) -> None:
-        """noise_level: sigma of the per-sample noise of z = J (K e + v), from the forgetting
-        mean of the magnitude of its first difference (robust to the rare jumps of D at
-        reversals; for white noise E|z_k - z_k-1| = 2 sigma / sqrt(pi); z is the boundary
-        layer's low-passed view of the inputs' noise, so this is a lower bound of the noise z
-        carries, calibrated by the noise_target default, docs/observer.md). From 0 at a start,
-        so the filter starts at bandwidth_max and narrows as the noise shows. Not fed back
-        from the filter's output: measured on the filter's input only (a level measured after
-        the filter would include its own lag and narrow it further). Then the bandwidth
-        matched to it (ObserverParams), and the estimate filter; compiled (_noise_and_filter)."""
-        p = self.params
+        f_prev = self._f_prev
+        if f_prev is not None and f_prev[0] is p:
+            f0, given = f_prev[1], 1
+        elif self._flat:
+            f0, given = np.empty(a1.shape[0]), 0
+        else:
+            f0, given = self.model_acceleration(a0, m0, P0), 1
+        if self._flat:
+            f1 = np.empty(a1.shape[0])
+        else:
+            f1 = self.model_acceleration(a1, m1, P1)
+            given |= 2
         self._samples += 1
         noise_on = self._has_prev_w and self._samples > NOISE_SKIP
-        lam = float(np.exp(-dt / p.noise_window)) if noise_on else 0.0
-        tracking = p.estimate_filter == "tracking"
-        tau = p.filter_tau
-        inv_tau = 1.0 / tau if tau > 0 else np.inf
-        half_gain = dt / (2.0 * tau) if tau > 0 else 1.0
-        k = 0.0 if tracking else (float(1.0 - np.exp(-dt / tau)) if tau > 0 else 1.0)
-        _noise_and_filter(np.ascontiguousarray(self.switching), self._drive[0], dt, self._st,
-                          noise_on, lam, float(np.sqrt(np.pi) / 2.0), tracking, p.noise_target, p.bandwidth_min,
-                          p.bandwidth_max, inv_tau, half_gain, k)
+        self.x, self.residual, self.switching, self.estimate_finite = _smo_step(
+            a0, a1, m0, m1, P0, P1, f0, f1, given, self.x, self._drv, c, noise_on, self._st)
         self._has_prev_w = True
+        self._f_prev = (p, f1)
+        self._prev = (a1, m1, P1)
+        return self._st[7].copy()
 
 
 #: the diagnosis observer's kinds (ObserverBank): the Kalman filter on the angle (default) or the
@@ -386,9 +488,15 @@ class AngleObserverParams:
             raise ValueError(f"bad angle observer parameters {self}")
 
 
+#: indices of AngleObserver's per-call constants (``_angle_step``'s ``k``, built once per
+#: (params, dt)): p_stay, the angle's noise std resolution / sqrt(12), current_noise,
+#: friction_width, sign_width, lam = exp(-dt / noise_window), 1 / current_noise, scale_min,
+#: scale_max, current_model_noise, command_noise_floor
+_K_STAY, _K_SA, _K_SG, _K_WF, _K_WS, _K_LAM, _K_INV_SG, _K_SMIN, _K_SMAX, _K_QEL, _K_FLOOR = range(11)
+
+
 @njit(cache=True)
-def _angle_step(dt, alpha, vel, m1, P1, st, X, C, mu, qd, p_stay, sa_nom, sg_nom, J, kv, Mfr, ip, w_f, w_s, lam,
-                inv_sig_nom, s_min, s_max, cmd, cmd_ok, amp, el, q_el, c_floor):
+def _angle_step(dt, alpha, vel, m1, P1, st, X, C, mu, qd, kc, drv, cmd, cmd_ok, clip, limit, amp, el):
     """One sample of the IMM angle filter per joint, compiled. ``X`` (M, 4, n) the models'
     states (alpha, alpha', d, d'), ``C`` (M, 4, 4, n) their covariances, ``mu`` (M, n) the model
     probabilities, all in place. ``st`` rows (in place): 0 alpha^, 1 alpha'^, 2 d^, 3 d'^ (the
@@ -412,7 +520,12 @@ def _angle_step(dt, alpha, vel, m1, P1, st, X, C, mu, qd, p_stay, sa_nom, sg_nom
     filter then takes km I^ as its known input, with a current noise of km sqrt(var I^), at least
     ``c_floor`` times the measured current's. Without a command (``cmd_ok[i]`` = 0) the measured
     current is the input, as without the option; I^ starts again from the measurement at the next
-    command."""
+    command. ``clip``: the command is clipped to +-``limit`` here (``amplifier_input``'s clip, NaN
+    kept). ``kc`` the constants (_K_*), ``drv`` rows J, kv, Mfr, ip. Returns whether every D^ is
+    finite."""
+    p_stay, sa_nom, sg_nom, w_f, w_s, lam = kc[_K_STAY], kc[_K_SA], kc[_K_SG], kc[_K_WF], kc[_K_WS], kc[_K_LAM]
+    inv_sig_nom, s_min, s_max, q_el, c_floor = kc[_K_INV_SG], kc[_K_SMIN], kc[_K_SMAX], kc[_K_QEL], kc[_K_FLOOR]
+    J, kv, Mfr, ip = drv[0], drv[1], drv[2], drv[3]
     n = alpha.shape[0]
     M = qd.shape[0]
     A = np.eye(4)
@@ -463,13 +576,19 @@ def _angle_step(dt, alpha, vel, m1, P1, st, X, C, mu, qd, p_stay, sa_nom, sg_nom
                 # does not accumulate, unlike the filter's speed error would)
                 om = (alpha[i] - st[20, i]) / dt
                 cur = st[16, i]
+                u = cmd[i]
+                if clip:
+                    if u < -limit[i]:
+                        u = -limit[i]
+                    elif u > limit[i]:
+                        u = limit[i]
                 h = dt / 10.0
                 a_i = 1.0
                 for _k in range(10):
-                    V, vlim = amplifier_voltage(amp, cmd[i], kg_i, umax_i, wc_i, L_i, R_i, kw_i, om, cur)
+                    V, vlim = amplifier_voltage(amp, u, kg_i, umax_i, wc_i, L_i, R_i, kw_i, om, cur)
                     k1 = armature_current_rate(V, kw_i, om, R_i, cur, L_i)
                     c2 = cur + h * k1
-                    V2, vlim2 = amplifier_voltage(amp, cmd[i], kg_i, umax_i, wc_i, L_i, R_i, kw_i, om, c2)
+                    V2, vlim2 = amplifier_voltage(amp, u, kg_i, umax_i, wc_i, L_i, R_i, kw_i, om, c2)
                     k2 = armature_current_rate(V2, kw_i, om, R_i, c2, L_i)
                     cur = cur + 0.5 * h * (k1 + k2)
                     if cur > imax_i:
@@ -594,6 +713,20 @@ def _angle_step(dt, alpha, vel, m1, P1, st, X, C, mu, qd, p_stay, sa_nom, sg_nom
         st[20, i] = alpha[i]
         st[6, i] = P1[i]
         st[9, i] += 1.0
+    finite = True
+    for i in range(n):
+        finite = finite and np.isfinite(st[11, i])
+    return finite
+
+
+def _as_f64(x) -> np.ndarray:
+    """x as a contiguous 1-D float64 array for a kernel (x itself when it is one)."""
+    if type(x) is np.ndarray and x.dtype == _F64 and x.ndim == 1 and x.flags.c_contiguous:
+        return x
+    return np.ascontiguousarray(x, dtype=float)
+
+
+_F64 = np.dtype(np.float64)
 
 
 class AngleObserver:
@@ -633,6 +766,10 @@ class AngleObserver:
                                                   for v in (d.kg, d.u_max, wc, d.L, d.R, d.kw, d.km, d.i_max)]))
         self._no_cmd = np.zeros(n)
         self._cmd_ok = np.ones(n)
+        self._drv = np.ascontiguousarray(np.stack(self._drive))   # the kernel's drive rows J, kv, Mfr, ip
+        self._k_for = (None, None)    # (params, dt) the constants _k were built for
+        self._k = np.zeros(11)
+        self.estimate_finite = True   # whether D^ of the last update is finite
         self._alloc()
 
     def _alloc(self) -> None:
@@ -694,19 +831,32 @@ class AngleObserver:
             # (re)start here: at the first sample, after a restart, or after a gap the model
             # cannot bridge
             self._start(alpha, alpha_dot, motor_torque, P)
-            return self.estimate
-        J, kv, Mfr, ip = self._drive
+            est = self.estimate
+            self.estimate_finite = bool(np.isfinite(est).all())
+            return est
         if command is None:
-            cmd, ok = self._no_cmd, self._no_cmd
+            cmd, ok, clip = self._no_cmd, self._no_cmd, False
+        elif self.command_interface == "voltage" and np.shape(command) == self._limit.shape:
+            cmd, ok, clip = _as_f64(command), self._cmd_ok, True      # amplifier_input's clip, in the kernel
         else:
-            cmd, ok = np.ascontiguousarray(self.amplifier_input(command)), self._cmd_ok
-        _angle_step(dt, np.ascontiguousarray(alpha, dtype=float), np.ascontiguousarray(alpha_dot, dtype=float),
-                    np.ascontiguousarray(motor_torque, dtype=float), np.ascontiguousarray(P, dtype=float), self._st,
-                    self._X, self._C, self._mu, self._qd, p.p_stay, p.angle_resolution / math.sqrt(12.0),
-                    p.current_noise, J, kv, Mfr, ip, p.friction_width, p.sign_width,
-                    math.exp(-dt / p.noise_window), 1.0 / p.current_noise, p.scale_min, p.scale_max,
-                    cmd, ok, self._amp, self._el, p.current_model_noise, p.command_noise_floor)
-        return self.estimate
+            cmd, ok, clip = np.ascontiguousarray(self.amplifier_input(command)), self._cmd_ok, False
+        self.estimate_finite = _angle_step(
+            dt, _as_f64(alpha), _as_f64(alpha_dot), _as_f64(motor_torque), _as_f64(P), self._st, self._X, self._C,
+            self._mu, self._qd, self._constants(dt), self._drv, cmd, ok, clip, self._limit, self._amp, self._el)
+        return self._st[11].copy()
+
+    def _constants(self, dt: float) -> np.ndarray:
+        """_angle_step's per-call constants for the present params and dt (kept while neither changes)."""
+        p = self.params
+        if self._k_for[0] is p and self._k_for[1] == dt:
+            return self._k
+        k = np.zeros(11)
+        k[_K_STAY], k[_K_SA], k[_K_SG] = p.p_stay, p.angle_resolution / math.sqrt(12.0), p.current_noise
+        k[_K_WF], k[_K_WS], k[_K_LAM] = p.friction_width, p.sign_width, math.exp(-dt / p.noise_window)
+        k[_K_INV_SG], k[_K_SMIN], k[_K_SMAX] = 1.0 / p.current_noise, p.scale_min, p.scale_max
+        k[_K_QEL], k[_K_FLOOR] = p.current_model_noise, p.command_noise_floor
+        self._k, self._k_for = k, (p, dt)
+        return k
 
 
 DETECTOR_METHODS = ("cusum", "window")
@@ -775,17 +925,18 @@ class FaultDetector:
         self.params = params
         n = drives.n
         self.level = np.zeros(n, dtype=int)
-        self._above = np.zeros(n, dtype=int)
-        self._below = np.zeros(n, dtype=int)
         self.first_detection = np.full(n, np.nan)
-        self.statistic = np.zeros(n)
-        self._clear_stat = np.zeros(n)
+        self._stats = np.zeros((2, n))       # the kernel's rows: statistic, clear statistic (in place)
+        self.statistic = self._stats[0]
+        self._clear_stat = self._stats[1]
+        self._counts = np.zeros((2, n), dtype=np.int64)   # window: samples in a row above, below
         self.sigma = np.full(n, np.nan)
         self.tc = np.full(n, np.nan)
         self.threshold_h = np.full(n, np.nan)
+        self._learnt_rows = np.full((3, n), np.nan)      # the kernel's copy of sigma, tc, threshold_h
         self._sums = np.zeros((4, n))      # sum y^2, sum y_k y_k-1, samples, sum (y^2 - lag^2)+ (learning)
         self._y_prev = None
-        # per-sample state of the compiled part (_detector_pre): num, den, theta, lag2 = (lag_weight
+        # per-sample state of the compiled part (_detector_step): num, den, theta, lag2 = (lag_weight
         # (L/R) d(P/ip)/dt)^2 of the present sample, sign of alpha', time of the last reversal,
         # P of the previous sample and whether there is one
         self._st = np.zeros((8, n))
@@ -797,10 +948,31 @@ class FaultDetector:
                             for v in (d.kv, d.Mfr, d.ip, d.L / d.R))
         self._f = np.zeros(n)
         self._ok = np.zeros(n, dtype=np.bool_)
+        self._c_for = (None, None)    # (params, dt) the constants _c and drive rows _drv were built for
+        self._c = np.zeros(7)
+        self._drv = None
 
+    _above = property(lambda self: self._counts[0])
+    _below = property(lambda self: self._counts[1])
     theta = property(lambda self: self._st[2].copy())
     _lag2 = property(lambda self: self._st[3])
     _reversal_t = property(lambda self: self._st[5])
+
+    def _constants(self, dt: float) -> np.ndarray:
+        """_detector_step's per-call constants for the present params and dt (kept while neither
+        changes), and its drive rows (kv, Mfr, ip, lag_weight L/R)."""
+        p = self.params
+        if self._c_for[0] is p and self._c_for[1] == dt:
+            return self._c
+        if self._c_for[0] is not p:
+            kv, Mfr, ip, L_R = self._drive
+            self._drv = np.ascontiguousarray(np.stack([kv, Mfr, ip, p.lag_weight * L_R]))
+        c = np.zeros(7)
+        c[_D_LAM] = float(np.exp(-dt / p.window))
+        c[_D_RISE], c[_D_HOLD], c[_D_THR], c[_D_THR_LOW] = p.rise, p.reversal_hold, p.threshold, 0.8 * p.threshold
+        c[_D_HOLD_OFF], c[_D_ERR] = p.hold_off, p.error_factor * p.threshold
+        self._c, self._c_for = c, (p, dt)
+        return c
 
     def update(self, t: float, D_hat, alpha_dot, P=None) -> np.ndarray:
         """New per-joint levels (OK / WARN / ERROR) after the sample at time t (s); P (output
@@ -810,50 +982,39 @@ class FaultDetector:
             self._t0 = self._t_prev = t
         dt = max(t - self._t_prev, 0.0)
         self._t_prev = t
-        kv, Mfr, ip, L_R = self._drive
-        y = np.ascontiguousarray(D_hat, dtype=float)
-        a = np.ascontiguousarray(alpha_dot, dtype=float)
+        y = _as_f64(D_hat)
         use_P = P is not None
-        Pa = np.ascontiguousarray(P, dtype=float) if use_P else self._f
-        _detector_pre(t, dt, y, a, Pa, use_P, self._st, kv, Mfr, p.lag_weight * L_R, ip,
-                      float(np.exp(-dt / p.window)), self._f, self._ok)
-        if t - self._t0 < p.ignore_before:
+        since = t - self._t0
+        if since < p.ignore_before or (p.method == "cusum" and since < p.ignore_before + p.learn):
+            mode = _DET_PRE
+        elif p.method == "window":
+            mode = _DET_WINDOW
+        else:
+            mode = _DET_CUSUM
+            if np.isnan(self.threshold_h[0]):
+                self._learnt(dt)
+        c = self._constants(dt)
+        new = _detector_step(mode, t, dt, y, _as_f64(alpha_dot), _as_f64(P) if use_P else self._f, use_P,
+                             self._st, self._drv, c, self._learnt_rows, self._stats, self.level, self.first_detection,
+                             self._counts, self._f, self._ok)
+        if mode != _DET_PRE:
+            self.level = new
+            return new.copy()
+        if since < p.ignore_before:
             self._y_prev = None
-            return self.level.copy()
-        if p.method == "window":
-            return self._window()
-        return self._cusum(t, dt, y, self._f, self._ok)
+        else:
+            self._learn(y)
+        return self.level.copy()
 
-    def _window(self) -> np.ndarray:
-        p = self.params
-        thr = p.threshold
-        above = self.theta > thr
-        below = self.theta < 0.8 * thr
-        self._above = np.where(above, self._above + 1, 0)
-        self._below = np.where(below, self._below + 1, 0)
-        raise_ = (self.level == self.OK) & (self._above >= p.hold_off)
-        clear = (self.level > self.OK) & (self._below >= p.hold_off)
-        return self._set_levels(raise_, clear, self._t_prev)
-
-    def _cusum(self, t: float, dt: float, y, f, ok) -> np.ndarray:
-        p = self.params
-        learning = t - self._t0 < p.ignore_before + p.learn
-        y_ok = np.where(ok & np.isfinite(y), y, 0.0)
-        if learning:
-            self._sums[0] += y_ok * y_ok
-            self._sums[3] += np.maximum(y_ok * y_ok - self._lag2, 0.0)
-            if self._y_prev is not None:
-                self._sums[1] += y_ok * self._y_prev
-            self._sums[2] += 1.0
-            self._y_prev = y_ok
-            return self.level.copy()
-        if np.isnan(self.threshold_h[0]):
-            self._learnt(dt)
-        n = y.shape[0]
-        raise_, clear = np.zeros(n, dtype=np.bool_), np.zeros(n, dtype=np.bool_)
-        _cusum_step(t, dt, y, f, ok, p.rise, p.reversal_hold, self.sigma, self.tc, self._st[3], self._st[5],
-                    self.statistic, self._clear_stat, self.threshold_h, self.level, raise_, clear)
-        return self._set_levels(raise_, clear, t)
+    def _learn(self, y) -> None:
+        """The CUSUM's learning window: the sums its sigma and Tc come from (_learnt)."""
+        y_ok = np.where(self._ok & np.isfinite(y), y, 0.0)
+        self._sums[0] += y_ok * y_ok
+        self._sums[3] += np.maximum(y_ok * y_ok - self._lag2, 0.0)
+        if self._y_prev is not None:
+            self._sums[1] += y_ok * self._y_prev
+        self._sums[2] += 1.0
+        self._y_prev = y_ok
 
     def _learnt(self, dt: float) -> None:
         """sigma, Tc and h from the learning window's sums (healthy run)."""
@@ -867,18 +1028,7 @@ class FaultDetector:
         step = dt if dt > 0 else 1e-3
         self.tc = np.where(rho > np.exp(-1.0), -step / np.log(np.maximum(rho, 1e-300)), step)
         self.threshold_h = np.log(np.maximum(p.arl0 / self.tc, 1.0 + 1e-9))
-
-    def _set_levels(self, raise_, clear, t) -> np.ndarray:
-        p = self.params
-        new = self.level.copy()
-        new[raise_] = self.WARN
-        new[clear] = self.OK
-        flagged = new > self.OK
-        new[flagged] = np.where(self.theta[flagged] > p.error_factor * p.threshold, self.ERROR, self.WARN)
-        newly = raise_ & np.isnan(self.first_detection)
-        self.first_detection[newly] = t
-        self.level = new
-        return new.copy()
+        self._learnt_rows = np.ascontiguousarray(np.stack([self.sigma, self.tc, self.threshold_h]))
 
 
 @dataclass
@@ -976,7 +1126,7 @@ class ObserverBank:
                                            command if self.use_drive_commands else None)
         else:
             D_diag = self.diagnosis.update(dt, alpha_dot, motor_torque, P)
-        if not (np.isfinite(D_hat).all() and np.isfinite(D_diag).all()):
+        if not (self.observer.estimate_finite and self.diagnosis.estimate_finite):
             self.nonfinite += 1
             self.observer.reset()
             self.diagnosis.reset()
@@ -986,7 +1136,7 @@ class ObserverBank:
             D_hat = D_diag
         levels = self.detector.update(stamp * 1e-9, D_diag, alpha_dot, P)
         self.last_stamp = stamp
-        changed = bool(np.any(levels != self.levels))
+        changed = levels.tolist() != self.levels.tolist()
         self.levels = levels
         o, ip = self.observer, self.drives.ip
         return ObserverStep(stamp, D_hat, ip * D_hat, ip * D_diag, ip * self.diagnosis.estimate_noise,
