@@ -65,15 +65,15 @@ def _model_acceleration(drv, a, m, P, at_estimate, out):
 
 
 @njit(cache=True)
-def _smo_step(a0, a1, m0, m1, P0, P1, f0, f1, f_given, x0, drv, c, noise_on, st):
+def _smo_step(a0, a1, m0, m1, P0, P1, f0, f1, f_given, x0, drv, c, noise_on, st, x, residual, switching):
     """One sample of SlidingModeObserver.update after its restart check, compiled: the model
     accelerations f0 (``f_given`` bit 1: given in ``f0``) and f1 (bit 2: given in ``f1``, else
     written there) of eq. 1, the ``N`` explicit Euler substeps of eq. 17 between the two samples
     (inputs first-order held), then the noise level, the bandwidth and the estimate filter
     (``st`` rows in place: 0 w_filtered, 1 rate, 2 mad, 3 prev_w, 4 noise_level, 5 bandwidth,
     6 estimate_noise, 7 estimate). ``drv`` rows J, kv, Mfr, ip, kv / J, Mfr / J; ``c`` the
-    constants (_C_*). Returns (x, residual e = a1 - x, switching = mean K e + v, whether D^ is
-    finite). The same arithmetic in the same order as the NumPy expressions it replaced
+    constants (_C_*). Writes x (at the new sample), residual e = a1 - x and switching = mean
+    K e + v; returns whether D^ is finite. The same arithmetic in the same order as the NumPy expressions it replaced
     (bit-identical)."""
     n = x0.shape[0]
     at_estimate = c[_C_AT_EST] > 0.5
@@ -88,7 +88,8 @@ def _smo_step(a0, a1, m0, m1, P0, P1, f0, f1, f_given, x0, drv, c, noise_on, st)
     phi = c[_C_PHI]
     sign_variant = c[_C_SIGN] > 0.5
     # eq. 17's substeps (at_estimate: f0, f1 exclude the friction, evaluated at the estimate x)
-    x = x0.copy()
+    for i in range(n):
+        x[i] = x0[i]
     w_sum = np.zeros(n)
     for j in range(N):
         s = j / N
@@ -106,8 +107,6 @@ def _smo_step(a0, a1, m0, m1, P0, P1, f0, f1, f_given, x0, drv, c, noise_on, st)
                 f = f - (drv[4, i] * x[i] + coulomb_torque(drv[5, i], x[i], 0.0))
             x[i] = x[i] + h * (f + w)
             w_sum[i] += w
-    residual = np.empty(n)
-    switching = np.empty(n)
     for i in range(n):
         residual[i] = a1[i] - x[i]
         switching[i] = w_sum[i] / N
@@ -157,7 +156,7 @@ def _smo_step(a0, a1, m0, m1, P0, P1, f0, f1, f_given, x0, drv, c, noise_on, st)
     for i in range(n):
         st[7, i] = -drv[0, i] * st[0, i]
         finite = finite and np.isfinite(st[7, i])
-    return x, residual, switching, finite
+    return finite
 
 
 #: FaultDetector's kernel modes: the per-sample part only (start-up, CUSUM learning), then the
@@ -170,15 +169,15 @@ _D_LAM, _D_RISE, _D_HOLD, _D_THR, _D_THR_LOW, _D_HOLD_OFF, _D_ERR = range(7)
 
 
 @njit(cache=True)
-def _detector_step(mode, t, dt, y, a, P, use_P, st, drv, c, learnt, stats, level, first_detection, counts, f, ok):
+def _detector_step(mode, t, dt, y, a, P, use_P, st, drv, c, learnt, stats, level, new, first_detection, counts, f,
+                   ok):
     """FaultDetector.update after its phase is known, compiled (the same arithmetic as the NumPy
     it replaced). The per-sample part: ``st`` rows (in place) 0 num, 1 den, 2 theta, 3 lag2,
     4 sign, 5 reversal_t, 6 P_prev, 7 has_P_prev (1.0 / 0.0); writes f = kv alpha' + Mc(alpha')
     and ok. ``drv`` rows kv, Mfr, ip, lag_weight L/R; ``c`` the constants (_D_*). Then by
     ``mode`` (_DET_*) the CUSUM (``learnt`` rows sigma, Tc, h; ``stats`` rows statistic,
     clear statistic, in place) or the window test (``counts`` rows samples above, below, in
-    place), and the new levels (``first_detection`` in place). Returns the new levels (a copy of
-    ``level`` in _DET_PRE)."""
+    place), and the new levels in ``new`` (``level`` on entry; ``first_detection`` in place)."""
     n = a.shape[0]
     kv, Mfr, ip, lag_coef = drv[0], drv[1], drv[2], drv[3]
     lam = c[_D_LAM]
@@ -207,9 +206,8 @@ def _detector_step(mode, t, dt, y, a, P, use_P, st, drv, c, learnt, stats, level
             st[5, i] = t
         if sg != 0:
             st[4, i] = sg
-    new = level.copy()
     if mode == _DET_PRE:
-        return new
+        return
     for i in range(n):
         if mode == _DET_CUSUM:
             # Page's CUSUM of the log-likelihood ratio, both ways (DetectorParams)
@@ -242,7 +240,6 @@ def _detector_step(mode, t, dt, y, a, P, use_P, st, drv, c, learnt, stats, level
             new[i] = 2 if st[2, i] > c[_D_ERR] else 1
         if raise_ and np.isnan(first_detection[i]):
             first_detection[i] = t
-    return new
 
 
 @dataclass(frozen=True)
@@ -413,23 +410,26 @@ class SlidingModeObserver:
         a0, m0, P0 = self._prev
         p = self.params
         c = self._constants(dt)
+        n = a1.shape[0]
         # f0 is the previous interval's f1 (the same inputs) while the parameters are the same
         f_prev = self._f_prev
         if f_prev is not None and f_prev[0] is p:
             f0, given = f_prev[1], 1
         elif self._flat:
-            f0, given = np.empty(a1.shape[0]), 0
+            f0, given = np.empty(n), 0
         else:
             f0, given = self.model_acceleration(a0, m0, P0), 1
         if self._flat:
-            f1 = np.empty(a1.shape[0])
+            f1 = np.empty(n)
         else:
             f1 = self.model_acceleration(a1, m1, P1)
             given |= 2
         self._samples += 1
         noise_on = self._has_prev_w and self._samples > NOISE_SKIP
-        self.x, self.residual, self.switching, self.estimate_finite = _smo_step(
-            a0, a1, m0, m1, P0, P1, f0, f1, given, self.x, self._drv, c, noise_on, self._st)
+        x, residual, switching = np.empty(n), np.empty(n), np.empty(n)
+        self.estimate_finite = _smo_step(a0, a1, m0, m1, P0, P1, f0, f1, given, self.x, self._drv, c, noise_on,
+                                         self._st, x, residual, switching)
+        self.x, self.residual, self.switching = x, residual, switching
         self._has_prev_w = True
         self._f_prev = (p, f1)
         self._prev = (a1, m1, P1)
@@ -720,9 +720,14 @@ def _angle_step(dt, alpha, vel, m1, P1, st, X, C, mu, qd, kc, drv, cmd, cmd_ok, 
 
 
 def _as_f64(x) -> np.ndarray:
-    """x as a contiguous 1-D float64 array for a kernel (x itself when it is one)."""
-    if type(x) is np.ndarray and x.dtype == _F64 and x.ndim == 1 and x.flags.c_contiguous:
-        return x
+    """x as a contiguous, writeable 1-D float64 array for a kernel (x itself when it is one; a
+    read-only one is copied: the kernels are compiled for writeable arrays only)."""
+    if type(x) is np.ndarray and x.dtype == _F64 and x.ndim == 1:
+        f = x.flags
+        if f.c_contiguous and f.writeable:
+            return x
+        if not f.writeable:
+            return np.array(x, dtype=float)
     return np.ascontiguousarray(x, dtype=float)
 
 
@@ -991,12 +996,13 @@ class FaultDetector:
             mode = _DET_WINDOW
         else:
             mode = _DET_CUSUM
-            if np.isnan(self.threshold_h[0]):
+            if math.isnan(self.threshold_h[0]):
                 self._learnt(dt)
         c = self._constants(dt)
-        new = _detector_step(mode, t, dt, y, _as_f64(alpha_dot), _as_f64(P) if use_P else self._f, use_P,
-                             self._st, self._drv, c, self._learnt_rows, self._stats, self.level, self.first_detection,
-                             self._counts, self._f, self._ok)
+        new = self.level.copy()
+        _detector_step(mode, t, dt, y, _as_f64(alpha_dot), _as_f64(P) if use_P else self._f, use_P, self._st,
+                       self._drv, c, self._learnt_rows, self._stats, self.level, new, self.first_detection,
+                       self._counts, self._f, self._ok)
         if mode != _DET_PRE:
             self.level = new
             return new.copy()
@@ -1004,7 +1010,7 @@ class FaultDetector:
             self._y_prev = None
         else:
             self._learn(y)
-        return self.level.copy()
+        return new
 
     def _learn(self, y) -> None:
         """The CUSUM's learning window: the sums its sigma and Tc come from (_learnt)."""
@@ -1031,6 +1037,11 @@ class FaultDetector:
         self._learnt_rows = np.ascontiguousarray(np.stack([self.sigma, self.tc, self.threshold_h]))
 
 
+def _all_finite(a) -> bool:
+    """Every value of ``a`` finite (math.isfinite per value: ~5x cheaper than NumPy's on 3 values)."""
+    return all(map(math.isfinite, (a.ravel() if isinstance(a, np.ndarray) else np.ravel(a)).tolist()))
+
+
 @dataclass
 class ObserverStep:
     """What one state gives (``ObserverBank.step``): the control estimate D^ (rotor side) and
@@ -1052,8 +1063,7 @@ class ObserverStep:
 
     @property
     def residual_finite(self) -> bool:
-        return bool(np.isfinite(self.residual).all() and np.isfinite(self.switching).all()
-                    and np.isfinite(self.theta).all())
+        return _all_finite(self.residual) and _all_finite(self.switching) and _all_finite(self.theta)
 
 
 class ObserverBank:
