@@ -23,14 +23,56 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from umm_common.modes import MODES
-from umm_dynamics.drive import COMMAND_INTERFACES
+from umm_common.timing import MIN_SAMPLE_INTERVAL
+from umm_dynamics.drive import COMMAND_INTERFACES, coulomb_torque
 
 from .compensator import AdaptiveCompensator
-from .identification import DefectIdentifier, IdentificationParams
-from .inversion import ReferenceInversion
-from .pid import PID
+from .identification import DefectIdentifier, IdentificationParams, _rls_update
+from .inversion import ReferenceInversion, _held_voltage, _interp
+from .pid import PID, _pid_update
+
+
+@njit(cache=True)
+def _inverted_pid(cur, phi, a1, ka0, ka1, wa, kb0, kb1, wb, km, R, kw, kg, ip, x, h,
+                  phi_f, filt, D_hat, t, scales, idx, active, theta_n, cov, limits, min_speed, start, lam, cap,
+                  residual, updates, theta,
+                  kp, ki, kd, i_min, i_max, u_min, u_max, q_ref, q, qd_ref, qd, dt, integral, command, saturated,
+                  e) -> bool:
+    """The common real-time step of acd_observer_ff in one call (the same arithmetic, in the same
+    order, as the calls it stands for; per call they cost ~20 us of NumPy and dispatch at n = 3):
+    the regressors at t through the identification's low-pass (``filt`` < 0: its first sample),
+    the RLS update, theta (written into ``theta``), the held voltage plus R (D^ - phi . th) / (kg km),
+    then the PID on e = q* - q (written into ``e``) and e' = q*' - q'. False: an input of the PID
+    was not finite (its state untouched)."""
+    n, k = phi.shape[1], phi.shape[2]
+    for i in range(n):
+        for c in range(k):
+            p = _interp(phi[:, :, c], ka0, ka1, wa, i)
+            phi_f[i, c] = p if filt < 0.0 else phi_f[i, c] + filt * (p - phi_f[i, c])
+    speed = np.empty(n)
+    for i in range(n):
+        speed[i] = ip[i] * qd_ref[i]
+    _rls_update(phi_f, D_hat, speed, t, scales, idx, active, theta_n, cov, limits, min_speed, start, lam, cap,
+                residual, updates)
+    for i in range(n):
+        for c in range(k):
+            j = idx[i, c]
+            theta[i, c] = theta_n[j] / scales[j]
+    u = _held_voltage(cur, phi, a1, ka0, ka1, wa, kb0, kb1, wb, theta, True, km, R, kw, kg, x, h)
+    for i in range(n):
+        modelled = _interp(phi[:, :, 0], ka0, ka1, wa, i) * theta[i, 0]
+        for c in range(1, k):
+            modelled += _interp(phi[:, :, c], ka0, ka1, wa, i) * theta[i, c]
+        u[i] = u[i] + R[i] * ((modelled + residual[i]) - modelled) / (kg[i] * km[i])
+        e[i] = q_ref[i] - q[i]
+    ed = np.empty(n)
+    for i in range(n):
+        ed[i] = qd_ref[i] - qd[i]
+    return _pid_update(kp, ki, kd, i_min, i_max, u_min, u_max, e, ed, u, dt, integral, command, saturated)
+
 
 @dataclass(frozen=True)
 class ControllerParams:
@@ -63,6 +105,32 @@ class ControllerParams:
             raise ValueError(f"command_interface must be one of {COMMAND_INTERFACES}, got {self.command_interface!r}")
 
 
+@njit(cache=True)
+def _compensated_pid(compensate, kv, R, ip, Mfr, kg, km, alpha_dot, P, D_hat, kp, ki, kd, i_min, i_max, u_min, u_max,
+                     q_ref, q, qd_ref, qd, dt, integral, command, saturated, e) -> bool:
+    """pid, acd and acd_observer with eq. 23 in one call (the same arithmetic, in the same order,
+    as the calls it stands for): the feed-forward 0 + [kv R a' + R (P/ip + D^ + Mc(a'))] / (kg km)
+    (``compensate``, else 0), then the PID on e = q* - q (written into ``e``) and
+    e' = q*' - q'. False: an input of the PID was not finite (its state untouched)."""
+    n = e.shape[0]
+    ff = np.empty(n)
+    ed = np.empty(n)
+    for i in range(n):
+        if compensate:
+            a = alpha_dot[i]
+            load = P[i] / ip[i] + D_hat[i]
+            ff[i] = 0.0 + (kv[i] * R[i] * a + R[i] * (load + coulomb_torque(Mfr[i], a, 0.0))) / (kg[i] * km[i])
+        else:
+            ff[i] = 0.0
+        e[i] = q_ref[i] - q[i]
+        ed[i] = qd_ref[i] - qd[i]
+    return _pid_update(kp, ki, kd, i_min, i_max, u_min, u_max, e, ed, ff, dt, integral, command, saturated)
+
+
+#: the modes of :func:`_compensated_pid`: (eq. 23, with D^)
+_PLAIN = {"pid": (False, False), "acd": (True, False), "acd_observer": (True, True)}
+
+
 class TACDController:
     """PID (TACD) + adaptive compensator for the nominal ``drives``; ``step`` -> the command in
     the units of ``params.command_interface`` (u in V by default)."""
@@ -83,6 +151,17 @@ class TACDController:
         self.compensator = AdaptiveCompensator(drives, full=full, derivative_tau=params.derivative_tau,
                                                estimate_derivative=params.estimate_derivative)
         self.last_mode = params.mode
+        self._filt_dt = self._filt = None     # the identification's low-pass factor of the last (dt, tau)
+        self._zero = np.zeros(drives.n)       # D^ = 0 of the one-call steps (never written)
+        self._resolve()
+
+    def _resolve(self) -> None:
+        """What depends on the parameters only, once per change: whether acd_observer_ff's common
+        step may take the one-call path (_inverted_fast: voltage, identification, feedback R r only)."""
+        p = self.params
+        self._plain = not p.full_compensator
+        self._fast = (p.inversion and p.identification and p.command_interface == "voltage"
+                      and not p.inversion_feedback)
 
     def set_reference(self, reference) -> None:
         """A new joint reference (trajectory.JointReference, the drives' joint order): P* and
@@ -120,6 +199,7 @@ class TACDController:
         self.pid.kp, self.pid.ki, self.pid.kd = (np.full(n, float(g)) for g in (params.kp, params.ki, params.kd))
         self.pid.i_max = np.minimum(params.i_clamp, self.drives.u_max) * np.ones(n)
         self.pid.i_min = -self.pid.i_max
+        self._resolve()
 
     def step(self, dt, q, qd, alpha_dot, q_ref, qd_ref, qdd_ref=None, qddd_ref=None, P=None, D_hat=None,
              mode=None, t_ref=None) -> np.ndarray:
@@ -129,6 +209,17 @@ class TACDController:
         d = self.drives
         mode = self.params.mode if mode is None else mode
         self.last_mode = mode
+        if (self._fast and mode == "acd_observer_ff" and t_ref is not None and D_hat is not None
+                and dt >= MIN_SAMPLE_INTERVAL and self.identifier is not None):
+            u = self._inverted_fast(dt, q, qd, q_ref, qd_ref, D_hat, t_ref)
+            if u is not None:
+                return u
+        kind = _PLAIN.get(mode)
+        if kind is not None and self._plain and dt >= MIN_SAMPLE_INTERVAL and (P is not None or not kind[0]):
+            u = self._plain_step(dt, kind, q, qd, alpha_dot, q_ref, qd_ref, P, D_hat)
+            if u is not None:
+                interface = self.params.command_interface
+                return u if interface == "voltage" else d.command_from_voltage(interface, u, alpha_dot)
         n = d.n
         ff = np.zeros(n)
         if mode.endswith("_ff") and self.inversion is not None and t_ref is not None:
@@ -147,6 +238,60 @@ class TACDController:
         u = self.pid.compute(e, dt, ed, feedforward=ff)
         interface = self.params.command_interface
         return u if interface == "voltage" else d.command_from_voltage(interface, u, alpha_dot)
+
+    def _plain_step(self, dt, kind, q, qd, alpha_dot, q_ref, qd_ref, P, D_hat):
+        """pid, acd, acd_observer with eq. 23 and the PID in one compiled call (:func:`_compensated_pid`);
+        None: inputs it does not take (the general path)."""
+        d, pid, n = self.drives, self.pid, self.drives.n
+        compensate, observer = kind
+        q, qd, q_ref, qd_ref = (np.asarray(a, dtype=float) for a in (q, qd, q_ref, qd_ref))
+        a = load = D = q        # placeholders, not read without ``compensate``
+        if compensate:
+            a, load = np.asarray(alpha_dot, dtype=float), np.asarray(P, dtype=float)
+            D = np.asarray(D_hat, dtype=float) if (observer and D_hat is not None) else self._zero
+        if not (q.shape == qd.shape == q_ref.shape == qd_ref.shape == a.shape == load.shape == D.shape == (n,)):
+            return None
+        e = np.empty(n)
+        if not _compensated_pid(compensate, d.kv, d.R, d.ip, d.Mfr, d.kg, d.km, a, load, D, pid.kp, pid.ki, pid.kd,
+                                pid.i_min, pid.i_max, pid.u_min, pid.u_max, q_ref, q, qd_ref, qd, float(dt),
+                                pid.integral, pid.command, pid.saturated, e):
+            return np.full(n, np.nan)
+        pid.prev_error = e
+        return pid.command.copy()
+
+    def _inverted_fast(self, dt, q, qd, q_ref, qd_ref, D_hat, t_ref):
+        """:meth:`_inverted` and the PID of the common case (voltage, identification, D^ in, dt > 0)
+        in one compiled call (:func:`_inverted_pid`); None: inputs it does not take (the general path)."""
+        d, inv, ident, pid = self.drives, self.inversion, self.identifier, self.pid
+        n = d.n
+        q, qd, q_ref, qd_ref, D_hat = (np.asarray(a, dtype=float) for a in (q, qd, q_ref, qd_ref, D_hat))
+        if not (q.shape == qd.shape == q_ref.shape == qd_ref.shape == D_hat.shape == (n,)):
+            return None
+        self._h = h = dt
+        tau = ident.params.filter_tau
+        if ident.phi_f is None or tau == 0.0:
+            ident.phi_f = np.empty((ident.n, ident.k))
+            filt = -1.0
+        else:
+            if (dt, tau) != self._filt_dt:
+                self._filt_dt, self._filt = (dt, tau), float(1.0 - np.exp(-dt / tau))
+            filt = self._filt
+        t = float(t_ref)
+        ka0, ka1, wa = inv._row(t_ref)
+        kb0, kb1, wb = inv._row(t_ref + h)
+        p = ident.params
+        ident.residual = residual = np.empty(ident.n)
+        self.theta = theta = np.empty((ident.n, ident.k))
+        e = np.empty(n)
+        if not _inverted_pid(inv._current, inv._phi, inv._a1, ka0, ka1, wa, kb0, kb1, wb, d.km, d.R, d.kw, d.kg,
+                             d.ip, inv._x, float(h), ident.phi_f, filt, D_hat, t, ident.scales, ident.idx,
+                             ident.active, ident.theta_n, ident.P, ident.limits, float(p.min_speed), float(p.start),
+                             float(p.forgetting), float(p.p_max * ident.m / ident.k), residual, ident.updates, theta,
+                             pid.kp, pid.ki, pid.kd, pid.i_min, pid.i_max, pid.u_min, pid.u_max, q_ref, q, qd_ref, qd,
+                             float(dt), pid.integral, pid.command, pid.saturated, e):
+            return np.full(n, np.nan)
+        pid.prev_error = e
+        return pid.command.copy()
 
     def _inverted(self, dt, mode, alpha_dot, qd_ref, t_ref, P, D_hat) -> np.ndarray:
         """acd_observer_ff (and its degraded acd_ff, pid_ff) with the inversion: module docstring."""
@@ -186,8 +331,16 @@ def warm_up(drives) -> None:
     from . import identification, inversion
     n = drives.n
     z = np.zeros(n)
-    for mode in ("pid", "acd_observer"):
-        TACDController(drives, ControllerParams(mode=mode)).step(1e-3, z, z, z, z, z, z, z, z, z)
+    for params in (ControllerParams(mode="pid"), ControllerParams(mode="acd_observer"),
+                   ControllerParams(mode="acd_observer", full_compensator=True)):    # the one-call step, the general
+        TACDController(drives, params).step(1e-3, z, z, z, z, z, z, z, z, z)
     identification.warm_up(n)
+    ident, pid = identification.DefectIdentifier(np.ones((n, 3)), shared=(1, 2)), PID(n)
+    rows, phi = np.zeros((2, n)), np.zeros((2, n, 3))
+    _inverted_pid(rows, phi, rows, 0, 1, 0.5, 0, 1, 0.5, drives.km, drives.R, drives.kw, drives.kg, drives.ip,
+                  drives.R / drives.L, 1e-3, np.zeros((n, 3)), 0.5, z, 1.0, ident.scales, ident.idx, ident.active,
+                  ident.theta_n, ident.P, ident.limits, 5.0, 0.5, 0.995, 1e3, np.empty(n), ident.updates,
+                  np.empty((n, 3)), pid.kp, pid.ki, pid.kd, pid.i_min, pid.i_max, pid.u_min, pid.u_max, z, z, z, z,
+                  1e-3, pid.integral, pid.command, pid.saturated, np.empty(n))    # TACDController._inverted_fast
     inversion.warm_up(drives)
     trajectory.warm_up(n)
