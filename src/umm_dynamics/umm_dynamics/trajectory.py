@@ -35,6 +35,17 @@ def _sample_rows(ts, rows, t, zero_after_end):
     return out
 
 
+@njit(cache=True)
+def _sample_rows_jerk(ts, rows, jerk_rows, t):
+    """:func:`_sample_rows` of the state rows (zero after the end) and of the jerk rows (held)
+    at t in one call: (r + 1, n)."""
+    r, n = rows.shape[1], rows.shape[2]
+    out = np.empty((r + 1, n))
+    out[:r] = _sample_rows(ts, rows, t, True)
+    out[r] = _sample_rows(ts, jerk_rows, t, False)[0]
+    return out
+
+
 def _finite_time(t) -> float:
     t = float(t)
     if not math.isfinite(t):
@@ -82,6 +93,13 @@ class JointReference:
         if self._jerk_rows is None:
             self._jerk_rows = np.ascontiguousarray(self.qddd[:, None, :])
         return _sample_rows(self.t, self._jerk_rows, _finite_time(t), False)[0]
+
+    def sample_with_jerk(self, t: float):
+        """(q*, qd*, qdd*, q*(3)) at time ``t``: :meth:`sample` and :meth:`sample_jerk` in one call."""
+        if self._jerk_rows is None:
+            self._jerk_rows = np.ascontiguousarray(self.qddd[:, None, :])
+        out = _sample_rows_jerk(self.t, self._rows, self._jerk_rows, _finite_time(t))
+        return out[0], out[1], out[2], out[3]
 
     def sample(self, t: float):
         """(q*, qd*, qdd*) at time ``t`` (s, same clock as the points)."""
@@ -135,3 +153,4 @@ def warm_up(n: int = 3) -> None:
     for t in (-1.0, 0.25, 2.0):
         ref.sample(t)
         ref.sample_jerk(t)
+        ref.sample_with_jerk(t)
