@@ -127,6 +127,27 @@ def _compensated_pid(compensate, kv, R, ip, Mfr, kg, km, alpha_dot, P, D_hat, kp
     return _pid_update(kp, ki, kd, i_min, i_max, u_min, u_max, e, ed, ff, dt, integral, command, saturated)
 
 
+@njit(cache=True)
+def _predict(q, qd, alpha_dot, ip, a, lead):
+    """The state ``lead`` s ahead under the acceleration a (rows q, q', alpha'), the same arithmetic
+    as the NumPy q + lead q' + lead^2 a / 2, q' + lead a, alpha' + ip lead a."""
+    n = q.shape[0]
+    out = np.empty((3, n))
+    for i in range(n):
+        out[0, i] = q[i] + lead * qd[i] + 0.5 * lead * lead * a[i]
+        out[1, i] = qd[i] + lead * a[i]
+        out[2, i] = alpha_dot[i] + ip[i] * lead * a[i]
+    return out
+
+
+def predicted(lead: float, a, q, qd, alpha_dot, ip):
+    """(q, q', alpha') ``lead`` s ahead under the reference acceleration ``a`` (delay compensation
+    of the controller node): q + lead q' + lead^2 a / 2, q' + lead a, alpha' + ip lead a; all
+    float (n,) arrays, one compiled call."""
+    out = _predict(q, qd, alpha_dot, ip, a, float(lead))
+    return out[0], out[1], out[2]
+
+
 #: the modes of :func:`_compensated_pid`: (eq. 23, with D^)
 _PLAIN = {"pid": (False, False), "acd": (True, False), "acd_observer": (True, True)}
 
@@ -344,3 +365,4 @@ def warm_up(drives) -> None:
                   1e-3, pid.integral, pid.command, pid.saturated, np.empty(n))    # TACDController._inverted_fast
     inversion.warm_up(drives)
     trajectory.warm_up(n)
+    predicted(1e-4, z, z, z, z, drives.ip)

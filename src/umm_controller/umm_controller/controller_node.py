@@ -30,6 +30,7 @@ never published (zeros instead, counted). Stamps follow umm_common.stamps. docs/
 """
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -51,7 +52,7 @@ from umm_dynamics import load_arm, load_drives
 from umm_dynamics.drive import COMMAND_INTERFACES, COMMAND_UNITS
 from umm_dynamics.trajectory import AnchoredReference, JointReference
 
-from .control import ControllerParams, TACDController, warm_up
+from .control import ControllerParams, TACDController, predicted, warm_up
 
 TIMINGS = ("lockstep", "realtime")
 PARAMETERS = ParameterTable(
@@ -351,11 +352,17 @@ class ControllerNode(ManagedNode):
                 inputs[key] = got[1]
         lead = 0.0
         if self.params["delay_compensation"]:
-            age = (self.get_clock().now().nanoseconds - stamp) * 1e-9
+            age = (self._now_ns() - stamp) * 1e-9
             lead = min(max(age + self.params["command_transport"], 0.0), self.params["control_period"])
             self.leads.add(lead)
         self._command(stamp, q, qd, inputs, lead)
         self.compute_time.add(time.monotonic() - t_in)
+
+    def _now_ns(self) -> int:
+        """The node's ROS time (ns): /clock under use_sim_time, else the system clock, which
+        time.time_ns reads as rcl does (CLOCK_REALTIME) at a fiftieth of Clock.now's cost."""
+        clock = self.get_clock()
+        return clock.now().nanoseconds if clock.ros_time_is_active else time.time_ns()
 
     def _compute(self, stamp: int) -> None:
         b = self._inputs.pop(stamp)
@@ -379,18 +386,15 @@ class ControllerNode(ManagedNode):
             t = None
         else:
             t = self.reference.time(stamp)
+            ref = self.reference.reference
             if lead > 0.0:      # delay_compensation: the state and the reference when the command acts
-                a = self.reference.reference.sample(t)[2]
-                q = q + lead * qd + 0.5 * lead * lead * a
-                qd = qd + lead * a
-                alpha_dot = alpha_dot + self.drives.ip * lead * a
+                q, qd, alpha_dot = predicted(lead, ref.sample(t)[2], q, qd, alpha_dot, self.drives.ip)
                 t += lead
-            qs, qds, qdds = self.reference.reference.sample(t)
-            qddds = self.reference.reference.sample_jerk(t)
+            qs, qds, qdds, qddds = ref.sample_with_jerk(t)
         dt = self.params["control_period"] if self._last_stamp is None else (stamp - self._last_stamp) * 1e-9
         u = self.core.step(dt, q, qd, alpha_dot, qs, qds, qdds, qddds, b.get("P"), b.get("D"), mode=mode,
                            t_ref=t)
-        if not np.isfinite(u).all():
+        if not all(map(math.isfinite, u.tolist())):
             self.nonfinite += 1
             u = np.zeros_like(u)
         self.last_mode = mode
