@@ -265,7 +265,8 @@ class TACDController:
         None: inputs it does not take (the general path)."""
         d, pid, n = self.drives, self.pid, self.drives.n
         compensate, observer = kind
-        q, qd, q_ref, qd_ref = (np.asarray(a, dtype=float) for a in (q, qd, q_ref, qd_ref))
+        q, qd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
+        q_ref, qd_ref = np.asarray(q_ref, dtype=float), np.asarray(qd_ref, dtype=float)
         a = load = D = q        # placeholders, not read without ``compensate``
         if compensate:
             a, load = np.asarray(alpha_dot, dtype=float), np.asarray(P, dtype=float)
@@ -285,7 +286,8 @@ class TACDController:
         in one compiled call (:func:`_inverted_pid`); None: inputs it does not take (the general path)."""
         d, inv, ident, pid = self.drives, self.inversion, self.identifier, self.pid
         n = d.n
-        q, qd, q_ref, qd_ref, D_hat = (np.asarray(a, dtype=float) for a in (q, qd, q_ref, qd_ref, D_hat))
+        q, qd, D_hat = np.asarray(q, dtype=float), np.asarray(qd, dtype=float), np.asarray(D_hat, dtype=float)
+        q_ref, qd_ref = np.asarray(q_ref, dtype=float), np.asarray(qd_ref, dtype=float)
         if not (q.shape == qd.shape == q_ref.shape == qd_ref.shape == D_hat.shape == (n,)):
             return None
         self._h = h = dt

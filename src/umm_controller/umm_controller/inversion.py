@@ -137,7 +137,7 @@ class ReferenceInversion:
             return len(ts), len(ts), 0.0
         if t == ts[-1]:
             return len(ts) - 1, len(ts) - 1, 0.0
-        k = int(np.searchsorted(ts, t, side="right")) - 1
+        k = int(ts.searchsorted(t, side="right")) - 1
         return k, k + 1, (t - ts[k]) / (ts[k + 1] - ts[k])
 
     def _at(self, rows, t: float):
