@@ -46,6 +46,17 @@ def _sample_rows_jerk(ts, rows, jerk_rows, t):
     return out
 
 
+@njit(cache=True)
+def _sample_ahead(ts, rows, jerk_rows, t, t_ahead):
+    """The acceleration row of :func:`_sample_rows` at t, then :func:`_sample_rows_jerk` at
+    ``t_ahead``, in one call: (r + 2, n)."""
+    r, n = rows.shape[1], rows.shape[2]
+    out = np.empty((r + 2, n))
+    out[0] = _sample_rows(ts, rows, t, True)[r - 1]
+    out[1:] = _sample_rows_jerk(ts, rows, jerk_rows, t_ahead)
+    return out
+
+
 def _finite_time(t) -> float:
     t = float(t)
     if not math.isfinite(t):
@@ -101,6 +112,14 @@ class JointReference:
         out = _sample_rows_jerk(self.t, self._rows, self._jerk_rows, _finite_time(t))
         return out[0], out[1], out[2], out[3]
 
+    def sample_ahead(self, t: float, t_ahead: float):
+        """(qdd*(t), q*, qd*, qdd*, q*(3) at ``t_ahead``) in one call: what a delay compensation
+        needs (the state predicted with the acceleration now, the reference when the command acts)."""
+        if self._jerk_rows is None:
+            self._jerk_rows = np.ascontiguousarray(self.qddd[:, None, :])
+        out = _sample_ahead(self.t, self._rows, self._jerk_rows, _finite_time(t), _finite_time(t_ahead))
+        return out[0], out[1], out[2], out[3], out[4]
+
     def sample(self, t: float):
         """(q*, qd*, qdd*) at time ``t`` (s, same clock as the points)."""
         out = _sample_rows(self.t, self._rows, _finite_time(t), True)
@@ -154,3 +173,4 @@ def warm_up(n: int = 3) -> None:
         ref.sample(t)
         ref.sample_jerk(t)
         ref.sample_with_jerk(t)
+        ref.sample_ahead(t, t + 1e-3)
