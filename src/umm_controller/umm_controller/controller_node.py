@@ -188,7 +188,8 @@ class ControllerNode(ManagedNode):
         if not self.realtime:
             self.create_timer(min(0.02, p["input_timeout"] / 2), self._check_timeouts, clock=wall)
         # real time: the freshest inputs, and a state's bounded wait for its own (umm_common.timing)
-        self._fresh_inputs = input_wait(self, (("ds",) if p["use_drive_states"] else ()) + NEEDS[self.mode],
+        self._own_inputs = (("ds",) if p["use_drive_states"] else ()) + NEEDS[self.mode]   # the mode's, besides q
+        self._fresh_inputs = input_wait(self, self._own_inputs,
                                         p["input_wait"] * p["control_period"] if self.realtime else 0.0,
                                         lambda stamp, payload: self._compute_realtime(stamp, *payload))
         self.create_timer(p["diagnostics_period"], self._report, clock=wall)
@@ -372,7 +373,7 @@ class ControllerNode(ManagedNode):
     def _command(self, stamp: int, q, qd, b: dict, lead: float = 0.0) -> None:
         alpha_dot = b["ds"] if "ds" in b else self.drives.ip * qd
         mode = degraded_mode(self.mode, "P" in b, "D" in b)
-        lacking = [k for k in (("ds",) if self.params["use_drive_states"] else ()) + NEEDS[self.mode] if k not in b]
+        lacking = [k for k in self._own_inputs if k not in b]
         if mode != self.mode or lacking:
             self.degraded += 1
             warn_throttled(self, "degraded", f"stamp {stamp * 1e-9:.3f} s: inputs missing ({', '.join(lacking)}): "
@@ -388,9 +389,11 @@ class ControllerNode(ManagedNode):
             t = self.reference.time(stamp)
             ref = self.reference.reference
             if lead > 0.0:      # delay_compensation: the state and the reference when the command acts
-                q, qd, alpha_dot = predicted(lead, ref.sample(t)[2], q, qd, alpha_dot, self.drives.ip)
+                a, qs, qds, qdds, qddds = ref.sample_ahead(t, t + lead)
+                q, qd, alpha_dot = predicted(lead, a, q, qd, alpha_dot, self.drives.ip)
                 t += lead
-            qs, qds, qdds, qddds = ref.sample_with_jerk(t)
+            else:
+                qs, qds, qdds, qddds = ref.sample_with_jerk(t)
         dt = self.params["control_period"] if self._last_stamp is None else (stamp - self._last_stamp) * 1e-9
         u = self.core.step(dt, q, qd, alpha_dot, qs, qds, qdds, qddds, b.get("P"), b.get("D"), mode=mode,
                            t_ref=t)
