@@ -31,23 +31,26 @@ from umm_dynamics.drive import COMMAND_INTERFACES, coulomb_torque
 
 from .compensator import AdaptiveCompensator
 from .identification import DefectIdentifier, IdentificationParams, _rls_update
-from .inversion import ReferenceInversion, _held_voltage, _interp
+from .inversion import ReferenceInversion, _find_row, _held_voltage, _interp
 from .pid import PID, _pid_update
 
 
 @njit(cache=True)
-def _inverted_pid(cur, phi, a1, ka0, ka1, wa, kb0, kb1, wb, km, R, kw, kg, ip, x, h,
-                  phi_f, filt, D_hat, t, scales, idx, active, theta_n, cov, limits, min_speed, start, lam, cap,
+def _inverted_pid(cur, phi, a1, ts, t, t_h, km, R, kw, kg, ip, x, h,
+                  phi_f, filt, D_hat, scales, idx, active, theta_n, cov, limits, min_speed, start, lam, cap,
                   residual, updates, theta,
                   kp, ki, kd, i_min, i_max, u_min, u_max, q_ref, q, qd_ref, qd, dt, integral, command, saturated,
                   e) -> bool:
     """The common real-time step of acd_observer_ff in one call (the same arithmetic, in the same
     order, as the calls it stands for; per call they cost ~20 us of NumPy and dispatch at n = 3):
-    the regressors at t through the identification's low-pass (``filt`` < 0: its first sample),
-    the RLS update, theta (written into ``theta``), the held voltage plus R (D^ - phi . th) / (kg km),
-    then the PID on e = q* - q (written into ``e``) and e' = q*' - q'. False: an input of the PID
-    was not finite (its state untouched)."""
+    the inversion's rows at t and t_h = t + h (``ts`` its times), the regressors at t through the
+    identification's low-pass (``filt`` < 0: its first sample), the RLS update, theta (written
+    into ``theta``), the held voltage plus R (D^ - phi . th) / (kg km), then the PID on e = q* - q
+    (written into ``e``) and e' = q*' - q'. False: an input of the PID was not finite (its state
+    untouched)."""
     n, k = phi.shape[1], phi.shape[2]
+    ka0, ka1, wa = _find_row(ts, t)
+    kb0, kb1, wb = _find_row(ts, t_h)
     for i in range(n):
         for c in range(k):
             p = _interp(phi[:, :, c], ka0, ka1, wa, i)
@@ -300,14 +303,14 @@ class TACDController:
                 self._filt_dt, self._filt = (dt, tau), float(1.0 - np.exp(-dt / tau))
             filt = self._filt
         t = float(t_ref)
-        ka0, ka1, wa = inv._row(t_ref)
-        kb0, kb1, wb = inv._row(t_ref + h)
+        if t != t:                      # NaN: the general path (it raises)
+            return None
         p = ident.params
         ident.residual = residual = np.empty(ident.n)
         self.theta = theta = np.empty((ident.n, ident.k))
         e = np.empty(n)
-        if not _inverted_pid(inv._current, inv._phi, inv._a1, ka0, ka1, wa, kb0, kb1, wb, d.km, d.R, d.kw, d.kg,
-                             d.ip, inv._x, float(h), ident.phi_f, filt, D_hat, t, ident.scales, ident.idx,
+        if not _inverted_pid(inv._current, inv._phi, inv._a1, inv.t, t, float(t_ref + h), d.km, d.R, d.kw, d.kg,
+                             d.ip, inv._x, float(h), ident.phi_f, filt, D_hat, ident.scales, ident.idx,
                              ident.active, ident.theta_n, ident.P, ident.limits, float(p.min_speed), float(p.start),
                              float(p.forgetting), float(p.p_max * ident.m / ident.k), residual, ident.updates, theta,
                              pid.kp, pid.ki, pid.kd, pid.i_min, pid.i_max, pid.u_min, pid.u_max, q_ref, q, qd_ref, qd,
@@ -360,8 +363,8 @@ def warm_up(drives) -> None:
     identification.warm_up(n)
     ident, pid = identification.DefectIdentifier(np.ones((n, 3)), shared=(1, 2)), PID(n)
     rows, phi = np.zeros((2, n)), np.zeros((2, n, 3))
-    _inverted_pid(rows, phi, rows, 0, 1, 0.5, 0, 1, 0.5, drives.km, drives.R, drives.kw, drives.kg, drives.ip,
-                  drives.R / drives.L, 1e-3, np.zeros((n, 3)), 0.5, z, 1.0, ident.scales, ident.idx, ident.active,
+    _inverted_pid(rows, phi, rows, np.array([0.0, 1.0]), 0.5, 0.501, drives.km, drives.R, drives.kw, drives.kg,
+                  drives.ip, drives.R / drives.L, 1e-3, np.zeros((n, 3)), 0.5, z, ident.scales, ident.idx, ident.active,
                   ident.theta_n, ident.P, ident.limits, 5.0, 0.5, 0.995, 1e3, np.empty(n), ident.updates,
                   np.empty((n, 3)), pid.kp, pid.ki, pid.kd, pid.i_min, pid.i_max, pid.u_min, pid.u_max, z, z, z, z,
                   1e-3, pid.integral, pid.command, pid.saturated, np.empty(n))    # TACDController._inverted_fast

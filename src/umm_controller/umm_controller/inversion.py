@@ -37,6 +37,20 @@ def _interp(rows, k0, k1, w, i):
     return rows[k0, i] if w == 0.0 else (1.0 - w) * rows[k0, i] + w * rows[k1, i]
 
 
+@njit(cache=True, inline="always")
+def _find_row(ts, t):
+    """:meth:`ReferenceInversion._find` compiled (t not NaN): rows (k0, k1) and weight of t."""
+    m = ts.shape[0]
+    if t <= ts[0]:
+        return 0, 0, 0.0
+    if t > ts[m - 1]:
+        return m, m, 0.0
+    if t == ts[m - 1]:
+        return m - 1, m - 1, 0.0
+    k = np.searchsorted(ts, t, side="right") - 1
+    return k, k + 1, (t - ts[k]) / (ts[k + 1] - ts[k])
+
+
 @njit(cache=True)
 def _held_voltage(cur, phi, a1, ka0, ka1, wa, kb0, kb1, wb, theta, has_theta, km, R, kw, kg, x, h):
     """:meth:`ReferenceInversion.voltage` compiled (the same arithmetic as the NumPy it replaced):
