@@ -139,14 +139,14 @@ def _predict(q, qd, alpha_dot, ip, a, lead):
     for i in range(n):
         out[0, i] = q[i] + lead * qd[i] + 0.5 * lead * lead * a[i]
         out[1, i] = qd[i] + lead * a[i]
-        out[2, i] = alpha_dot[i] + ip[i] * lead * a[i]
+        out[2, i] = (ip[i] * qd[i] if alpha_dot is None else alpha_dot[i]) + ip[i] * lead * a[i]
     return out
 
 
 def predicted(lead: float, a, q, qd, alpha_dot, ip):
     """(q, q', alpha') ``lead`` s ahead under the reference acceleration ``a`` (delay compensation
     of the controller node): q + lead q' + lead^2 a / 2, q' + lead a, alpha' + ip lead a; all
-    float (n,) arrays, one compiled call."""
+    float (n,) arrays (``alpha_dot`` None: ip q'), one compiled call."""
     out = _predict(q, qd, alpha_dot, ip, a, float(lead))
     return out[0], out[1], out[2]
 
@@ -371,3 +371,4 @@ def warm_up(drives) -> None:
     inversion.warm_up(drives)
     trajectory.warm_up(n)
     predicted(1e-4, z, z, z, z, drives.ip)
+    predicted(1e-4, z, z, z, None, drives.ip)

@@ -371,7 +371,7 @@ class ControllerNode(ManagedNode):
         self._command(stamp, q, qd, b)
 
     def _command(self, stamp: int, q, qd, b: dict, lead: float = 0.0) -> None:
-        alpha_dot = b["ds"] if "ds" in b else self.drives.ip * qd
+        alpha_dot = b.get("ds")     # None: ip q' (within the prediction, or below)
         mode = degraded_mode(self.mode, "P" in b, "D" in b)
         lacking = [k for k in self._own_inputs if k not in b]
         if mode != self.mode or lacking:
@@ -394,6 +394,8 @@ class ControllerNode(ManagedNode):
                 t += lead
             else:
                 qs, qds, qdds, qddds = ref.sample_with_jerk(t)
+        if alpha_dot is None:       # q' is still the measured one here
+            alpha_dot = self.drives.ip * qd
         dt = self.params["control_period"] if self._last_stamp is None else (stamp - self._last_stamp) * 1e-9
         u = self.core.step(dt, q, qd, alpha_dot, qs, qds, qdds, qddds, b.get("P"), b.get("D"), mode=mode,
                            t_ref=t)
