@@ -361,7 +361,7 @@ class ControllerNode(ManagedNode):
 
     def _now_ns(self) -> int:
         """The node's ROS time (ns): /clock under use_sim_time, else the system clock, which
-        time.time_ns reads as rcl does (CLOCK_REALTIME) at a fiftieth of Clock.now's cost."""
+        time.time_ns reads as rcl does (CLOCK_REALTIME): ~1.5 us with the check, Clock.now ~6.5 us."""
         clock = self.get_clock()
         return clock.now().nanoseconds if clock.ros_time_is_active else time.time_ns()
 
