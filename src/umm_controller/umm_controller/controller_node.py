@@ -30,6 +30,7 @@ never published (zeros instead, counted). Stamps follow umm_common.stamps. docs/
 """
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -51,7 +52,7 @@ from umm_dynamics import load_arm, load_drives
 from umm_dynamics.drive import COMMAND_INTERFACES, COMMAND_UNITS
 from umm_dynamics.trajectory import AnchoredReference, JointReference
 
-from .control import ControllerParams, TACDController, warm_up
+from .control import ControllerParams, TACDController, predicted, warm_up
 
 TIMINGS = ("lockstep", "realtime")
 PARAMETERS = ParameterTable(
@@ -187,7 +188,8 @@ class ControllerNode(ManagedNode):
         if not self.realtime:
             self.create_timer(min(0.02, p["input_timeout"] / 2), self._check_timeouts, clock=wall)
         # real time: the freshest inputs, and a state's bounded wait for its own (umm_common.timing)
-        self._fresh_inputs = input_wait(self, (("ds",) if p["use_drive_states"] else ()) + NEEDS[self.mode],
+        self._own_inputs = (("ds",) if p["use_drive_states"] else ()) + NEEDS[self.mode]   # the mode's, besides q
+        self._fresh_inputs = input_wait(self, self._own_inputs,
                                         p["input_wait"] * p["control_period"] if self.realtime else 0.0,
                                         lambda stamp, payload: self._compute_realtime(stamp, *payload))
         self.create_timer(p["diagnostics_period"], self._report, clock=wall)
@@ -351,11 +353,17 @@ class ControllerNode(ManagedNode):
                 inputs[key] = got[1]
         lead = 0.0
         if self.params["delay_compensation"]:
-            age = (self.get_clock().now().nanoseconds - stamp) * 1e-9
+            age = (self._now_ns() - stamp) * 1e-9
             lead = min(max(age + self.params["command_transport"], 0.0), self.params["control_period"])
             self.leads.add(lead)
         self._command(stamp, q, qd, inputs, lead)
         self.compute_time.add(time.monotonic() - t_in)
+
+    def _now_ns(self) -> int:
+        """The node's ROS time (ns): /clock under use_sim_time, else the system clock, which
+        time.time_ns reads as rcl does (CLOCK_REALTIME): ~1.5 us with the check, Clock.now ~6.5 us."""
+        clock = self.get_clock()
+        return clock.now().nanoseconds if clock.ros_time_is_active else time.time_ns()
 
     def _compute(self, stamp: int) -> None:
         b = self._inputs.pop(stamp)
@@ -363,9 +371,9 @@ class ControllerNode(ManagedNode):
         self._command(stamp, q, qd, b)
 
     def _command(self, stamp: int, q, qd, b: dict, lead: float = 0.0) -> None:
-        alpha_dot = b["ds"] if "ds" in b else self.drives.ip * qd
+        alpha_dot = b.get("ds")     # None: ip q' (within the prediction, or below)
         mode = degraded_mode(self.mode, "P" in b, "D" in b)
-        lacking = [k for k in (("ds",) if self.params["use_drive_states"] else ()) + NEEDS[self.mode] if k not in b]
+        lacking = [k for k in self._own_inputs if k not in b]
         if mode != self.mode or lacking:
             self.degraded += 1
             warn_throttled(self, "degraded", f"stamp {stamp * 1e-9:.3f} s: inputs missing ({', '.join(lacking)}): "
@@ -379,18 +387,19 @@ class ControllerNode(ManagedNode):
             t = None
         else:
             t = self.reference.time(stamp)
+            ref = self.reference.reference
             if lead > 0.0:      # delay_compensation: the state and the reference when the command acts
-                a = self.reference.reference.sample(t)[2]
-                q = q + lead * qd + 0.5 * lead * lead * a
-                qd = qd + lead * a
-                alpha_dot = alpha_dot + self.drives.ip * lead * a
+                a, qs, qds, qdds, qddds = ref.sample_ahead(t, t + lead)
+                q, qd, alpha_dot = predicted(lead, a, q, qd, alpha_dot, self.drives.ip)
                 t += lead
-            qs, qds, qdds = self.reference.reference.sample(t)
-            qddds = self.reference.reference.sample_jerk(t)
+            else:
+                qs, qds, qdds, qddds = ref.sample_with_jerk(t)
+        if alpha_dot is None:       # q' is still the measured one here
+            alpha_dot = self.drives.ip * qd
         dt = self.params["control_period"] if self._last_stamp is None else (stamp - self._last_stamp) * 1e-9
         u = self.core.step(dt, q, qd, alpha_dot, qs, qds, qdds, qddds, b.get("P"), b.get("D"), mode=mode,
                            t_ref=t)
-        if not np.isfinite(u).all():
+        if not all(map(math.isfinite, u.tolist())):
             self.nonfinite += 1
             u = np.zeros_like(u)
         self.last_mode = mode
