@@ -3,7 +3,9 @@
 
 Every node stays its own rclpy Node with its own publishers and subscriptions, and the topic
 contract is unchanged on the wire: each publish still goes out through the middleware for
-subscribers outside the process (the recorder, a user's tools). Between the nodes of the
+subscribers outside the process (the recorder, a user's tools; one that matches mid-run gets
+the topic from at most REFRESH = 64 publishes on: whether there is one is asked of the
+middleware every REFRESH publishes, ~3 us a look). Between the nodes of the
 process, a per-step topic (reliable, volatile) is delivered by calling the subscriber's
 callback with the published message, in publish order, instead of through Fast DDS (serialize,
 loop back through the transport, wake the executor, take, deserialize: ~20-50 us per delivery

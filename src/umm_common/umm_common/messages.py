@@ -83,13 +83,16 @@ def doubles(values) -> array.array:
 
 
 #: the per-state messages are built field by field into the rosidl-generated slots (``_sec``,
-#: ``_header``, ..., ``_check_fields`` False: the setters' type checks skipped, the values being
-#: ours and of the right types): ~3 us a JointState against ~13 us through the constructor and
-#: setters (the constructor alone builds a Header, a Time and four sequences, each checked).
-#: Used where the generated classes have that layout (every ROS 2 release since Iron); else the
-#: constructors. test_messages checks both paths give equal messages and the same CDR bytes.
-_FAST = all("_check_fields" in cls.__slots__ for cls in (Time, Header, JointState, Float64MultiArray,
-                                                         MultiArrayLayout, MultiArrayDimension))
+#: ``_header``, ..., ``_check_fields`` False, as the constructor sets it by default): ~3 us a
+#: JointState against ~13 us through the constructor and setters (the constructor alone builds
+#: a Header, a Time and four sequences, and each setter converts or copies its value). Used
+#: where the generated classes have exactly the slots filled here (Jazzy's generator); else the
+#: constructors. test_messages checks both give equal messages and the same CDR bytes.
+_SLOTS = {Time: ("_sec", "_nanosec"), Header: ("_stamp", "_frame_id"),
+          JointState: ("_header", "_name", "_position", "_velocity", "_effort"),
+          Float64MultiArray: ("_layout", "_data"), MultiArrayLayout: ("_dim", "_data_offset"),
+          MultiArrayDimension: ("_label", "_size", "_stride")}
+_FAST = all(sorted(cls.__slots__) == sorted(slots + ("_check_fields",)) for cls, slots in _SLOTS.items())
 
 
 def _blank(cls):

@@ -202,3 +202,26 @@ def test_current_mode_inversion_moves_the_plant_along_the_reference(arm, drives)
     q, qd, qdd = ref.sample(0.3)
     cmd = ctl.step(H, q, qd, drives.ip * qd, q, qd, qdd, None, np.zeros(3), np.zeros(3), t_ref=0.3)
     np.testing.assert_allclose(cmd, inv.current_command(0.3, H, wc), rtol=1e-9)
+
+
+def test_a_refused_reference_time_leaves_no_trace(arm, drives):
+    """A step with t_ref = nan is refused (raises) and leaves the identification as it was:
+    the next steps equal those of a controller that never saw it (the fast path checks t
+    before it touches any state)."""
+    from umm_controller.control import ControllerParams, TACDController
+    ref = joint_sines(arm.joint_names)
+    a, b = (TACDController(drives, ControllerParams(mode="acd_observer_ff"), arm) for _ in range(2))
+    for c in (a, b):
+        c.set_reference(ref)
+    q, qd, qdd = ref.sample(0.6)
+    D = np.array([1e-3, -2e-3, 5e-4])
+    with pytest.raises((IndexError, ValueError)):
+        a.step(H, q, qd, drives.ip * qd, q, qd, qdd, None, np.zeros(3), D, t_ref=float("nan"))
+    assert a.identifier.phi_f is None
+    for k in range(3):
+        t = 0.6 + k * H
+        q, qd, qdd = ref.sample(t)
+        ua = a.step(H, q, qd, drives.ip * qd, q, qd, qdd, None, np.zeros(3), D, t_ref=t)
+        ub = b.step(H, q, qd, drives.ip * qd, q, qd, qdd, None, np.zeros(3), D, t_ref=t)
+        assert np.all(np.isfinite(ua))
+        np.testing.assert_array_equal(ua, ub)

@@ -293,6 +293,9 @@ class TACDController:
         q_ref, qd_ref = np.asarray(q_ref, dtype=float), np.asarray(qd_ref, dtype=float)
         if not (q.shape == qd.shape == q_ref.shape == qd_ref.shape == D_hat.shape == (n,)):
             return None
+        t = float(t_ref)
+        if t != t:                      # NaN: the general path (it raises), nothing touched here
+            return None
         self._h = h = dt
         tau = ident.params.filter_tau
         if ident.phi_f is None or tau == 0.0:
@@ -302,9 +305,6 @@ class TACDController:
             if (dt, tau) != self._filt_dt:
                 self._filt_dt, self._filt = (dt, tau), float(1.0 - np.exp(-dt / tau))
             filt = self._filt
-        t = float(t_ref)
-        if t != t:                      # NaN: the general path (it raises)
-            return None
         p = ident.params
         ident.residual = residual = np.empty(ident.n)
         self.theta = theta = np.empty((ident.n, ident.k))
