@@ -288,3 +288,25 @@ def test_drive_commands_pairing():
     assert c.held_before(2) is None and c.missing == 1 and c.rejected == 1
     c.add(np.ones(3), 1, 3)                                      # answers a state already done: stale
     assert c.stale == 1 and c.used == 2
+
+
+def test_drive_commands_keep_the_newest_in_any_order():
+    """Out-of-order commands, a repeated stamp (the later value wins) and the keep bound: the
+    pairing depends on the stamps, not on the order they came in."""
+    from umm_observer.observer import DriveCommands
+    c = DriveCommands(keep=3)
+    for s in (5, 1, 4, 2, 3):
+        c.add(np.full(3, float(s)), s, None)
+    c.add(np.full(3, 40.0), 4, None)                 # the same state answered again: replaces
+    assert c.held_before(2) is None and c.missing == 1            # 1 and 2: dropped by keep
+    assert np.all(c.held_before(3) == 3.0)
+    assert np.all(c.held_before(4) == 40.0) and np.all(c.held_before(5) == 5.0)
+    assert c.used == 3 and c.held_before(6) is None
+    c.add(np.ones(3), 5, None)                       # a state already done: stale
+    assert c.stale == 1
+    many = DriveCommands(keep=None)                  # the replay: a whole run first
+    for s in range(1, 2001):
+        many.add(np.full(3, float(s)), s, None)
+    got = [many.held_before(s) for s in range(1, 2001, 2)]
+    assert all(np.all(g == float(s)) for g, s in zip(got, range(1, 2001, 2)))
+    assert many.used == 1000 and many.missing == 0 and len(many._by_stamp) == 1

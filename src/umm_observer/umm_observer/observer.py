@@ -23,6 +23,7 @@ as their process model (docs/observer.md, "Noise: the diagnosis observer on the 
 """
 from __future__ import annotations
 
+import heapq
 import math
 from dataclasses import dataclass, replace
 
@@ -1188,11 +1189,14 @@ class DriveCommands:
     None: rejected, counted); ``held_before(stamp)``: the command that answers ``stamp`` (the
     previously processed state), None when there is none (counted as missing: the observer then
     uses the measured current). Commands older than the last processed state are dropped
-    (counted stale); at most ``keep`` are kept."""
+    (counted stale); at most ``keep`` are kept. The stamps held are also on a min-heap, so
+    dropping the old ones costs what is dropped, not a scan of all that are held (the replay
+    adds a whole run's commands first)."""
 
     def __init__(self, keep: int | None = 100):
         self.keep = keep
         self._by_stamp = {}
+        self._heap = []          # every stamp in _by_stamp (and some already gone: skipped)
         self.received = 0
         self.rejected = 0
         self.stale = 0
@@ -1203,6 +1207,7 @@ class DriveCommands:
     def reset(self) -> None:
         """A new run: what was held for the old one is gone (the counters stay)."""
         self._by_stamp.clear()
+        self._heap.clear()
         self._done = None
 
     def add(self, values, answers: int | None, newest_state: int | None) -> None:
@@ -1214,10 +1219,12 @@ class DriveCommands:
         if stamp is None or (self._done is not None and stamp <= self._done):
             self.stale += 1
             return
+        if stamp not in self._by_stamp:
+            heapq.heappush(self._heap, stamp)
         self._by_stamp[stamp] = values
-        if self.keep is not None and len(self._by_stamp) > self.keep:
-            for s in sorted(self._by_stamp)[:-self.keep]:
-                del self._by_stamp[s]
+        if self.keep is not None:
+            while len(self._by_stamp) > self.keep:          # the oldest go
+                self._by_stamp.pop(heapq.heappop(self._heap), None)
 
     def has(self, stamp: int | None) -> bool:
         return stamp is None or stamp in self._by_stamp
@@ -1227,8 +1234,9 @@ class DriveCommands:
         state: nothing was held before it, not counted)."""
         if previous is None:
             return None
-        for s in [s for s in self._by_stamp if s < previous]:
-            del self._by_stamp[s]
+        heap = self._heap
+        while heap and heap[0] < previous:
+            self._by_stamp.pop(heapq.heappop(heap), None)
         self._done = previous
         c = self._by_stamp.pop(previous, None)
         if c is None:
