@@ -52,7 +52,7 @@ from umm_common.config import ConfigError, as_section, resolve_path
 from umm_common.parameters import Param, ParameterTable
 from umm_common.runtime import EXIT_CONFIG, declare_parameters, init_rclpy, make_executor, parameters_label, \
     shutdown_rclpy
-from umm_common.timing import realtime_scheduling
+from umm_common.timing import freeze_startup_heap, realtime_scheduling
 
 from .bag import INFINITE, BagError, BagWriter, cdr_stamp, qos_profile, starts_with_stamp
 
@@ -517,6 +517,8 @@ def main(args=None) -> int:
             return EXIT_CONFIG
         executor = make_executor()
         executor.add_node(node)
+        if node.params["realtime_priority"] > 0:
+            freeze_startup_heap()      # a real-time run: no collector pass over the start-up heap
         with realtime_scheduling(node.params["realtime_priority"], report=node.get_logger().warn):
             while not stop["flag"] and rclpy.ok():
                 executor.spin_once(timeout_sec=0.1)

@@ -38,6 +38,7 @@ from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rcl_interfaces.msg import ParameterDescriptor
 
 from .config import ConfigError
+from .timing import freeze_startup_heap
 
 #: parameters of every managed node (not in the nodes' own tables: they belong to the lifecycle
 #: and to the process the node runs in)
@@ -132,6 +133,9 @@ class ManagedNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state) -> TransitionCallbackReturn:
+        params = getattr(self, "params", None) or {}
+        if params.get("timing") == "realtime" or params.get("mode") == "realtime":
+            freeze_startup_heap()    # a loop with deadlines: no collector pass over the start-up heap
         self.active = True
         self.activate()
         return TransitionCallbackReturn.SUCCESS

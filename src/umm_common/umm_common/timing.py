@@ -8,6 +8,7 @@ real-time consumer wait, boundedly, for the inputs of a state's own stamp.
 """
 from __future__ import annotations
 
+import gc
 import os
 import sys
 import threading
@@ -198,6 +199,18 @@ class InputWait:
         self.pending = None
         self._answered = (stamp, t_in)
         self._answer(stamp, payload)
+
+
+def freeze_startup_heap() -> None:
+    """What exists once a real-time node is configured (models, compiled kernels, message types,
+    the reference) is never garbage: collected once, then moved out of the collector's reach
+    (gc.freeze), so no generation-2 pass walks it again: a full pass over a node process's heap
+    (~120 000 objects: rclpy, numba, Pinocchio, the models) takes 50-65 ms here, and in a
+    real-time run it would show as a state answered that much late. Process-wide; a later call
+    freezes what was added since. Young objects are still collected as before. sim_node's loop
+    did it alone before; every managed node in real time and the recorder of a real-time run now."""
+    gc.collect()
+    gc.freeze()
 
 
 @contextmanager

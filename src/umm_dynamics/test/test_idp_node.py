@@ -89,3 +89,21 @@ def test_bad_parameter_files_exit_2_with_file_and_field(tmp_path, capsys):
     typo.write_text("idp_node:\n  ros__parameters:\n    evaluatoin: measured\n")
     assert main(["idp_node", "--ros-args", "--params-file", str(typo)]) == 2
     assert f"{typo}: idp_node.ros__parameters.evaluatoin: unknown key" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("timing", ["lockstep", "realtime"])
+def test_activation_freezes_the_startup_heap_in_real_time_only(ctx, timing):
+    """A managed node whose loop has deadlines freezes the heap it built at activation (a full
+    collection of a node's heap takes tens of ms: docs/design.md); a lockstep one leaves the
+    collector alone."""
+    import gc
+    gc.unfreeze()
+    try:
+        node = IdpNode(context=ctx, parameter_overrides=[Parameter("arm_urdf", value=URDF),
+                                                         Parameter("arm_hydro", value=HYDRO),
+                                                         Parameter("timing", value=timing)])
+        assert node.active
+        assert (gc.get_freeze_count() > 0) == (timing == "realtime")
+        node.destroy_node()
+    finally:
+        gc.unfreeze()
