@@ -87,7 +87,7 @@ def doubles(values) -> array.array:
 #: JointState against ~13 us through the constructor and setters (the constructor alone builds
 #: a Header, a Time and four sequences, and each setter converts or copies its value). Used
 #: where the generated classes have exactly the slots filled here (Jazzy's generator); else the
-#: constructors. test_messages checks both give equal messages and the same CDR bytes.
+#: constructors. test_messages checks both give equal messages, also through a CDR round trip.
 _SLOTS = {Time: ("_sec", "_nanosec"), Header: ("_stamp", "_frame_id"),
           JointState: ("_header", "_name", "_position", "_velocity", "_effort"),
           Float64MultiArray: ("_layout", "_data"), MultiArrayLayout: ("_dim", "_data_offset"),
