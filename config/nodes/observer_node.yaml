@@ -34,6 +34,7 @@ observer_node:
     detect_ignore_before: 0.8  # s, start-up transient (the arm catching up with the reference) neither judged nor learnt
     use_drive_commands: true   # the angle filter predicts the current from /drive_commands (eq. 1's L I' = kg u - kw alpha' - R I)
     command_interface: voltage # what /drive_commands carries, as controller_node's: voltage (V) | current (A) | effort (N m)
+    command_transport: 0.0     # s, realtime: observer's receipt of a drive command -> the drive applies it (where it switches in the interval)
     timing: lockstep           # lockstep: pair each state with its P | realtime: wait at most input_wait
     control_period: 0.001      # s, the drive stack's period (the launcher passes the scenario's)
     input_wait: 0.3            # realtime: x control_period, longest wait of a state for its own P

@@ -497,7 +497,7 @@ _K_STAY, _K_SA, _K_SG, _K_WF, _K_WS, _K_LAM, _K_INV_SG, _K_SMIN, _K_SMAX, _K_QEL
 
 
 @njit(cache=True)
-def _angle_step(dt, alpha, vel, m1, P1, st, X, C, mu, qd, kc, drv, cmd, cmd_ok, clip, limit, amp, el):
+def _angle_step(dt, alpha, vel, m1, P1, st, X, C, mu, qd, kc, drv, cmd, cmd_ok, clip, limit, amp, el, cmd0, switch):
     """One sample of the IMM angle filter per joint, compiled. ``X`` (M, 4, n) the models'
     states (alpha, alpha', d, d'), ``C`` (M, 4, 4, n) their covariances, ``mu`` (M, n) the model
     probabilities, all in place. ``st`` rows (in place): 0 alpha^, 1 alpha'^, 2 d^, 3 d'^ (the
@@ -522,8 +522,11 @@ def _angle_step(dt, alpha, vel, m1, P1, st, X, C, mu, qd, kc, drv, cmd, cmd_ok, 
     ``c_floor`` times the measured current's. Without a command (``cmd_ok[i]`` = 0) the measured
     current is the input, as without the option; I^ starts again from the measurement at the next
     command. ``clip``: the command is clipped to +-``limit`` here (``amplifier_input``'s clip, NaN
-    kept). ``kc`` the constants (_K_*), ``drv`` rows J, kv, Mfr, ip. Returns whether every D^ is
-    finite."""
+    kept). The command switch inside the interval (real time: a command acts from its arrival):
+    the substeps that start before ``switch`` (s after the interval's start) take ``cmd0[i]``,
+    the command held before (the answer to the state before the previous one), the others
+    ``cmd[i]``; ``switch`` <= 0: ``cmd`` over the whole interval (lockstep). ``kc`` the
+    constants (_K_*), ``drv`` rows J, kv, Mfr, ip. Returns whether every D^ is finite."""
     p_stay, sa_nom, sg_nom, w_f, w_s, lam = kc[_K_STAY], kc[_K_SA], kc[_K_SG], kc[_K_WF], kc[_K_WS], kc[_K_LAM]
     inv_sig_nom, s_min, s_max, q_el, c_floor = kc[_K_INV_SG], kc[_K_SMIN], kc[_K_SMAX], kc[_K_QEL], kc[_K_FLOOR]
     J, kv, Mfr, ip = drv[0], drv[1], drv[2], drv[3]
@@ -569,7 +572,7 @@ def _angle_step(dt, alpha, vel, m1, P1, st, X, C, mu, qd, kc, drv, cmd, cmd_ok, 
             i_meas = m1[i] / km_i
             r_i = (s * sg_nom / km_i) ** 2
             if st[18, i] > 0.0:
-                # the electrical equation over the interval, command held, at the filter's speed
+                # the electrical equation over the interval, each command held over its part
                 kg_i, umax_i, wc_i, L_i, R_i, kw_i, imax_i = el[0, i], el[1, i], el[2, i], el[3, i], el[4, i], \
                     el[5, i], el[7, i]
                 # the back-EMF's speed: the mean over the interval from the measured angles (its
@@ -577,15 +580,22 @@ def _angle_step(dt, alpha, vel, m1, P1, st, X, C, mu, qd, kc, drv, cmd, cmd_ok, 
                 # does not accumulate, unlike the filter's speed error would)
                 om = (alpha[i] - st[20, i]) / dt
                 cur = st[16, i]
-                u = cmd[i]
+                u_new = cmd[i]
+                u_old = cmd0[i]
                 if clip:
-                    if u < -limit[i]:
-                        u = -limit[i]
-                    elif u > limit[i]:
-                        u = limit[i]
+                    if u_new < -limit[i]:
+                        u_new = -limit[i]
+                    elif u_new > limit[i]:
+                        u_new = limit[i]
+                    if u_old < -limit[i]:
+                        u_old = -limit[i]
+                    elif u_old > limit[i]:
+                        u_old = limit[i]
                 h = dt / 10.0
                 a_i = 1.0
                 for _k in range(10):
+                    # the command held over this substep: the one before until the switch
+                    u = u_old if _k * h < switch else u_new
                     V, vlim = amplifier_voltage(amp, u, kg_i, umax_i, wc_i, L_i, R_i, kw_i, om, cur)
                     k1 = armature_current_rate(V, kw_i, om, R_i, cur, L_i)
                     c2 = cur + h * k1
@@ -829,9 +839,14 @@ class AngleObserver:
         return c if self.command_interface == "voltage" else \
             np.asarray(self.drives.current_from_command(self.command_interface, c), dtype=float)
 
-    def update(self, dt: float, alpha, alpha_dot, motor_torque, P, command=None) -> np.ndarray:
+    def update(self, dt: float, alpha, alpha_dot, motor_torque, P, command=None, command_before=None,
+               switch: float = 0.0) -> np.ndarray:
         """``command``: the drive command held over the interval ending at this sample (units of
-        ``command_interface``), or None: the measured current is the input (as without it)."""
+        ``command_interface``), or None: the measured current is the input (as without it).
+        ``command_before`` and ``switch`` (s): in real time ``command`` acts from its arrival,
+        ``switch`` s after the interval's start, and ``command_before`` (the answer to the
+        state before the previous one) is held until then; None or a switch <= 0: ``command``
+        over the whole interval (lockstep)."""
         p = self.params
         if not self._started or not dt > MIN_SAMPLE_INTERVAL or dt > p.max_interval:
             # (re)start here: at the first sample, after a restart, or after a gap the model
@@ -840,15 +855,24 @@ class AngleObserver:
             est = self.estimate
             self.estimate_finite = bool(np.isfinite(est).all())
             return est
+        split = command is not None and command_before is not None and switch is not None and switch > 0.0
         if command is None:
             cmd, ok, clip = self._no_cmd, self._no_cmd, False
         elif self.command_interface == "voltage" and np.shape(command) == self._limit.shape:
             cmd, ok, clip = _as_f64(command), self._cmd_ok, True      # amplifier_input's clip, in the kernel
+            if split:
+                split = np.shape(command_before) == self._limit.shape
+                cmd0 = _as_f64(command_before) if split else cmd
         else:
             cmd, ok, clip = np.ascontiguousarray(self.amplifier_input(command)), self._cmd_ok, False
+            if split:
+                cmd0 = np.ascontiguousarray(self.amplifier_input(command_before))
+        if not split:
+            cmd0, switch = cmd, 0.0
         self.estimate_finite = _angle_step(
             dt, _as_f64(alpha), _as_f64(alpha_dot), _as_f64(motor_torque), _as_f64(P), self._st, self._X, self._C,
-            self._mu, self._qd, self._constants(dt), self._drv, cmd, ok, clip, self._limit, self._amp, self._el)
+            self._mu, self._qd, self._constants(dt), self._drv, cmd, ok, clip, self._limit, self._amp, self._el,
+            cmd0, float(switch))
         return self._st[11].copy()
 
     def _constants(self, dt: float) -> np.ndarray:
@@ -1121,12 +1145,15 @@ class ObserverBank:
         self.last_stamp = None
         self.levels = np.zeros(self.drives.n, dtype=int)
 
-    def step(self, stamp: int, alpha_dot, motor_torque, P, alpha=None, command=None) -> ObserverStep | None:
+    def step(self, stamp: int, alpha_dot, motor_torque, P, alpha=None, command=None, command_before=None,
+             switch: float = 0.0) -> ObserverStep | None:
         """``alpha``: the measured rotor angle (rad), the diagnosis observer's measurement; None:
         the speed integrated (alpha_k = alpha_k-1 + alpha'_k dt, which is the encoder's angle
         again when the speed is its difference quotient). ``command``: the drive command held
         since the previous state (the answer to it, :class:`DriveCommands`), used with
-        ``use_drive_commands``; None: the measured current alone, as without the option."""
+        ``use_drive_commands``; None: the measured current alone, as without the option.
+        ``command_before``, ``switch`` (s after the previous state): the command held until the
+        new one arrived, and when (real time, AngleObserver.update); 0: none (lockstep)."""
         dt = 0.0 if self.last_stamp is None else (stamp - self.last_stamp) * 1e-9
         D_hat = self.observer.update(dt, alpha_dot, motor_torque, P)
         if self.on_angle:
@@ -1134,7 +1161,8 @@ class ObserverBank:
                 alpha = self._alpha = (self._alpha + np.asarray(alpha_dot, dtype=float) * dt) if dt > 0 else \
                     np.zeros(self.drives.n)
             D_diag = self.diagnosis.update(dt, alpha, alpha_dot, motor_torque, P,
-                                           command if self.use_drive_commands else None)
+                                           command if self.use_drive_commands else None, command_before,
+                                           min(switch or 0.0, dt))
         else:
             D_diag = self.diagnosis.update(dt, alpha_dot, motor_torque, P)
         if not (self.observer.estimate_finite and self.diagnosis.estimate_finite):
@@ -1186,16 +1214,20 @@ class DriveCommands:
     says which state it answers in its label (``umm_common.messages.command_label``, what
     controller_node sends); one without a label answers the newest state received before it
     (the simulator's own convention, docs/topics.md "Lockstep"). ``add`` one per message (values
-    None: rejected, counted); ``held_before(stamp)``: the command that answers ``stamp`` (the
-    previously processed state), None when there is none (counted as missing: the observer then
-    uses the measured current). Commands older than the last processed state are dropped
-    (counted stale); at most ``keep`` are kept. The stamps held are also on a min-heap, so
-    dropping the old ones costs what is dropped, not a scan of all that are held (the replay
-    adds a whole run's commands first)."""
+    None: rejected, counted; ``received``: its receipt time, ns on the clock of the states'
+    stamps, kept as the arrival delay = received - the answered state's stamp);
+    ``held_before(stamp)``: the command that answers ``stamp`` (the previously processed state),
+    None when there is none (counted as missing: the observer then uses the measured current);
+    ``held_over(stamp)``: the same with the command held before it (the newest one answering an
+    earlier state: what a real-time drive holds until the new one arrives) and the new one's
+    arrival delay (s; None without a receipt time, e.g. the replay of a bag). Commands older
+    than the last processed state are dropped (counted stale); at most ``keep`` are kept. The
+    stamps held are also on a min-heap, so dropping the old ones costs what is dropped, not a
+    scan of all that are held (the replay adds a whole run's commands first)."""
 
     def __init__(self, keep: int | None = 100):
         self.keep = keep
-        self._by_stamp = {}
+        self._by_stamp = {}      # answered stamp -> (values, arrival delay ns or None)
         self._heap = []          # every stamp in _by_stamp (and some already gone: skipped)
         self.received = 0
         self.rejected = 0
@@ -1203,14 +1235,16 @@ class DriveCommands:
         self.missing = 0
         self.used = 0
         self._done = None        # the stamp whose command was last asked for
+        self._before = None      # (stamp, values) of the newest command given or dropped so far
 
     def reset(self) -> None:
         """A new run: what was held for the old one is gone (the counters stay)."""
         self._by_stamp.clear()
         self._heap.clear()
         self._done = None
+        self._before = None
 
-    def add(self, values, answers: int | None, newest_state: int | None) -> None:
+    def add(self, values, answers: int | None, newest_state: int | None, received: int | None = None) -> None:
         self.received += 1
         if values is None:
             self.rejected += 1
@@ -1221,10 +1255,17 @@ class DriveCommands:
             return
         if stamp not in self._by_stamp:
             heapq.heappush(self._heap, stamp)
-        self._by_stamp[stamp] = values
+        self._by_stamp[stamp] = (values, None if received is None else received - stamp)
         if self.keep is not None:
             while len(self._by_stamp) > self.keep:          # the oldest go
-                self._by_stamp.pop(heapq.heappop(self._heap), None)
+                self._gone(heapq.heappop(self._heap))
+
+    def _gone(self, stamp: int) -> None:
+        """``stamp``'s command leaves the store (older than the state asked for, or over ``keep``):
+        the newest of them is the one held before the next command."""
+        entry = self._by_stamp.pop(stamp, None)
+        if entry is not None and (self._before is None or stamp > self._before[0]):
+            self._before = (stamp, entry[0])
 
     def has(self, stamp: int | None) -> bool:
         return stamp is None or stamp in self._by_stamp
@@ -1232,18 +1273,28 @@ class DriveCommands:
     def held_before(self, previous: int | None):
         """The command answering the previous processed state ``previous`` (None at a run's first
         state: nothing was held before it, not counted)."""
+        return self.held_over(previous)[0]
+
+    def held_over(self, previous: int | None) -> tuple:
+        """(command, command before, arrival delay s) over the interval from ``previous`` to the
+        next state: the command answering ``previous`` (as ``held_before``, counted the same),
+        the one held until it arrived (the newest answering an earlier state; None when none)
+        and its arrival delay (received - ``previous``, s; None without a receipt time or a
+        command)."""
         if previous is None:
-            return None
+            return None, None, None
         heap = self._heap
         while heap and heap[0] < previous:
-            self._by_stamp.pop(heapq.heappop(heap), None)
+            self._gone(heapq.heappop(heap))
         self._done = previous
-        c = self._by_stamp.pop(previous, None)
-        if c is None:
+        before = self._before
+        entry = self._by_stamp.pop(previous, None)
+        if entry is None:
             self.missing += 1
-        else:
-            self.used += 1
-        return c
+            return None, None if before is None else before[1], None
+        self.used += 1
+        self._before = (previous, entry[0])
+        return entry[0], None if before is None else before[1], None if entry[1] is None else entry[1] * 1e-9
 
     def counters(self) -> dict:
         return {"commands_received": self.received, "commands_rejected": self.rejected,

@@ -107,6 +107,9 @@ PARAMETERS = ParameterTable(
           "equation through the amplifier); false: the measured current alone", True),
     Param("command_interface", "what drive_commands carries (as controller_node and sim_node): voltage (V) | "
           "current (A) | effort (N m, output shaft)", "voltage", choices=COMMAND_INTERFACES),
+    Param("command_transport", "s, realtime: time from the observer's receipt of a drive command to the drive "
+          "applying it (added to its arrival delay: where the command switches inside the interval)", 0.0,
+          min=0.0),
     Param("timing", "lockstep: pair each state with its own P; realtime: wait for it at most input_wait, "
           "then use the freshest P", "lockstep", choices=TIMINGS),
     Param("control_period", "s, the drive stack's period (real time: the unit of input_wait)", 0.001,
@@ -290,9 +293,19 @@ class ObserverNode(ManagedNode):
             values = None
             warn_throttled(self, "command_rejected", f"{topics.DRIVE_COMMANDS} rejected "
                                                      f"({self.commands.rejected + 1} so far): {exc}")
+        if self.realtime:
+            # the receipt time on the states' clock (real time: the wall clock): the arrival delay
+            # of the command after the state it answers, where it switches inside the interval
+            self.commands.add(values, messages.answered_stamp(msg), self.stamps.last, self._now_ns())
+            return
         self.commands.add(values, messages.answered_stamp(msg), self.stamps.last)
-        if not self.realtime:
-            self._flush()
+        self._flush()
+
+    def _now_ns(self) -> int:
+        """The node's ROS time (ns): /clock under use_sim_time, else the system clock, which
+        time.time_ns reads as rcl does (CLOCK_REALTIME; as controller_node's)."""
+        clock = self.get_clock()
+        return clock.now().nanoseconds if clock.ros_time_is_active else time.time_ns()
 
     def _command_ready(self) -> bool:
         """Lockstep: the command held before the next state (the answer to the last processed
@@ -340,8 +353,19 @@ class ObserverNode(ManagedNode):
             self.p_fallbacks += 1
             warn_throttled(self, "p_fallback", f"no {topics.IDP_TORQUES} for stamp {stamp * 1e-9:.3f} s: latest P used "
                                    f"({self.p_fallbacks} so far)")
-        command = self.commands.held_before(self.core.last_stamp) if self.use_commands else None
-        r = self.core.step(stamp, alpha_dot, motor_torque, P, alpha, command)   # ObserverBank: the per-state maths
+        before, switch = None, 0.0
+        if not self.use_commands:
+            command = None
+        elif self.realtime:
+            # real time: the new command acts from its arrival (+ command_transport), the one
+            # before it until then
+            command, before, delay = self.commands.held_over(self.core.last_stamp)
+            if delay is not None:
+                dt = (stamp - self.core.last_stamp) * 1e-9
+                switch = min(max(delay + self.params["command_transport"], 0.0), max(dt, 0.0))
+        else:
+            command = self.commands.held_before(self.core.last_stamp)
+        r = self.core.step(stamp, alpha_dot, motor_torque, P, alpha, command, before, switch)   # the per-state maths
         if r is None:
             # inputs finite but absurd (|alpha'| ~ 1e300): the estimate overflowed. Start the
             # observers again from the next state; nothing is published for this one

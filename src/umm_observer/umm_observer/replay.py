@@ -369,7 +369,10 @@ def _replay(bag, out, overrides, overwrite, log) -> ReplayResult:
     P_stamps = sorted(P_by_stamp)
 
     # the drive commands (use_drive_commands), paired as the node pairs them (DriveCommands): by
-    # the state a command says it answers, else the newest state recorded before it
+    # the state a command says it answers, else the newest state recorded before it. Each is
+    # held over the whole interval (switch 0, lockstep's model): a bag has no arrival times at
+    # the observer (the recorder's receipt stamps are its own), so a real-time run's replay
+    # differs from its online estimate there (observer_node's command_transport and switch)
     bank = ObserverBank(drives, *core_params(p))
     commands = DriveCommands(keep=None)
     if bank.use_drive_commands:
