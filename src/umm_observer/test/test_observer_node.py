@@ -127,3 +127,60 @@ def test_validate_command_interface(tmp_path):
     with pytest.raises(ConfigError, match="command_interface.*current_bandwidth"):
         validate_parameters({"drives": str(f), "command_interface": "current"})
     validate_parameters({"drives": str(f), "command_interface": "current", "use_drive_commands": False})
+
+
+def test_command_transport_is_validated_naming_file_and_field(tmp_path):
+    """command_transport (s, >= 0) through the one validation path: a bad value in a parameter
+    file is a ConfigError naming that file and the field."""
+    import yaml
+    from umm_common.config import ros_parameters
+    data = yaml.safe_load(open("config/nodes/observer_node.yaml"))
+    assert data["observer_node"]["ros__parameters"]["command_transport"] == 0.0     # listed, default 0
+    assert validate_parameters(ros_parameters("config/nodes/observer_node.yaml", "observer_node"))[
+        "command_transport"] == 0.0
+    for bad in (-1e-4, "soon"):
+        data["observer_node"]["ros__parameters"]["command_transport"] = bad
+        path = tmp_path / "observer_node.yaml"
+        path.write_text(yaml.safe_dump(data))
+        with pytest.raises(ConfigError) as exc:
+            validate_parameters(ros_parameters(str(path), "observer_node"))
+        assert str(path) in str(exc.value) and "command_transport" in exc.value.field
+
+
+def test_realtime_switch_is_the_commands_arrival_delay():
+    """timing realtime: each state's drive command is the answer to the previous state, the one
+    before it is held until it arrived, and the switch is its receipt time minus the answered
+    stamp plus command_transport, clamped to [0, dt] (the receipt clock faked: the states'
+    stamps are the wall clock in real time)."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=33)
+    try:
+        node = ObserverNode(context=ctx, parameter_overrides=[
+            Parameter("use_drive_states", value=True), Parameter("timing", value="realtime"),
+            Parameter("input_wait", value=0.0), Parameter("command_transport", value=1e-4)])
+        assert node.active and node.realtime       # autostart
+        seen = []
+        step = node.core.step
+
+        def recording(stamp, *args):
+            seen.append((stamp, args[4], args[5], args[6]))
+            return step(stamp, *args)
+        node.core.step = recording
+        a = np.array([100.0, -50.0, 10.0])
+        ms = 1_000_000
+        delays = [300_000, 450_000, 2_000_000, 500_000]      # the third is later than a period: clamped
+        for k in range(5):
+            node._on_torques(messages.arrays_to_joint_state(k * ms, NAMES, effort=np.ones(3)))
+            node._on_drive_state(messages.arrays_to_joint_state(k * ms, NAMES, np.zeros(3), a, np.full(3, 0.01)))
+            if k < len(delays):
+                node._now_ns = lambda k=k: k * ms + delays[k]
+                node._on_command(messages.float_array(np.full(3, float(k)), messages.command_label(k * ms)))
+        assert [s[0] for s in seen] == [k * ms for k in range(5)]
+        assert seen[0][1] is None and seen[1][2] is None                    # nothing held before
+        for k in (2, 3, 4):
+            stamp, cmd, before, switch = seen[k]
+            assert np.all(cmd == k - 1) and np.all(before == k - 2)
+            assert switch == pytest.approx(min(delays[k - 1] * 1e-9 + 1e-4, 1e-3))
+        assert node.commands.used == 4
+    finally:
+        rclpy.shutdown(context=ctx)
