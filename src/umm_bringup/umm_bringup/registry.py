@@ -44,10 +44,10 @@ REALTIME_OVERRIDES = (
     # 0.1 ms grid): 7.8e-7 rad from the 1e-5 s reference, the plant 2.2x cheaper (bench_sim;
     # 1 ms: 1.1e-5 rad, over the plant's 1e-5 bound)
     "sim_node:integration_step:=0.0005",
-    # the angle filter's current model holds command k over the whole interval to state k+1, as
-    # lockstep does; in real time it acts from its arrival (0.3-1 ms in): with the model, the
-    # worst diagnosis NRMS of the composed 4 ms circle read 80-87 %, without it 64-67 %
-    "observer_node:use_drive_commands:=false",
+    # (the angle filter's drive-command model stays on: in timing realtime observer_node switches
+    # to each command at its arrival inside the interval, docs/observer.md "In real time"; the
+    # worst diagnosis NRMS of the composed full circle with / without it, five runs each: 1 ms
+    # 5.8 / 5.7 %, 2 ms 13.9 / 14.2 %, 4 ms 15.8 / 20.8 %)
 ) + tuple(f"{n}:realtime_priority:={p}" for n, p in REALTIME_PRIORITIES.items()) + tuple(
     f"{n}:use_sim_time:=false" for n in ("idp_node", "observer_node", "controller_node", "reference_node",
                                          "recorder_node"))

@@ -18,7 +18,9 @@ it does not come within ``pairing_timeout`` s of wall time (or a P of a newer st
 first), with the latest P (zeros if none yet), WARN (counter ``p_fallbacks``).
 ``timing: realtime``: a state is processed as soon as the P of its stamp is in, waiting for it
 at most ``input_wait`` x ``control_period`` (umm_common.timing.InputWait, as controller_node),
-else with the freshest P there is (its age is reported). Stamps follow umm_common.stamps (duplicates and stale
+else with the freshest P there is (its age is reported); the drive command (``use_drive_commands``)
+switches inside the interval at its arrival (receipt - answered stamp + ``command_transport``,
+clamped to [0, dt]), the one before it held until then. Stamps follow umm_common.stamps (duplicates and stale
 states dropped and counted; only a new run resets the observers). docs/observer.md.
 """
 from __future__ import annotations
