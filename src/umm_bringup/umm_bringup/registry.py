@@ -47,7 +47,8 @@ REALTIME_OVERRIDES = (
     # (the angle filter's drive-command model stays on: in timing realtime observer_node switches
     # to each command at its arrival inside the interval, docs/observer.md "In real time"; the
     # worst diagnosis NRMS of the composed full circle with / without it, five runs each: 1 ms
-    # 5.8 / 5.7 %, 2 ms 13.9 / 14.2 %, 4 ms 15.8 / 20.8 %)
+    # 5.8 / 5.7 %, 2 ms 13.9 / 14.2 %, 4 ms 15.8 / 20.8 %; the whole-interval model read better
+    # at 2 ms, 10.3 %: open, same section)
 ) + tuple(f"{n}:realtime_priority:={p}" for n, p in REALTIME_PRIORITIES.items()) + tuple(
     f"{n}:use_sim_time:=false" for n in ("idp_node", "observer_node", "controller_node", "reference_node",
                                          "recorder_node"))
