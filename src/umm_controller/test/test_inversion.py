@@ -225,3 +225,23 @@ def test_a_refused_reference_time_leaves_no_trace(arm, drives):
         ub = b.step(H, q, qd, drives.ip * qd, q, qd, qdd, None, np.zeros(3), D, t_ref=t)
         assert np.all(np.isfinite(ua))
         np.testing.assert_array_equal(ua, ub)
+
+
+def test_identification_without_payload_shares_the_hydrodynamic_factor(arm, drives):
+    """id_payload false (no payload column) with the default id_shared: the reference is
+    accepted (it raised: the shared columns named the missing payload column), th_h is one
+    factor for the arm and no payload is reported."""
+    from umm_controller.control import ControllerParams, TACDController
+    ref = joint_sines(arm.joint_names)
+    ctl = TACDController(drives, ControllerParams(mode="acd_observer_ff", id_payload=False), arm)
+    ctl.set_reference(ref)
+    assert ctl.identifier is not None and ctl.inversion.regressors(0.6).shape == (3, 2)
+    D = np.array([2e-3, -1e-3, 5e-4])
+    for k in range(400):
+        t = 0.6 + k * H
+        q, qd, qdd = ref.sample(t)
+        u = ctl.step(H, q, qd, drives.ip * qd, q, qd, qdd, None, np.zeros(3), D, t_ref=t)
+    assert np.all(np.isfinite(u))
+    got = ctl.identified(arm.joint_names)
+    assert "hydrodynamic_scale" in got and "payload_kg" not in got
+    assert np.ptp(ctl.theta[:, 1]) == 0.0          # one shared factor in every joint's row

@@ -201,7 +201,7 @@ class TACDController:
                 forgetting=p.id_forgetting, filter_tau=p.id_filter_tau, min_speed=p.id_min_speed,
                 bound=p.id_bound, start=p.id_start),
                 bounds=[p.id_bound, p.id_bound] + ([p.id_payload_max] if p.id_payload else []),
-                shared=(1, 2) if p.id_shared else ())
+                shared=((1, 2) if p.id_payload else (1,)) if p.id_shared else ())
 
     def identified(self, joint_names) -> dict:
         """The identified degree of defect for /diagnostics: ``friction_defect.<joint>`` (th_f,
