@@ -19,19 +19,17 @@ import time
 import numpy as np
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))     # bench_controller_step's paper_sine
 for pkg in ("umm_common", "umm_dynamics", "umm_controller", "umm_scenario"):
     sys.path.insert(0, os.path.join(ROOT, "src", pkg))
 os.chdir(ROOT)
 import rclpy  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
+from bench_controller_step import paper_sine  # noqa: E402
 from umm_common import messages  # noqa: E402
 from umm_common.modes import MODES  # noqa: E402
 from umm_controller.controller_node import ControllerNode  # noqa: E402
-from umm_controller.ik import joint_reference  # noqa: E402
-from umm_controller.paths import tool_path  # noqa: E402
-from umm_dynamics import load_arm  # noqa: E402
-from umm_scenario.scenario import load_scenario  # noqa: E402
 
 DOMAIN = 57
 
@@ -41,9 +39,7 @@ def main() -> int:
     ap.add_argument("--states", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=5)
     a = ap.parse_args()
-    sc = load_scenario("config/scenarios/paper_sine.yaml")
-    arm = load_arm(sc.arm_urdf, sc.arm_hydro)
-    ref = joint_reference(arm, tool_path(sc.path, sc.file), sc.duration, sc.control_period, seed=sc.initial_q)
+    _arm, _drives, ref = paper_sine()
     names = list(ref.joint_names)
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=DOMAIN)

@@ -27,15 +27,21 @@ from umm_dynamics import load_arm, load_drives  # noqa: E402
 from umm_scenario.scenario import load_scenario  # noqa: E402
 
 
+def paper_sine():
+    """(arm, drives, joint reference) of the paper's sine scenario: what the controller
+    benchmarks run on (this one and bench_controller_node)."""
+    sc = load_scenario("config/scenarios/paper_sine.yaml")
+    arm = load_arm(sc.arm_urdf, sc.arm_hydro)
+    ref = joint_reference(arm, tool_path(sc.path, sc.file), sc.duration, sc.control_period, seed=sc.initial_q)
+    return arm, load_drives(sc.drives, arm.joint_names), ref
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=5)
     a = ap.parse_args()
-    sc = load_scenario("config/scenarios/paper_sine.yaml")
-    arm = load_arm(sc.arm_urdf, sc.arm_hydro)
-    ref = joint_reference(arm, tool_path(sc.path, sc.file), sc.duration, sc.control_period, seed=sc.initial_q)
-    d = load_drives(sc.drives, arm.joint_names)
+    arm, d, ref = paper_sine()
     samples = [ref.sample(k * 1e-3) + (ref.sample_jerk(k * 1e-3),) for k in range(a.steps)]
     P, Dh = np.zeros(d.n), np.full(d.n, 0.01)
     print("| mode | us per step (median of batches) | set_reference s |\n|---|---|---|")

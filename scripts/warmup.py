@@ -32,7 +32,6 @@ if Plant is not None:
     plant = Plant(arm.scaled(1.2, 1.2, 1.2), drives)
     plant.advance(z, 0.001)                                               # the voltage step (advance_voltage)
     plant.truth_into(np.empty(3 + 3 * arm.n))                             # the ground truth (truth_into)
-    plant.loads()
     looped = replace(drives, current_bandwidth=np.full(arm.n, 1000.0))   # and the generic one (current loop)
     Plant(arm.scaled(1.2, 1.2, 1.2), looped, command_interface="current").advance(z, 0.001)
 try:

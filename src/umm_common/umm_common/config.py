@@ -200,6 +200,19 @@ def as_vector(raw: Any, file: str, field: str, length: int | None = None, *,
     return arr
 
 
+def all_finite(values) -> bool:
+    """Every value a finite number: an ndarray of any shape, or any iterable of numbers (a
+    message's array.array); anything not a number is not finite. math.isfinite per value,
+    ~4x cheaper than NumPy's reduction on the 3-6 values of a joint vector (the per-state checks
+    of messages, observers and controller)."""
+    if isinstance(values, np.ndarray):
+        values = values.ravel().tolist()
+    try:
+        return all(map(math.isfinite, values))
+    except TypeError:
+        return False
+
+
 def check_array(name: str, value: Any, length: int) -> np.ndarray:
     """Runtime argument check for the numeric API: a finite float vector of ``length``."""
     arr = np.asarray(value, dtype=float)

@@ -7,13 +7,14 @@ Joint-name reordering (a JointState's names in any order) is defined here once.
 from __future__ import annotations
 
 import array
-import math
 
 import numpy as np
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension, MultiArrayLayout
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from .config import all_finite
 
 
 
@@ -45,15 +46,6 @@ def permutation(names, joint_names) -> np.ndarray | None:
     return np.array([names.index(j) for j in joint_names])
 
 
-def _all_finite(values) -> bool:
-    """Every value a finite number (math.isfinite per value: ~4x cheaper than numpy's on the
-    3-6 values of a message's array.array; anything not a number is not finite)."""
-    try:
-        return all(map(math.isfinite, values))
-    except TypeError:
-        return False
-
-
 def joint_state_to_arrays(msg: JointState, joint_names: list, fields=("position", "velocity", "effort")):
     """(stamp_ns, {field: array in joint_names order}) from a JointState; BadMessage on any
     mismatch. Only the listed ``fields`` are required (and checked finite). Per state on every
@@ -67,7 +59,7 @@ def joint_state_to_arrays(msg: JointState, joint_names: list, fields=("position"
         raw = getattr(msg, f)
         if len(raw) != n:
             raise BadMessage(f"{f} has {len(raw)} values, expected {n}")
-        if not _all_finite(raw):
+        if not all_finite(raw):
             raise BadMessage(f"{f} has non-finite values")
         arr = np.asarray(raw, dtype=float)
         out[f] = arr if perm is None else arr[perm]
@@ -175,7 +167,7 @@ def float_array_to_vector(msg: Float64MultiArray, n: int) -> np.ndarray:
     raw = msg.data
     if len(raw) != n:
         raise BadMessage(f"expected {n} values, got {len(raw)}")
-    if not _all_finite(raw):
+    if not all_finite(raw):
         raise BadMessage("non-finite values")
     return np.array(raw, dtype=float)
 

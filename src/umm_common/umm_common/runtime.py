@@ -109,6 +109,14 @@ def declare_parameters(node: Node, table, validator: Callable | None = None,
     return checked
 
 
+def now_ns(node: Node) -> int:
+    """The node's ROS time (ns): /clock under use_sim_time, else the system clock, which
+    time.time_ns reads as rcl does (CLOCK_REALTIME): ~1.5 us with the check, Clock.now ~6.5 us
+    (per state in real time: the controller's delay compensation, the observer's command arrival)."""
+    clock = node.get_clock()
+    return clock.now().nanoseconds if clock.ros_time_is_active else time.time_ns()
+
+
 def input_wait(node: Node, keys, wait: float, answer) -> InputWait:
     """The node's InputWait (umm_common.timing) with its one-shot wall-clock timer (created
     cancelled, armed by a state that waits); ``wait`` 0: no timer, every state answered at once."""

@@ -207,8 +207,9 @@ def freeze_startup_heap() -> None:
     (gc.freeze), so no generation-2 pass walks it again: a full pass over a node process's heap
     (~120 000 objects: rclpy, numba, Pinocchio, the models) takes 50-65 ms here, and in a
     real-time run it would show as a state answered that much late. Process-wide; a later call
-    freezes what was added since. Young objects are still collected as before. sim_node's loop
-    did it alone before; every managed node in real time and the recorder of a real-time run now."""
+    freezes what was added since. Young objects are still collected as before. Called by every
+    managed node in real time at activation (umm_common.lifecycle) and by the recorder of a
+    real-time run."""
     gc.collect()
     gc.freeze()
 

@@ -30,7 +30,6 @@ never published (zeros instead, counted). Stamps follow umm_common.stamps. docs/
 """
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
@@ -41,11 +40,11 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from umm_common import diagnostics, messages, topics
-from umm_common.config import ConfigError, as_section
+from umm_common.config import ConfigError, all_finite, as_section
 from umm_common.modes import MODES, NEEDS, degraded_mode
 from umm_common.lifecycle import ManagedNode
 from umm_common.parameters import Param, ParameterTable
-from umm_common.runtime import declare_parameters, input_wait, run_node, warn_throttled
+from umm_common.runtime import declare_parameters, input_wait, now_ns, run_node, warn_throttled
 from umm_common.stamps import StampPolicy
 from umm_common.timing import LatencyStats
 from umm_dynamics import load_arm, load_drives
@@ -353,17 +352,11 @@ class ControllerNode(ManagedNode):
                 inputs[key] = got[1]
         lead = 0.0
         if self.params["delay_compensation"]:
-            age = (self._now_ns() - stamp) * 1e-9
+            age = (now_ns(self) - stamp) * 1e-9
             lead = min(max(age + self.params["command_transport"], 0.0), self.params["control_period"])
             self.leads.add(lead)
         self._command(stamp, q, qd, inputs, lead)
         self.compute_time.add(time.monotonic() - t_in)
-
-    def _now_ns(self) -> int:
-        """The node's ROS time (ns): /clock under use_sim_time, else the system clock, which
-        time.time_ns reads as rcl does (CLOCK_REALTIME): ~1.5 us with the check, Clock.now ~6.5 us."""
-        clock = self.get_clock()
-        return clock.now().nanoseconds if clock.ros_time_is_active else time.time_ns()
 
     def _compute(self, stamp: int) -> None:
         b = self._inputs.pop(stamp)
@@ -399,7 +392,7 @@ class ControllerNode(ManagedNode):
         dt = self.params["control_period"] if self._last_stamp is None else (stamp - self._last_stamp) * 1e-9
         u = self.core.step(dt, q, qd, alpha_dot, qs, qds, qdds, qddds, b.get("P"), b.get("D"), mode=mode,
                            t_ref=t)
-        if not all(map(math.isfinite, u.tolist())):
+        if not all_finite(u):
             self.nonfinite += 1
             u = np.zeros_like(u)
         self.last_mode = mode

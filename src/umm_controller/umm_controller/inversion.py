@@ -39,7 +39,8 @@ def _interp(rows, k0, k1, w, i):
 
 @njit(cache=True, inline="always")
 def _find_row(ts, t):
-    """:meth:`ReferenceInversion._find` compiled (t not NaN): rows (k0, k1) and weight of t."""
+    """Rows (k0, k1) and weight of the reference time t (not NaN) among the times ``ts``: before
+    the first, the first row; after the last, past the end (m, m); else the bracketing rows."""
     m = ts.shape[0]
     if t <= ts[0]:
         return 0, 0, 0.0
@@ -144,15 +145,9 @@ class ReferenceInversion:
         return found
 
     def _find(self, t: float):
-        ts = self.t
-        if t <= ts[0]:
-            return 0, 0, 0.0
-        if t > ts[-1]:
-            return len(ts), len(ts), 0.0
-        if t == ts[-1]:
-            return len(ts) - 1, len(ts) - 1, 0.0
-        k = int(ts.searchsorted(t, side="right")) - 1
-        return k, k + 1, (t - ts[k]) / (ts[k + 1] - ts[k])
+        if t != t:
+            raise ValueError("reference time is not a number")
+        return _find_row(self.t, float(t))
 
     def _at(self, rows, t: float):
         k0, k1, w = self._row(t)

@@ -99,25 +99,25 @@ class JointReference:
                           else np.gradient(self.qdd, self.t, axis=0, edge_order=2))
         return self._qddd
 
-    def sample_jerk(self, t: float) -> np.ndarray:
-        """q*(3) at time ``t``, interpolated linearly, the end values held outside the samples."""
+    def _jerk(self) -> np.ndarray:
+        """The jerk samples as the compiled sampler's rows (m, 1, n), built once."""
         if self._jerk_rows is None:
             self._jerk_rows = np.ascontiguousarray(self.qddd[:, None, :])
-        return _sample_rows(self.t, self._jerk_rows, _finite_time(t), False)[0]
+        return self._jerk_rows
+
+    def sample_jerk(self, t: float) -> np.ndarray:
+        """q*(3) at time ``t``, interpolated linearly, the end values held outside the samples."""
+        return _sample_rows(self.t, self._jerk(), _finite_time(t), False)[0]
 
     def sample_with_jerk(self, t: float):
         """(q*, qd*, qdd*, q*(3)) at time ``t``: :meth:`sample` and :meth:`sample_jerk` in one call."""
-        if self._jerk_rows is None:
-            self._jerk_rows = np.ascontiguousarray(self.qddd[:, None, :])
-        out = _sample_rows_jerk(self.t, self._rows, self._jerk_rows, _finite_time(t))
+        out = _sample_rows_jerk(self.t, self._rows, self._jerk(), _finite_time(t))
         return out[0], out[1], out[2], out[3]
 
     def sample_ahead(self, t: float, t_ahead: float):
         """(qdd*(t), q*, qd*, qdd*, q*(3) at ``t_ahead``) in one call: what a delay compensation
         needs (the state predicted with the acceleration now, the reference when the command acts)."""
-        if self._jerk_rows is None:
-            self._jerk_rows = np.ascontiguousarray(self.qddd[:, None, :])
-        out = _sample_ahead(self.t, self._rows, self._jerk_rows, _finite_time(t), _finite_time(t_ahead))
+        out = _sample_ahead(self.t, self._rows, self._jerk(), _finite_time(t), _finite_time(t_ahead))
         return out[0], out[1], out[2], out[3], out[4]
 
     def sample(self, t: float):

@@ -11,6 +11,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 
 from umm_common import diagnostics, messages  # noqa: E402
 from umm_common.config import ConfigError  # noqa: E402
+from umm_observer import observer_node  # noqa: E402
 from umm_observer.observer_node import ObserverNode, validate_parameters  # noqa: E402
 
 NAMES = ["joint1", "joint2", "joint3"]
@@ -147,7 +148,7 @@ def test_command_transport_is_validated_naming_file_and_field(tmp_path):
         assert str(path) in str(exc.value) and "command_transport" in exc.value.field
 
 
-def test_realtime_switch_is_the_commands_arrival_delay():
+def test_realtime_switch_is_the_commands_arrival_delay(monkeypatch):
     """timing realtime: each state's drive command is the answer to the previous state, the one
     before it is held until it arrived, and the switch is its receipt time minus the answered
     stamp plus command_transport, clamped to [0, dt] (the receipt clock faked: the states'
@@ -173,7 +174,7 @@ def test_realtime_switch_is_the_commands_arrival_delay():
             node._on_torques(messages.arrays_to_joint_state(k * ms, NAMES, effort=np.ones(3)))
             node._on_drive_state(messages.arrays_to_joint_state(k * ms, NAMES, np.zeros(3), a, np.full(3, 0.01)))
             if k < len(delays):
-                node._now_ns = lambda k=k: k * ms + delays[k]
+                monkeypatch.setattr(observer_node, "now_ns", lambda node, k=k: k * ms + delays[k])
                 node._on_command(messages.float_array(np.full(3, float(k)), messages.command_label(k * ms)))
         assert [s[0] for s in seen] == [k * ms for k in range(5)]
         assert seen[0][1] is None and seen[1][2] is None                    # nothing held before

@@ -30,9 +30,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numba import njit
 
+from umm_common.config import all_finite
 from umm_common.timing import MIN_SAMPLE_INTERVAL
-from umm_dynamics.drive import (AMP_CURRENT, AMP_VOLTAGE, COMMAND_INTERFACES, amplifier_voltage,
-                                armature_current_rate, coulomb_torque, rotor_drive_torque)
+from umm_dynamics.drive import (AMP_CURRENT, AMP_VOLTAGE, COMMAND_INTERFACES, _rotor_acceleration_flat,
+                                amplifier_voltage, armature_current_rate, coulomb_torque)
 
 VARIANTS = ("sign", "boundary_layer")
 #: the speed the nominal friction kv alpha' + Mc(alpha') of eq. 17 is evaluated at
@@ -53,16 +54,13 @@ _C_N, _C_H, _C_K, _C_G, _C_PHI, _C_SIGN, _C_AT_EST, _C_LAM, _C_HSP, _C_TRACK, _C
 
 @njit(cache=True)
 def _model_acceleration(drv, a, m, P, at_estimate, out):
-    """SlidingModeObserver.model_acceleration per drive (``drv`` rows J, kv, Mfr, ip): the same
-    operations in the same order as ``Drives.rotor_acceleration``'s compiled per-step case, and
-    with ``at_estimate`` the friction added back as NumPy did."""
-    for i in range(out.shape[0]):
-        J, kv, Mfr, ip = drv[0, i], drv[1, i], drv[2, i], drv[3, i]
-        mc = coulomb_torque(Mfr, a[i], 0.0)
-        acc = (rotor_drive_torque(1.0, m[i], kv, a[i], mc) - P[i] / ip) / J
-        if at_estimate:
-            acc = acc + (kv * a[i] + coulomb_torque(Mfr, a[i], 0.0)) / J
-        out[i] = acc
+    """SlidingModeObserver.model_acceleration per drive (``drv`` rows J, kv, Mfr, ip): the drive
+    model's own per-step kernel (``Drives.rotor_acceleration``), and with ``at_estimate`` the
+    friction added back as NumPy did."""
+    _rotor_acceleration_flat(drv[0], drv[1], drv[2], drv[3], m, a, P, out)
+    if at_estimate:
+        for i in range(out.shape[0]):
+            out[i] = out[i] + (drv[1, i] * a[i] + coulomb_torque(drv[2, i], a[i], 0.0)) / drv[0, i]
 
 
 @njit(cache=True)
@@ -1062,11 +1060,6 @@ class FaultDetector:
         self._learnt_rows = np.ascontiguousarray(np.stack([self.sigma, self.tc, self.threshold_h]))
 
 
-def _all_finite(a) -> bool:
-    """Every value of ``a`` finite (math.isfinite per value: ~5x cheaper than NumPy's on 3 values)."""
-    return all(map(math.isfinite, (a.ravel() if isinstance(a, np.ndarray) else np.ravel(a)).tolist()))
-
-
 @dataclass
 class ObserverStep:
     """What one state gives (``ObserverBank.step``): the control estimate D^ (rotor side) and
@@ -1088,7 +1081,7 @@ class ObserverStep:
 
     @property
     def residual_finite(self) -> bool:
-        return _all_finite(self.residual) and _all_finite(self.switching) and _all_finite(self.theta)
+        return all_finite(self.residual) and all_finite(self.switching) and all_finite(self.theta)
 
 
 class ObserverBank:

@@ -38,7 +38,7 @@ from umm_common import diagnostics, messages, topics
 from umm_common.config import ConfigError, as_section
 from umm_common.lifecycle import ManagedNode
 from umm_common.parameters import Param, ParameterTable
-from umm_common.runtime import declare_parameters, input_wait, run_node, warn_throttled
+from umm_common.runtime import declare_parameters, input_wait, now_ns, run_node, warn_throttled
 from umm_common.stamps import StampPolicy
 from umm_common.timing import LatencyStats
 from umm_dynamics import load_drives
@@ -298,16 +298,10 @@ class ObserverNode(ManagedNode):
         if self.realtime:
             # the receipt time on the states' clock (real time: the wall clock): the arrival delay
             # of the command after the state it answers, where it switches inside the interval
-            self.commands.add(values, messages.answered_stamp(msg), self.stamps.last, self._now_ns())
+            self.commands.add(values, messages.answered_stamp(msg), self.stamps.last, now_ns(self))
             return
         self.commands.add(values, messages.answered_stamp(msg), self.stamps.last)
         self._flush()
-
-    def _now_ns(self) -> int:
-        """The node's ROS time (ns): /clock under use_sim_time, else the system clock, which
-        time.time_ns reads as rcl does (CLOCK_REALTIME; as controller_node's)."""
-        clock = self.get_clock()
-        return clock.now().nanoseconds if clock.ros_time_is_active else time.time_ns()
 
     def _command_ready(self) -> bool:
         """Lockstep: the command held before the next state (the answer to the last processed

@@ -205,8 +205,7 @@ def acceleration_and_load(K, w_all, w_drag, dp, width, y, n):
 def truth_into(K, w_all, w_drag, dp, width, y, n, tool_joint, tool_point, out):
     """The plant's part of a ground-truth vector in one call (:meth:`Plant.truth_into`):
     out[0:3] the tool point (hd.point_position, as ``arm.tool_position``), then per joint the
-    rotor-side viscous kv alpha', Coulomb Mc(alpha') and arm load P/ip of :meth:`Plant.loads`,
-    the same kernels and the same arithmetic."""
+    rotor-side viscous kv alpha', Coulomb Mc(alpha') and arm load P/ip (:meth:`Plant.loads`)."""
     _qdd, P = acceleration_and_load(K, w_all, w_drag, dp, width, y, n)
     tool = hd.point_position(K, y[0:n].copy(), tool_joint, tool_point)
     out[0], out[1], out[2] = tool[0], tool[1], tool[2]
@@ -367,12 +366,11 @@ class Plant:
     def loads(self) -> dict:
         """The true rotor-side load torques of the present state (N m): viscous kv alpha',
         Coulomb Mc(alpha') and the arm load P_true/ip, P_true = inverse dynamics of the plant
-        arm at (q, q', q'') (eq. 3)."""
-        d = self.drives
-        alpha_dot = d.ip * self.qd
-        _qdd, P = acceleration_and_load(self.arm.K, self.arm.weights, self._w_drag, self._dp, self.width, self.y,
-                                        self.n)
-        return {"viscous": d.kv * alpha_dot, "coulomb": d.coulomb(alpha_dot, self.width), "arm_load": P / d.ip}
+        arm at (q, q', q'') (eq. 3); the values of :meth:`truth_into`."""
+        n = self.n
+        out = np.empty(3 + 3 * n)
+        self.truth_into(out)
+        return {"viscous": out[3:3 + n], "coulomb": out[3 + n:3 + 2 * n], "arm_load": out[3 + 2 * n:]}
 
     def tool_position(self) -> np.ndarray:
         return self.arm.tool_position(self.q)

@@ -24,7 +24,6 @@ the last second's periods missed).
 """
 from __future__ import annotations
 
-import gc
 import threading
 import time
 from dataclasses import replace
@@ -402,9 +401,7 @@ class SimNode(ManagedNode):
         later command in the same period takes that back (snapshot) and goes on from its own
         arrival. At the deadline the state is ready and published at once. Late wake-ups
         integrate every elapsed period and count the extra ones as missed."""
-        # what exists after start-up (models, kernels, messages types) is never garbage: keep
-        # the collector from walking it at every generation-2 pass (pauses of ms in a 1 ms loop)
-        gc.freeze()
+        # (the start-up heap was frozen at activation: ManagedNode, timing.freeze_startup_heap)
         sim = self.sim
         dt = sim.dt
         ratio = sim.steps_per_period
