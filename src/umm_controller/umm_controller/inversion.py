@@ -204,8 +204,11 @@ class ReferenceInversion:
 
 
 def warm_up(drives) -> None:
-    """The held-voltage kernel called once, with and without identified factors (control.warm_up)."""
+    """The held-voltage kernel called once, with and without identified factors, and the row
+    search the general path calls from Python (control.warm_up: loading a kernel from the cache
+    takes ~0.2 s, which the first degraded-mode state of a run would otherwise pay)."""
     n = drives.n
+    _find_row(np.array([0.0, 1.0]), 0.5)
     rows = np.zeros((2, n))
     for theta, has in ((np.zeros((n, 3)), True), (np.zeros((n, 2)), False)):
         _held_voltage(rows, np.zeros((2, n, theta.shape[1])), rows, 0, 1, 0.5, 0, 1, 0.5, theta, has,
