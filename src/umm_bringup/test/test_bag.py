@@ -269,3 +269,38 @@ def test_custom_data_goes_into_metadata_yaml_and_the_final_record(tmp_path):
     assert final["custom_data"]["umm.lost_messages"] == "4" and final["message_count"] == 10
     with AnyReader([Path(d)]) as r:
         assert r.message_count == 10
+
+
+def test_report_reads_what_was_written_in_log_time_order(tmp_path):
+    """The report's bag reader (umm_bringup.report.read_messages: the fast CDR decoders for
+    JointState and Float64MultiArray, the generic one for the rest) gives back the values
+    rosbags serialised, per topic in log-time order even where the file's order is not
+    (a stepped clock), joint names in the order each message has them."""
+    from umm_bringup.report import read_messages
+    JS = TS.types["sensor_msgs/msg/JointState"]
+    FA, L, D = (TS.types[f"std_msgs/msg/{n}"] for n in ("Float64MultiArray", "MultiArrayLayout", "MultiArrayDimension"))
+    d = tmp_path / "b"
+    with BagWriter(str(d)) as b:
+        b.add_topic("/joint_states", "sensor_msgs/msg/JointState", [qos_profile()])
+        b.add_topic("/truth", "std_msgs/msg/Float64MultiArray", [qos_profile()])
+        b.add_topic("/clock", "rosgraph_msgs/msg/Clock", [BEST_EFFORT])
+        log = [1, 2, 3, 5, 4, 6]                  # the fifth arrived "before" the fourth
+        for k, lt in enumerate(log):
+            names = ["j1", "j2"] if k % 2 else ["j2", "j1"]
+            m = JS(header=H(stamp=T(sec=k, nanosec=7 * k), frame_id=""), name=names,
+                   position=np.array([k, -k], float), velocity=np.array([], float), effort=np.array([0.5 * k, 1.0]))
+            b.write("/joint_states", TS.serialize_cdr(m, "sensor_msgs/msg/JointState"), log_time=lt)
+            fa = FA(layout=L(dim=[D(label="t,x", size=2, stride=2)], data_offset=0), data=np.array([k, 1.5 * k]))
+            b.write("/truth", TS.serialize_cdr(fa, "std_msgs/msg/Float64MultiArray"), log_time=lt)
+            b.write("/clock", clock(k), log_time=lt)
+    rec, times = read_messages(str(d), ("/joint_states", "/truth", "/clock", "/absent"))
+    order = [0, 1, 2, 4, 3, 5]
+    assert times["/joint_states"].tolist() == [t * 1e-9 for t in sorted(log)]
+    assert [m[0] for m in rec["/joint_states"]] == [k * 1_000_000_000 + 7 * k for k in order]
+    assert [list(m[1]) for m in rec["/joint_states"]] == [["j1", "j2"] if k % 2 else ["j2", "j1"] for k in order]
+    assert [m[2].tolist() for m in rec["/joint_states"]] == [[k, -k] for k in order]
+    assert [m[3].size for m in rec["/joint_states"]] == [0] * 6
+    assert [m[4].tolist() for m in rec["/joint_states"]] == [[0.5 * k, 1.0] for k in order]
+    assert [(m[0], m[1].tolist()) for m in rec["/truth"]] == [(["t,x"], [k, 1.5 * k]) for k in order]
+    assert [m.clock.nanosec // 1_000_000 for m in rec["/clock"]] == order     # the generic decoder
+    assert rec["/absent"] == [] and times["/absent"].size == 0

@@ -145,6 +145,28 @@ def test_float64_multi_array_encoder_is_rosbags_serializer(dims, offset, values)
     assert deserialize_message(reference, Float64MultiArray) == msg
 
 
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(st.lists(st.tuples(st.text("abc u0123456789,\u00e9", max_size=9), st.integers(0, 2**32 - 1),
+                          st.integers(0, 2**32 - 1)), max_size=3),
+       st.integers(0, 2**32 - 1), st.lists(st.floats(allow_nan=False), max_size=50))
+def test_float64_multi_array_decoder_reads_rosbags_serializer(dims, offset, values):
+    """The report's decoder of Float64MultiArray bytes (ground truth, commands) reads rosbags'
+    CDR as the labels and values put in; truncated bytes are a CdrError."""
+    from umm_bringup.cdr import decode_float64_multi_array
+    T = TS.types
+    ref_msg = T["std_msgs/msg/Float64MultiArray"](
+        layout=T["std_msgs/msg/MultiArrayLayout"](
+            dim=[T["std_msgs/msg/MultiArrayDimension"](label=lab, size=a, stride=b) for lab, a, b in dims],
+            data_offset=offset), data=np.array(values, float))
+    data = bytes(TS.serialize_cdr(ref_msg, "std_msgs/msg/Float64MultiArray"))
+    labels, got = decode_float64_multi_array(data)
+    assert labels == [lab for lab, _, _ in dims]
+    assert got.tolist() == [float(v) for v in values]
+    if values:
+        with pytest.raises(CdrError):
+            decode_float64_multi_array(data[:-1])
+
+
 @settings(max_examples=40, deadline=None, derandomize=True)
 @given(st.integers(0, 2**31 * 10**9 - 1), st.lists(st.text("abcxyz_12", min_size=1, max_size=7), max_size=4),
        st.text("abc", max_size=5), st.data())

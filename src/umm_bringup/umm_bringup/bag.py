@@ -24,6 +24,8 @@ from collections import OrderedDict
 
 import yaml
 
+from umm_common.config import safe_load
+
 from .mcap_writer import McapWriter
 
 PROFILE = "ros2"
@@ -459,7 +461,7 @@ def copy_bag(source: str, dest: str, exclude=()) -> dict:
     meta = os.path.join(source, "metadata.yaml")
     if os.path.isfile(meta):
         with open(meta, encoding="utf-8") as f:
-            info = yaml.safe_load(f)["rosbag2_bagfile_information"]
+            info = safe_load(f)["rosbag2_bagfile_information"]
         files = [os.path.join(source, p) for p in info["relative_file_paths"]]
     else:
         files = sorted(os.path.join(source, f) for f in os.listdir(source) if f.endswith(".mcap"))
@@ -471,7 +473,7 @@ def copy_bag(source: str, dest: str, exclude=()) -> dict:
                 if topic in exclude:
                     continue
                 if not out.has_topic(topic):
-                    qos = yaml.safe_load(m.get("offered_qos_profiles", "")) or []
+                    qos = safe_load(m.get("offered_qos_profiles", "")) or []
                     out.add_topic(topic, type_name, qos, m.get("topic_type_hash"))
                 out.write(topic, data, log_time=lt, publish_time=pt)
     for extra in ("inputs", "launch.yaml"):

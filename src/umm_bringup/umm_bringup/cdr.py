@@ -1,5 +1,6 @@
-"""sensor_msgs/msg/JointState <-> CDR bytes without rclpy, fast (offline tools: umm_observer.replay;
-the composed recorder: :func:`serialize`, std_msgs/msg/Float64MultiArray too).
+"""sensor_msgs/msg/JointState <-> CDR bytes without rclpy, fast (offline tools: umm_observer.replay
+and the report's bag reader; the composed recorder: :func:`serialize`), std_msgs/msg/Float64MultiArray
+too.
 
 The byte layout is the one rmw_fastrtps puts on the wire and the recorder writes into bags
 (little-endian CDR, encapsulation header ``00 01 00 00``, alignment counted from the end of
@@ -19,6 +20,7 @@ import numpy as np
 ENCAPSULATION = b"\x00\x01\x00\x00"
 _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
+_DIM = struct.Struct("<II")
 
 
 class CdrError(ValueError):
@@ -98,6 +100,33 @@ class JointStateDecoder:
             p += 8 * arr.size
         self._layout = tuple(layout)
         return (out[0], self._names) + tuple(out[2:])
+
+
+def decode_float64_multi_array(data: bytes):
+    """(labels of layout.dim, data) of a std_msgs/Float64MultiArray's CDR bytes (the layout
+    :func:`encode_float64_multi_array_msg` writes); data a read-only float64 view of ``data``.
+    CdrError when the bytes are not one."""
+    try:
+        if data[1] != 1:
+            raise CdrError("not little-endian CDR")
+        (ndim,) = _U32.unpack_from(data, 4)
+        p, labels = 8, []
+        for _ in range(ndim):
+            p += _pad(p - 4, 4)
+            (length,) = _U32.unpack_from(data, p)
+            labels.append(bytes(data[p + 4:p + 3 + length]).decode("utf-8"))
+            p += 4 + length
+            p += _pad(p - 4, 4) + 8          # size, stride
+        p += _pad(p - 4, 4)
+        _offset, count = _DIM.unpack_from(data, p)
+        p += 8
+        if count:
+            p += _pad(p - 4, 8)
+        if p + 8 * count > len(data):
+            raise CdrError("truncated")
+        return labels, np.frombuffer(data, dtype="<f8", count=count, offset=p)
+    except (struct.error, IndexError, UnicodeDecodeError) as exc:
+        raise CdrError(f"not a Float64MultiArray: {exc}") from None
 
 
 def _names_end(data: bytes) -> int:
@@ -196,8 +225,6 @@ def encode_float64_multi_array_msg(msg) -> bytes:
         out += data.tobytes() if type(data) is array.array else np.asarray(data, dtype="<f8").tobytes()
     return bytes(out)
 
-
-_DIM = struct.Struct("<II")
 
 
 def serialize(msg) -> bytes:

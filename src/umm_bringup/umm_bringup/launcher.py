@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 
 import yaml
 
-from umm_common.config import ConfigError, resolve_path, ros_parameters
+from umm_common.config import ConfigError, resolve_path, ros_parameters, safe_load
 from umm_common.modes import MODES
 
 from . import ros2run
@@ -371,7 +371,7 @@ PER_STEP_TOPICS = ("/joint_states", "/sim/ground_truth", "/idp/torques",
 def _bag_info(run_dir: str) -> dict | None:
     try:
         with open(os.path.join(run_dir, "metadata.yaml"), encoding="utf-8") as f:
-            return yaml.safe_load(f)["rosbag2_bagfile_information"]
+            return safe_load(f)["rosbag2_bagfile_information"]
     except (OSError, KeyError, TypeError, yaml.YAMLError):
         return None
 
@@ -401,7 +401,7 @@ def bag_losses(run_dir: str) -> dict:
     info = _bag_info(run_dir) or {}
     custom = info.get("custom_data") or {}
     try:
-        lost = yaml.safe_load(custom.get("umm.lost_by_topic", "{}")) or {}
+        lost = safe_load(custom.get("umm.lost_by_topic", "{}")) or {}
     except yaml.YAMLError:
         return {}
     return {str(t): int(n) for t, n in lost.items() if int(n) > 0}

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import yaml
 
-from umm_common.config import ConfigError, load_yaml, resolve_path, ros_parameters
+from umm_common.config import ConfigError, load_yaml, resolve_path, ros_parameters, safe_load
 from umm_common.modes import MODES
 
 from umm_scenario.scenario import load_scenario
@@ -76,7 +76,7 @@ def ros_value(value) -> str:
         return "[" + ", ".join(ros_value(v) for v in value) + "]"
     if isinstance(value, str):
         # quote when YAML would read it as something else than this string
-        return (value if value and yaml.safe_load(value) == value and "," not in value
+        return (value if value and safe_load(value) == value and "," not in value
                 else "'" + value.replace("'", "''") + "'")
     return str(value)
 
@@ -88,7 +88,7 @@ def parse_override(text: str) -> tuple[str, str, object]:
     if not sep or not sep2 or not node or not key:
         raise ConfigError("command line", "--param", f"expected NODE:KEY:=VALUE, got {text!r}")
     try:
-        value = yaml.safe_load(raw) if raw != "" else ""
+        value = safe_load(raw) if raw != "" else ""
     except yaml.YAMLError as exc:
         raise ConfigError("command line", f"--param {head}", f"value is not YAML: {exc}") from None
     return node, key, value

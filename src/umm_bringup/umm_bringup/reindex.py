@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 
 import yaml
 
+from umm_common.config import safe_load
+
 from .bag import CHUNK_SIZE, LIBRARY, PROFILE, _dump, _UnbufferedFile, information, write_metadata_yaml
 
 
@@ -95,7 +97,7 @@ def read_file(path: str) -> FileContent:
                 content.messages.append(rec)
         elif isinstance(rec, Metadata) and rec.name == "rosbag2":
             try:
-                content.rosbag2 = yaml.safe_load(rec.metadata.get("serialized_metadata", "")) or None
+                content.rosbag2 = safe_load(rec.metadata.get("serialized_metadata", "")) or None
             except yaml.YAMLError:
                 pass
 
@@ -163,7 +165,7 @@ def reindex(directory: str) -> dict:
         for cid, ch in c.channels.items():
             schema = c.schemas.get(ch.schema_id)
             if ch.topic not in topics:
-                qos = yaml.safe_load(ch.metadata.get("offered_qos_profiles", "[]")) or []
+                qos = safe_load(ch.metadata.get("offered_qos_profiles", "[]")) or []
                 topics[ch.topic] = [ch.topic, schema.name if schema else "", qos,
                                     ch.metadata.get("topic_type_hash", ""), 0]
             topics[ch.topic][4] += c.counts.get(cid, 0)

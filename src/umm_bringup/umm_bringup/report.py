@@ -18,11 +18,13 @@ import argparse
 import math
 import os
 import re
+import struct
 import sys
 
 import numpy as np
 import yaml
 
+from umm_common.config import safe_load
 from umm_common.messages import permutation
 
 from .analysis import (NRMS_GOAL, OBS_SKIP, SKIP, STAMP_TOL, RunData, alarm_levels, bag_latency,  # noqa: F401
@@ -42,7 +44,7 @@ TOPICS = ("/sim/ground_truth", "/reference_path", "/joint_states", "/drive_state
 def bag_files(directory: str) -> list:
     meta = os.path.join(directory, "metadata.yaml")
     if os.path.isfile(meta):
-        info = yaml.safe_load(open(meta, encoding="utf-8"))["rosbag2_bagfile_information"]
+        info = safe_load(open(meta, encoding="utf-8"))["rosbag2_bagfile_information"]
         return [os.path.join(directory, p) for p in info["relative_file_paths"]]
     files = sorted(f for f in os.listdir(directory) if f.endswith(".mcap"))
     if not files:
@@ -54,23 +56,115 @@ def stamp(msg) -> float:
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
-def read_bag(directory: str, label: str | None = None) -> RunData:
-    from mcap_ros2.reader import read_ros2_messages
-    rec = {t: [] for t in TOPICS}
-    log = {t: [] for t in TOPICS}
+def _seconds(ns) -> np.ndarray:
+    """Stamps in ns as s, the way :func:`stamp` computes them from sec and nanosec (bit for bit)."""
+    ns = np.asarray(ns, dtype=np.int64)
+    return (ns // 1_000_000_000).astype(float) + (ns % 1_000_000_000) * 1e-9
+
+
+#: the per-step types, decoded by umm_bringup.cdr (~3 us a message against ~80 us for
+#: mcap_ros2's generic decoder, which the other types keep)
+_JOINT_STATE, _MULTI_ARRAY = "sensor_msgs/msg/JointState", "std_msgs/msg/Float64MultiArray"
+
+
+_RECORD, _MESSAGE = struct.Struct("<BQ"), struct.Struct("<HIQQ")
+_MESSAGE_OPCODE = 0x05
+
+
+def _file_messages(fh, topics):
+    """(schema, channel, log_time, data) of one MCAP file's messages on ``topics``, in file
+    order. An indexed file's chunks are parsed here (~1 us a record, against ~30 us through
+    mcap's record objects); a file without a chunk index (a recorder that was killed) goes
+    through mcap's reader."""
+    from mcap.data_stream import ReadDataStream
+    from mcap.reader import make_reader
+    from mcap.records import Chunk
+    from mcap.stream_reader import get_chunk_data_stream
+    reader = make_reader(fh)
+    summary = reader.get_summary()
+    if summary is None or not summary.chunk_indexes:
+        for schema, channel, m in reader.iter_messages(topics=list(topics), log_time_order=False):
+            yield schema, channel, m.log_time, m.data
+        return
+    wanted = {cid: (summary.schemas.get(ch.schema_id), ch) for cid, ch in summary.channels.items()
+              if ch.topic in topics}
+    for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        if not any(cid in wanted for cid in index.message_index_offsets):
+            continue
+        fh.seek(index.chunk_start_offset + 1 + 8)            # past the chunk's opcode and length
+        stream, size = get_chunk_data_stream(Chunk.read(ReadDataStream(fh)))
+        buf = stream.read(size)
+        pos = 0
+        while pos < size:
+            opcode, length = _RECORD.unpack_from(buf, pos)
+            pos += 9
+            if opcode == _MESSAGE_OPCODE:
+                cid, _seq, log_time, _pub = _MESSAGE.unpack_from(buf, pos)
+                got = wanted.get(cid)
+                if got is not None:
+                    yield got[0], got[1], log_time, buf[pos + 22:pos + length]
+            pos += length
+
+
+def read_messages(directory: str, topics) -> tuple[dict, dict]:
+    """The bag's messages on ``topics``, per topic in log-time order (as recorded: the order
+    of arrival), and their log times (s). JointState as (stamp_ns, names, position, velocity,
+    effort), Float64MultiArray as (labels, data) (umm_bringup.cdr; a message that does not
+    decode falls back to the generic decoder); any other type as mcap_ros2 decodes it."""
+    from mcap_ros2.decoder import DecoderFactory
+
+    from .cdr import CdrError, JointStateDecoder, decode_float64_multi_array
+    rec = {t: [] for t in topics}
+    log = {t: [] for t in topics}
+    generic, factory = {}, DecoderFactory()
     for f in bag_files(directory):
-        for m in read_ros2_messages(f, topics=list(TOPICS)):
-            rec[m.channel.topic].append(m.ros_msg)
-            log[m.channel.topic].append(m.log_time_ns * 1e-9)
+        with open(f, "rb") as fh:
+            js_decoders = {}
+            for schema, channel, log_time, data in _file_messages(fh, set(topics)):
+                name = schema.name if schema is not None else ""
+                value = None
+                try:
+                    if name == _JOINT_STATE:
+                        dec = js_decoders.get(channel.id) or js_decoders.setdefault(channel.id, JointStateDecoder())
+                        value = dec.decode(data)
+                    elif name == _MULTI_ARRAY:
+                        value = decode_float64_multi_array(data)
+                except CdrError:
+                    value = None
+                if value is None:
+                    if schema is None:
+                        continue
+                    dec = generic.get(schema.id) or generic.setdefault(schema.id, factory.decoder_for("cdr", schema))
+                    value = dec(data)
+                    if name == _JOINT_STATE:
+                        value = (value.header.stamp.sec * 1_000_000_000 + value.header.stamp.nanosec,
+                                 tuple(value.name), *(np.asarray(getattr(value, k), dtype=float)
+                                                      for k in ("position", "velocity", "effort")))
+                    elif name == _MULTI_ARRAY:
+                        value = ([d.label for d in value.layout.dim], np.asarray(value.data, dtype=float))
+                rec[channel.topic].append(value)
+                log[channel.topic].append(log_time)
+    for t in topics:
+        times = np.asarray(log[t], dtype=np.int64)
+        if times.size > 1 and np.any(np.diff(times) < 0):      # (a stepped clock): log-time order
+            order = np.argsort(times, kind="stable")
+            rec[t] = [rec[t][i] for i in order]
+            times = times[order]
+        log[t] = times * 1e-9
+    return rec, log
+
+
+def read_bag(directory: str, label: str | None = None) -> RunData:
+    rec, log = read_messages(directory, TOPICS)
     launch = {}
     lp = os.path.join(directory, "launch.yaml")
     if os.path.isfile(lp):
-        launch = yaml.safe_load(open(lp, encoding="utf-8")) or {}
+        launch = safe_load(open(lp, encoding="utf-8")) or {}
     scenario = os.path.splitext(os.path.basename(launch.get("scenario", "")))[0]
     scenario = re.sub(r"(_[0-9.]+m?s)+$", "", scenario)     # paper_circle_4.2s_2ms: a derived copy
     if scenario not in ("paper_sine", "paper_circle") and os.path.isfile(launch.get("scenario", "")):
         try:                                               # a derived copy under another name: its own name
-            scenario = str(yaml.safe_load(open(launch["scenario"], encoding="utf-8")).get("name") or scenario)
+            scenario = str(safe_load(open(launch["scenario"], encoding="utf-8")).get("name") or scenario)
         except (OSError, yaml.YAMLError, AttributeError):
             pass
     path = launch.get("path") or {"paper_sine": "sine", "paper_circle": "circle"}.get(
@@ -87,12 +181,12 @@ def read_bag(directory: str, label: str | None = None) -> RunData:
                   deployment=launch.get("deployment", "separate processes"),
                   period=float(launch.get("period", 0.001)),
                   command_interface=launch.get("command_interface", "voltage"),
-                  receive={t: np.array(v) for t, v in log.items()}, counts={t: len(v) for t, v in rec.items()})
+                  receive=log, counts={t: len(v) for t, v in rec.items()})
     if rec["/joint_states"]:
-        run.joint_names = list(rec["/joint_states"][0].name)
+        run.joint_names = list(rec["/joint_states"][0][1])
     if rec["/sim/ground_truth"]:
-        labels = rec["/sim/ground_truth"][0].layout.dim[0].label.split(",")
-        data = np.array([m.data for m in rec["/sim/ground_truth"]], dtype=float)
+        labels = rec["/sim/ground_truth"][0][0][0].split(",")
+        data = np.array([m[1] for m in rec["/sim/ground_truth"]], dtype=float)
         run.truth = {lab: data[:, i] for i, lab in enumerate(labels)}
         run.t = run.truth["t"]
         run.tool = np.column_stack([run.truth["tool_x"], run.truth["tool_y"], run.truth["tool_z"]])
@@ -101,14 +195,16 @@ def read_bag(directory: str, label: str | None = None) -> RunData:
         # a real drive stack: no ground truth; the tool from the measured joints (Pinocchio, the
         # URDF recorded with the run), on the states' clock (real time: from the first state)
         arm = arm_from_inputs(directory)
-        t = np.array([stamp(m) for m in rec["/joint_states"]])
+        t = _seconds([m[0] for m in rec["/joint_states"]])
         run.t = t - t[0] if run.timing == "realtime" else t
         run.tool = forward_kinematics(arm, np.array([_ordered(m, arm.joint_names) for m in rec["/joint_states"]]))
         run.tool_source = "forward_kinematics"
     else:
         raise ValueError(f"{directory}: neither /sim/ground_truth nor /joint_states: no tool position")
     # real time: stamps are wall time; the plant's t (ground truth) counts from the first state
-    origin = stamp(rec["/joint_states"][0]) if run.timing == "realtime" and rec["/joint_states"] else 0.0
+    origin = 0.0
+    if run.timing == "realtime" and rec["/joint_states"]:
+        origin = float(_seconds([rec["/joint_states"][0][0]])[0])
     # the observer's diagnosis estimate (docs/observer.md, "Noise") where the bag has it, else the
     # control estimate (bags of before the diagnosis observer)
     run.d_hat_control = _shift(_joint_series(rec["/observer/disturbance"], "effort", run.joint_names), origin)
@@ -135,18 +231,29 @@ def _shift(series, origin: float):
 
 
 def _ordered(msg, names):
-    """The positions of a JointState in ``names`` order (umm_common.messages.permutation)."""
-    perm = permutation(list(msg.name), list(names))
-    q = np.asarray(msg.position, dtype=float)
+    """The positions of a decoded JointState (read_messages) in ``names`` order
+    (umm_common.messages.permutation)."""
+    perm = permutation(list(msg[1]), list(names))
+    q = np.asarray(msg[2], dtype=float)
     return q if perm is None else q[perm]
 
 
+_FIELDS = {"position": 2, "velocity": 3, "effort": 4}
+
+
 def _joint_series(msgs, fld, names):
+    """(t, values in ``names`` order) of decoded JointStates' field ``fld``; ValueError when a
+    message lacks one of the joints."""
     if not msgs or not names:
         return None
-    t = np.array([stamp(m) for m in msgs])
-    vals = np.array([[getattr(m, fld)[list(m.name).index(j)] for j in names] for m in msgs], dtype=float)
-    return t, vals
+    i, where = _FIELDS[fld], {}
+    vals = np.empty((len(msgs), len(names)))
+    for k, m in enumerate(msgs):
+        idx = where.get(m[1])
+        if idx is None:
+            idx = where[m[1]] = [list(m[1]).index(j) for j in names]
+        vals[k] = m[i][idx]
+    return _seconds([m[0] for m in msgs]), vals
 
 
 def _inputs(directory: str, section: str):

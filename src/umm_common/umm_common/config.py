@@ -28,6 +28,15 @@ class ConfigError(ValueError):
         super().__init__(f"{self.file}: {field}: {message}" if field else f"{self.file}: {message}")
 
 
+#: libyaml's loader where PyYAML has it (~10x faster than the pure-Python one, same documents)
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+def safe_load(stream):
+    """yaml.safe_load through libyaml when it is there: the one YAML parser of the project."""
+    return yaml.load(stream, Loader=_LOADER)
+
+
 def load_yaml(path: str | os.PathLike) -> dict:
     """Read a YAML mapping; a missing file, a parse error or a non-mapping is a ConfigError."""
     path = os.fspath(path)
@@ -35,7 +44,7 @@ def load_yaml(path: str | os.PathLike) -> dict:
         raise ConfigError(path, "", "file not found")
     try:
         with open(path, "r", encoding="utf-8") as f:
-            data = yaml.safe_load(f)
+            data = safe_load(f)
     except yaml.YAMLError as exc:
         raise ConfigError(path, "", f"not valid YAML: {exc}") from None
     if data is None:

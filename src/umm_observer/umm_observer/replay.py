@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import yaml
 
-from umm_common.config import ConfigError, Section, load_yaml, ros_parameters
+from umm_common.config import ConfigError, Section, load_yaml, ros_parameters, safe_load
 from umm_common.messages import BadMessage, permutation, trajectory_to_arrays
 from umm_common.stamps import StampPolicy
 from umm_dynamics import load_drives
@@ -100,12 +100,11 @@ def parse_override(text: str) -> tuple[str, object]:
     if not sep or not key:
         raise ConfigError("command line", "-p", f"expected KEY:=VALUE (an observer_node parameter), got {text!r}")
     try:
-        return key, (yaml.safe_load(raw) if raw != "" else "")
+        return key, (safe_load(raw) if raw != "" else "")
     except yaml.YAMLError as exc:
         raise ConfigError("command line", f"-p {key}", f"value is not YAML: {exc}") from None
 
 
-_Loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
 _Dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
@@ -114,7 +113,7 @@ _Dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
 @functools.lru_cache(maxsize=16)
 def _load_once(path: str, stamp: tuple):
     with open(path, encoding="utf-8") as f:
-        return yaml.load(f, Loader=_Loader)
+        return safe_load(f)
 
 
 def _load(path: str):
@@ -147,7 +146,7 @@ def _recorded_overrides(record: dict) -> dict:
     for part in command.split(" -p ")[1:]:
         key, _, raw = part.split(" ")[0].partition(":=")
         if key:
-            out[key] = yaml.safe_load(raw) if raw else ""
+            out[key] = safe_load(raw) if raw else ""
     return out
 
 
@@ -569,7 +568,7 @@ def _write(bag, out, channels, messages, outputs, final, recorded_P, p, res, rec
         order = list(meta) + [t for t in new_topics if t not in meta]
         for topic in order:
             type_name, m = meta.get(topic, (DIAGNOSTIC_ARRAY if topic == topics.DIAGNOSTICS else JOINT_STATE, {}))
-            qos = yaml.load(m["offered_qos_profiles"], Loader=_Loader) if m.get("offered_qos_profiles") else None
+            qos = safe_load(m["offered_qos_profiles"]) if m.get("offered_qos_profiles") else None
             writer.add_topic(topic, type_name, qos or [qos_profile(depth=100)], m.get("topic_type_hash"))
         channel = {k: writer.channel_id(ch[0]) for k, ch in channels.items() if k not in skip}
         new_channel = {t: writer.channel_id(t) for t in new_topics}
