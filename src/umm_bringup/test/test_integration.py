@@ -93,12 +93,20 @@ def test_in_process_closed_loop(tmp_path, short_circle, mode):
     assert np.all(np.isfinite(e))
 
 
-def test_launcher_end_to_end(tmp_path):
+@pytest.fixture(scope="module")
+def separate_run(tmp_path_factory):
+    """0.3 s of the circle in acd_observer through the launcher, separate processes."""
+    tmp = tmp_path_factory.mktemp("e2e")
+    sc = short_scenario(CIRCLE, 0.3, str(tmp / "sc"))
+    res = launcher.run(sc, "acd_observer", run_name="e2e", bags_dir=str(tmp / "bags"), domain_id=42,
+                       progress=False)
+    return sc, res
+
+
+def test_launcher_end_to_end(separate_run):
     """Separate processes through the launcher (each node's own entry point, ros2 run
     semantics), recorded; the bag and the run record checked."""
-    sc = short_scenario(CIRCLE, 0.3, str(tmp_path / "sc"))
-    res = launcher.run(sc, "acd_observer", run_name="e2e", bags_dir=str(tmp_path / "bags"), domain_id=42,
-                       progress=False)
+    sc, res = separate_run
     bag = Path(res.bag)
     assert set(res.exit_codes) == {"recorder_node", "reference_node", "idp_node", "observer_node",
                                    "controller_node", "sim_node"}
@@ -119,6 +127,21 @@ def test_launcher_end_to_end(tmp_path):
     assert record["graph"]["/drive_commands"]["publishers"] == ["controller_node"]
     assert "mode:=acd_observer" in record["commands"]["controller_node"]
     assert not processes_in_domain(42)
+
+
+def test_lockstep_composed_is_separate_processes_bit_for_bit(separate_run, tmp_path):
+    """Lockstep is deterministic whatever the deployment: the same run composed (one process,
+    intra-process delivery) records every per-step topic with the same content, message by
+    message, as in separate processes (the experiment's lockstep runs rely on it). Failed when
+    the composed simulator computed a state's ground truth after its /joint_states publish had
+    run the chain: the first truth was a later state's."""
+    from umm_bringup.report import PER_STEP, compare_bags
+    sc, res = separate_run
+    comp = launcher.run(sc, "acd_observer", run_name="composed", bags_dir=str(tmp_path), domain_id=43,
+                        progress=False, composed=True)
+    assert all(rc == 0 for rc in comp.exit_codes.values()), comp.exit_codes
+    got = compare_bags(res.bag, comp.bag)
+    assert got == {t: (301, 301, None) for t in PER_STEP}, got
 
 
 

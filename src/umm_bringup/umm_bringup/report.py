@@ -154,6 +154,34 @@ def read_messages(directory: str, topics) -> tuple[dict, dict]:
     return rec, log
 
 
+#: the per-step topics a lockstep run must reproduce to the bit, whatever the deployment
+PER_STEP = ("/joint_states", "/sim/ground_truth", "/idp/torques", "/observer/disturbance", "/observer/diagnosis",
+            "/observer/residual", "/drive_commands")
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return np.array_equal(np.asarray(a), np.asarray(b))
+    if isinstance(a, (tuple, list)):
+        return isinstance(b, (tuple, list)) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    return a == b
+
+
+def compare_bags(a: str, b: str, topics=PER_STEP) -> dict:
+    """Per topic, (messages in a, in b, index of the first message whose content differs, or
+    None): two lockstep runs of one scenario and mode must give None everywhere with equal
+    counts, in any deployment (the content: stamps, names and values, bit for bit)."""
+    ra, _ = read_messages(a, topics)
+    rb, _ = read_messages(b, topics)
+    out = {}
+    for t in topics:
+        first = next((i for i, (x, y) in enumerate(zip(ra[t], rb[t])) if not _same(x, y)), None)
+        if first is None and len(ra[t]) != len(rb[t]):
+            first = min(len(ra[t]), len(rb[t]))
+        out[t] = (len(ra[t]), len(rb[t]), first)
+    return out
+
+
 def read_bag(directory: str, label: str | None = None) -> RunData:
     rec, log = read_messages(directory, TOPICS)
     launch = {}

@@ -492,6 +492,13 @@ class SimNode(ManagedNode):
         if self.clock_pub is not None:
             self.clock_pub.publish(Clock(clock=ros_stamp))
         js = messages.arrays_to_joint_state(stamp, self.sim.joint_names, m["q"], m["qd"], m["joint_effort"])
+        # everything of this state before its publish: composed (intra-process delivery), the
+        # publish of /joint_states may run the whole chain before it returns, in lockstep the
+        # plant's next steps with it (so /sim/ground_truth and /drive_states go out first there)
+        truth = messages.float_array(self.sim.ground_truth(), self._truth_label)
+        saturated = bool(self.sim.saturated.any())
+        joints = [j for j, s in zip(self.sim.joint_names, self.sim.saturated) if s] if saturated else []
+        k = self.sim.k
         if self.realtime:
             with self._lock:
                 self._published_at = time.monotonic()
@@ -503,17 +510,20 @@ class SimNode(ManagedNode):
                     for s in sorted(self._sent)[:-1000]:
                         del self._sent[s]
             self.jitter.add(self._published_at - deadline)
-        self.joint_pub.publish(js)
-        self.published += 1
+        side = [(self.truth_pub, truth)]
         if self.drive_pub is not None:
-            self.drive_pub.publish(messages.arrays_to_joint_state(stamp, self.sim.joint_names, m["alpha"],
-                                                                  m["alpha_dot"], m["rotor_effort"]))
-        self.truth_pub.publish(messages.float_array(self.sim.ground_truth(), self._truth_label))
-        saturated = bool(self.sim.saturated.any())
+            side.insert(0, (self.drive_pub, messages.arrays_to_joint_state(
+                stamp, self.sim.joint_names, m["alpha"], m["alpha_dot"], m["rotor_effort"])))
+        if self.realtime:       # the state first: nothing else on the state-to-command path
+            self.joint_pub.publish(js)
+        for pub, msg in side:   # lockstep: first, so every topic of the run is in step order
+            pub.publish(msg)
+        if not self.realtime:
+            self.joint_pub.publish(js)
+        self.published += 1
         if saturated:
-            joints = [j for j, s in zip(self.sim.joint_names, self.sim.saturated) if s]
-            warn_throttled(self, "saturation", f"saturation at t = {self.sim.k * self.sim.dt:.3f} s on {joints}")
-        if (self.sim.k % self._diag_every == 0 and not self.realtime) or (saturated and not self._was_saturated):
+            warn_throttled(self, "saturation", f"saturation at t = {k * self.sim.dt:.3f} s on {joints}")
+        if (k % self._diag_every == 0 and not self.realtime) or (saturated and not self._was_saturated):
             self._diagnose()   # periodically, and at once when a drive enters saturation
         self._was_saturated = saturated
 
