@@ -1,7 +1,10 @@
 #!/usr/bin/env python3
-"""The paper's experiment (section 6) end to end: both paths x every mode, each run launched as
-separate node processes and recorded to bags/<path>_<mode>/, then the report from the bags
-only (report/README.md + PNG figures). Run by ./run.sh (command one), after scripts/setup.sh.
+"""The paper's experiment (section 6) end to end: both paths x every mode, each run launched
+through the launcher in lockstep and recorded to bags/<path>_<mode>/, then the report from the
+bags only (report/README.md + PNG figures). Run by ./run.sh (command one), after scripts/setup.sh.
+The lockstep runs are composed (every node its own rclpy Node, all in one process) unless
+--lockstep-deployment processes: lockstep is deterministic, and the deployment check repeats
+one run (CHECK_RUN) in the other deployment and compares every per-step topic bit for bit.
 
     python scripts/experiment.py [--modes pid,acd,...] [--paths sine,circle] [--duration S]
                                  [--executor events|single] [--in-process] [--report-only]
@@ -60,6 +63,11 @@ def main(argv=None) -> int:
     ap.add_argument("--no-realtime", action="store_true", help="only the lockstep runs")
     ap.add_argument("--no-sweep", action="store_true", help="without the period sweep")
     ap.add_argument("--no-study", action="store_true", help="without the robustness study")
+    ap.add_argument("--lockstep-deployment", choices=("composed", "processes"), default="composed",
+                    help="the paper's lockstep runs composed (one process; default) or in separate processes; "
+                         "the numbers are the same (checked: --no-deployment-check skips it)")
+    ap.add_argument("--no-deployment-check", action="store_true",
+                    help="without the repeat of one lockstep run in the other deployment")
     ap.add_argument("--lockstep-workers", type=int, default=1,
                     help="lockstep runs of the paper's experiment side by side (separate processes each; "
                          "more than 1 starves the recorders on 2 cores: the bags lose /drive_commands)")
@@ -72,7 +80,7 @@ def main(argv=None) -> int:
     paths = [p for p in a.paths.split(",") if p]
     modes = [m for m in a.modes.split(",") if m]
     runs = [(p, m) for p in paths for m in modes]
-    bags, notes = [], []
+    bags, notes, check = [], [], None
     try:
         study_points = [] if a.no_study else plan_study(a, paths, modes)
     except ConfigError as exc:
@@ -95,12 +103,15 @@ def main(argv=None) -> int:
             wall, rtf = time.monotonic() - t0, res.real_time_factor
         else:
             res = launcher.run(scenario, m, run_name=name, bags_dir=a.bags, overwrite=True,
-                               progress=a.lockstep_workers == 1)
+                               progress=a.lockstep_workers == 1, composed=a.lockstep_deployment == "composed")
             wall, rtf = res.wall_time, _rtf(res.sim_summary)
-        return f"| {p} | {m} | {wall:.1f} | {rtf if rtf is not None else float('nan'):.2f} |"
+        how = "" if a.in_process else f" ({a.lockstep_deployment})"
+        return f"| {p} | {m}{how} | {wall:.1f} | {rtf if rtf is not None else float('nan'):.2f} |"
 
     if a.report_only:
         bags += [os.path.join(a.bags, f"paper_{p}_{m}") for p, m in runs]
+        if not a.in_process and not a.no_deployment_check:
+            check = deployment_check(a, runs, notes, t_all)
     else:
         # lockstep is deterministic: runs side by side (each its own ROS domain) give the same numbers
         from concurrent.futures import ThreadPoolExecutor
@@ -115,6 +126,8 @@ def main(argv=None) -> int:
             print(exc.report(), file=sys.stderr)
             return exc.code
         bags += [os.path.join(a.bags, f"paper_{p}_{m}") for p, m in runs]
+        if not a.in_process and not a.no_deployment_check:
+            check = deployment_check(a, runs, notes, t_all)
     more = []        # (name, path, mode, period, realtime, composed)
     lockstep_sweep = []   # (name, period): the sweep's lockstep points
     if not a.no_realtime:
@@ -157,9 +170,12 @@ def main(argv=None) -> int:
     print(f"[experiment] {len(bags)} bags; writing the report to {a.out}", flush=True)
     extra = []
     if notes:
-        layout = "one process" if a.in_process else f"separate processes ({a.executor} executor)"
+        layout = ("one process" if a.in_process else
+                  f"the paper's lockstep runs {a.lockstep_deployment} ({a.executor} executor)")
         extra = ["## Run times", "", f"Layout: {layout}; whole experiment {time.monotonic() - t_all:.0f} s.", "",
                  "| path | mode | wall s (start to stop) | loop real-time factor |", "|---|---|---|---|"] + notes + [""]
+    if check:
+        extra += ["## Deployment check", ""] + check[0] + [""]
     if robustness and robustness[0]:
         extra += ["## Robustness", ""] + robustness[0] + [""]
         if robustness[1]:
@@ -172,7 +188,56 @@ def main(argv=None) -> int:
         update_readme_robustness(os.path.join(ROOT, "README.md"), robustness[0], robustness[1],
                                  os.path.join(ROOT, "docs", "figures"))
     print(f"[experiment] done in {time.monotonic() - t_all:.0f} s: {os.path.join(a.out, 'README.md')}")
+    if check and not check[1]:
+        print("experiment: the deployment check failed: lockstep separate processes and composed differ "
+              f"(report: {os.path.join(a.out, 'README.md')}, 'Deployment check')", file=sys.stderr)
+        return 1
     return 0
+
+
+#: the run of the paper's experiment that the deployment check repeats in the other deployment
+CHECK_RUN = ("circle", "acd_observer_ff")
+
+
+def deployment_check(a, runs, notes, t_all):
+    """Lockstep is deterministic whatever the deployment, so the paper's runs go the cheaper way
+    (--lockstep-deployment, composed by default: one process, ~3x the real-time factor). This
+    checks the claim on every run of the experiment: CHECK_RUN again in the other deployment,
+    every per-step topic compared message by message (report.compare_bags). Returns (markdown
+    lines, identical) or None when CHECK_RUN is not among the runs or the run fails."""
+    from umm_bringup.report import compare_bags
+    if CHECK_RUN not in runs:
+        return None
+    p, m = CHECK_RUN
+    other = "processes" if a.lockstep_deployment == "composed" else "composed"
+    name = f"check_{p}_{m}_{other}"
+    scenario = os.path.join(ROOT, SCENARIOS[p])
+    if a.duration:
+        scenario = short_scenario(scenario, a.duration, os.path.join(a.bags, "scenarios"))
+    if a.report_only:
+        if not os.path.isdir(os.path.join(a.bags, name)):
+            return None
+    else:
+        print(f"[experiment] deployment check: {p} path, mode {m}, lockstep in {other} "
+              f"({time.monotonic() - t_all:.0f} s so far)", flush=True)
+        try:
+            res = launcher.run(scenario, m, run_name=name, bags_dir=a.bags, overwrite=True, progress=False,
+                               composed=other == "composed")
+        except launcher.LaunchError as exc:
+            print(exc.report(), file=sys.stderr)
+            return None
+        notes.append(f"| {p} | {m} ({other}: deployment check) | {res.wall_time:.1f} | "
+                     f"{_rtf(res.sim_summary) or float('nan'):.2f} |")
+    got = compare_bags(os.path.join(a.bags, f"paper_{p}_{m}"), os.path.join(a.bags, name))
+    same = all(first is None and na == nb for na, nb, first in got.values())
+    lines = [f"The paper's lockstep runs above ran {a.lockstep_deployment}; {p} {m} ran again in "
+             f"{other} (bags/{name}) and every per-step topic compared message by message "
+             f"(stamps, names, values, bit for bit): **{'identical' if same else 'DIFFERENT'}**.", "",
+             "| topic | messages (" + a.lockstep_deployment + f" / {other}) | first differing message |",
+             "|---|---|---|"]
+    lines += [f"| {t} | {na} / {nb} | {'-' if first is None else first} |" for t, (na, nb, first) in got.items()]
+    print(f"[experiment] deployment check: {'identical' if same else 'DIFFERENT'}", flush=True)
+    return lines, same
 
 
 def plan_study(a, paths, modes):
