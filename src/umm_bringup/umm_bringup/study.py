@@ -11,8 +11,9 @@ run per point, gathered into one table and one figure. Design: docs/launcher.md,
 A point is the paper's scenario with one axis moved off its value there (the baseline: 20 %
 mismatch, +20 % friction at t = 2 s, exact sensors, no payload, no latency), written as a derived
 scenario file (``<bags>/scenarios/<point>.yaml``) and run in lockstep by the in-process runner
-(:func:`umm_bringup.inprocess.run_in_process`: every node in one process, a private rclpy
-Context, in a ROS domain held for the point by :class:`umm_bringup.supervise.DomainLock`),
+(:func:`umm_bringup.inprocess.run_in_process`: every node in one process, the per-step topics
+delivered by call as ``--composed`` does, a private rclpy Context, in a ROS domain held for the
+point by :class:`umm_bringup.supervise.DomainLock`),
 recorded to ``<bags>/<point>/`` and analysed there (:func:`umm_bringup.analysis.run_summary`).
 Points are independent, so they run through an executor: a local process pool by default
 (``concurrent.futures.ProcessPoolExecutor``, spawned workers), or Dask distributed (``--dask``: a
@@ -280,8 +281,10 @@ def run_point(point: Point) -> dict:
         lock = DomainLock()
         try:
             with _output_to(out["log"]):
+                # composed delivery (by call, the recorder too): the same bags bit for bit as
+                # through the middleware (lockstep), measured 10.3-11.1 -> 6.5 s a 3 s point
                 run_in_process(scenario, point.mode, run_dir=out["bag"], domain_id=lock.domain_id,
-                               extra=node_overrides(point), keep=keep)
+                               extra=node_overrides(point), keep=keep, intra_process=True)
         finally:
             lock.release()
         out.update(summarise(out["bag"]))
