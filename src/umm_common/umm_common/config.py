@@ -227,7 +227,7 @@ def check_array(name: str, value: Any, length: int) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.shape != (length,):
         raise ValueError(f"{name}: expected an array of shape ({length},), got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not all_finite(arr):
         raise ValueError(f"{name}: contains non-finite values {arr}")
     return arr
 

@@ -15,13 +15,17 @@ class IKError(ValueError):
     """A tool point that cannot be reached, or only at a singular configuration."""
 
 
+_I3 = np.eye(3)
+
+
 def solve_ik(arm, p, q0, *, tol: float = 1e-10, max_iter: int = 100, damping: float = 1e-4,
-             min_singular: float = 1e-3, check_limits: bool = True) -> np.ndarray:
+             min_singular: float = 1e-3, check_limits: bool = True, limits=None) -> np.ndarray:
     """q with |arm.tool_position(q) - p| <= tol, starting from q0 (damped least squares).
 
     Raises IKError if the point is out of reach (no convergence: the residual is reported),
     if the solution is within ``min_singular`` (m/rad, smallest singular value of the 3 x n
-    tool Jacobian) of a singularity, or outside the URDF joint limits.
+    tool Jacobian) of a singularity, or outside the URDF joint limits (``limits``: the arm's
+    (lower, upper), passed by a caller that solves many points).
     """
     p = np.asarray(p, dtype=float)
     q = np.array(q0, dtype=float)
@@ -34,7 +38,7 @@ def solve_ik(arm, p, q0, *, tol: float = 1e-10, max_iter: int = 100, damping: fl
         if err <= tol:
             break
         J = arm.tool_jacobian(q)
-        dq = J.T @ np.linalg.solve(J @ J.T + lam * lam * np.eye(3), r)
+        dq = J.T @ np.linalg.solve(J @ J.T + lam * lam * _I3, r)
         q_new = q + dq
         r_new = p - arm.tool_position(q_new)
         err_new = float(np.linalg.norm(r_new))
@@ -53,7 +57,7 @@ def solve_ik(arm, p, q0, *, tol: float = 1e-10, max_iter: int = 100, damping: fl
         raise IKError(f"tool point {np.round(p, 6).tolist()} m is at a singular configuration "
                       f"q = {np.round(q, 4).tolist()} (smallest singular value {sv[-1]:.2e} < {min_singular} m/rad)")
     if check_limits:
-        lo, hi = arm.joint_limits()
+        lo, hi = arm.joint_limits() if limits is None else limits
         bad = (q < lo - 1e-9) | (q > hi + 1e-9)
         if np.any(bad):
             j = int(np.argmax(bad))
@@ -96,6 +100,7 @@ def joint_reference(arm, path, duration: float, dt: float = 1e-3, seed=None, **i
     P = path.positions(t)
     q = np.empty((m, arm.n))
     qk = default_seed(arm) if seed is None else np.asarray(seed, dtype=float)
+    ik_options.setdefault("limits", arm.joint_limits())
     for k in range(m):
         try:
             qk = solve_ik(arm, P[k], qk, **ik_options)
