@@ -52,7 +52,7 @@ from umm_common.config import ConfigError, as_section, resolve_path
 from umm_common.parameters import Param, ParameterTable
 from umm_common.runtime import EXIT_CONFIG, declare_parameters, init_rclpy, make_executor, parameters_label, \
     shutdown_rclpy
-from umm_common.timing import freeze_startup_heap, realtime_scheduling
+from umm_common.timing import freeze_startup_heap, realtime_scheduling, warm_caller_lookup
 
 from .bag import INFINITE, BagError, BagWriter, cdr_stamp, qos_profile, starts_with_stamp
 
@@ -518,6 +518,7 @@ def main(args=None) -> int:
         executor = make_executor()
         executor.add_node(node)
         if node.params["realtime_priority"] > 0:
+            warm_caller_lookup()       # its first log line while recording: not 150 ms
             freeze_startup_heap()      # a real-time run: no collector pass over the start-up heap
         with realtime_scheduling(node.params["realtime_priority"], report=node.get_logger().warn):
             while not stop["flag"] and rclpy.ok():

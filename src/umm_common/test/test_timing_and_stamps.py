@@ -130,3 +130,28 @@ def test_input_wait_answers_each_state_once_and_stops_waiting_for_a_dead_input()
     now = InputWait(("P",), 0.0, lambda s, p: answers.append((s, p)))
     now.state(7, "g")                     # wait 0: at once, no timer needed
     assert answers[-1] == (7, "g")
+
+
+def test_warm_caller_lookup_leaves_no_module_for_the_loggers_first_call():
+    """What rclpy's logger does on its first call in a process (inspect.getmodule looking up the
+    file of every imported module: ~150 ms with a controller's modules) is done by
+    warm_caller_lookup: afterwards inspect knows the file of every module imported so far, so
+    a log line in the loop only looks at modules imported since (run in a fresh interpreter:
+    this one has logged already)."""
+    import subprocess
+    import sys
+    import textwrap
+    code = textwrap.dedent("""
+        import inspect, sys
+        import numpy, yaml, json, email.mime.text      # some modules with files
+        from umm_common.timing import warm_caller_lookup
+        with_file = {n for n, m in list(sys.modules.items())
+                     if isinstance(getattr(m, "__file__", None), str)}
+        before = with_file - set(inspect._filesbymodname)
+        warm_caller_lookup()
+        after = with_file - set(inspect._filesbymodname)
+        print(len(before), len(after))
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    before, after = int(out[0]), int(out[1])
+    assert before > 50 and after == 0, (before, after)

@@ -38,7 +38,7 @@ from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rcl_interfaces.msg import ParameterDescriptor
 
 from .config import ConfigError
-from .timing import freeze_startup_heap
+from .timing import freeze_startup_heap, warm_caller_lookup
 
 #: parameters of every managed node (not in the nodes' own tables: they belong to the lifecycle
 #: and to the process the node runs in)
@@ -135,6 +135,7 @@ class ManagedNode(LifecycleNode):
     def on_activate(self, state) -> TransitionCallbackReturn:
         params = getattr(self, "params", None) or {}
         if params.get("timing") == "realtime" or params.get("mode") == "realtime":
+            warm_caller_lookup()     # its first log line in the loop: not 150 ms
             freeze_startup_heap()    # a loop with deadlines: no collector pass over the start-up heap
         self.active = True
         self.activate()

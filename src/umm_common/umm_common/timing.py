@@ -214,6 +214,21 @@ def freeze_startup_heap() -> None:
     gc.freeze()
 
 
+def warm_caller_lookup() -> None:
+    """rclpy's logger names its caller through ``inspect`` (rcutils_logger._find_caller:
+    getframeinfo, findsource, getmodule): the first call in a process looks up the file of every
+    module imported so far (inspect.getmodule's cache), ~150 ms measured with a controller's
+    modules; later calls only look at modules imported since. Done once at activation in real
+    time, so a node's first log line in the loop (the controller's warning for a state without
+    its P and D^) does not make that state's answer 150 ms late (measured: the first command of
+    a 250 Hz run in separate processes came 75-210 ms after the first state, 20-50 states
+    unanswered, a 40 mm tool error at the start)."""
+    import inspect
+    frame = sys._getframe()
+    inspect.getmodule(frame, inspect.getsourcefile(frame) or frame.f_code.co_filename)
+    inspect.getframeinfo(frame)
+
+
 @contextmanager
 def realtime_scheduling(priority: int, report=print):
     """Every thread of this process (the middleware's included: ``chrt --all-tasks``) on
