@@ -28,7 +28,7 @@ recorder_node:
     # lost messages: rmw message-lost events on every topic, plus gaps in the stamps of these
     # topics when step_period > 0 (lockstep: the control period; the launcher sets it)
     step_period: 0.0              # s; 0 = no stamp check
-    step_topics: [/clock, /joint_states, /drive_states, /idp/torques, /observer/disturbance, /observer/diagnosis, /observer/residual]
+    step_topics: [/joint_states, /drive_states, /idp/torques, /observer/disturbance, /observer/diagnosis, /observer/residual]
     idle_time: 0.3                # wall s without a message = idle (on /diagnostics; ends the drain at stop)
     drain_limit: 10.0             # wall s at most for the drain on SIGINT/SIGTERM
     diagnostics_period: 1.0       # wall s between "recorder_node: recording" statuses on /diagnostics

@@ -17,3 +17,4 @@ sim_node:
     joint_names: []              # order of drive_commands; [] = the URDF's
     publish_drive_states: false  # also publish drive_states (rotor side)
     publish_clock: true          # lockstep: /clock for the nodes on sim time
+    clock_period: 0.01           # lockstep: sim s between /clock messages (0: every state; the last always)

@@ -312,7 +312,7 @@ def test_stamp_gaps_and_lost_events_are_counted_and_reported(tmp_path, capsys):
         rec.report()
         for _ in range(40):
             ex.spin_once(timeout_sec=0.02)
-        assert rec.lost.gaps == {"/clock": 6, "/joint_states": 6}
+        assert rec.lost.gaps == {"/joint_states": 6}      # /clock is no step topic (sim_node clock_period)
         assert rec.lost.by_topic() == {"/clock": 9, "/joint_states": 6}     # the larger count of each topic
         n_before = len(statuses)
         publish_step(pubs, 301)                                            # busy again: said at once

@@ -324,7 +324,8 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
             published = _summary_int(summary, "missed_periods")
             published = None if published is None else sc.steps + 1 - published
             result.warnings = loss_warnings(run_dir, sc.steps, published,
-                                            ("/joint_states", "/sim/ground_truth") if realtime else None)
+                                            ("/joint_states", "/sim/ground_truth") if realtime else None,
+                                            clock=_summary_int(summary, "clock"))
             for line in result.warnings:
                 printer.warn(line)
         _write_launch_record(run_dir, scenario, mode, argvs, result, None, **how)
@@ -376,13 +377,15 @@ def _bag_info(run_dir: str) -> dict | None:
         return None
 
 
-def bag_gaps(run_dir: str, steps: int, published: int | None = None, topics=None) -> list:
+def bag_gaps(run_dir: str, steps: int, published: int | None = None, topics=None, clock: int | None = None) -> list:
     """The per-step topics without exactly steps + 1 messages in the bag (lost: a publisher's
     keep-last history overran while the recorder was starved of CPU, or a node fell off the
     lockstep chain; see docs/recording.md), plus /clock (best effort) when it is short, as
     readable lines; [] when complete. Real time: ``published`` = the states the simulator
     published (a missed period publishes none, which is not a loss) and ``topics`` = the
-    simulator's own (the other nodes answer the freshest state only, by design)."""
+    simulator's own (the other nodes answer the freshest state only, by design); ``clock`` = the
+    /clock messages the simulator published (its summary's ``clock=``; sim_node
+    ``clock_period``), else one per state."""
     info = _bag_info(run_dir)
     if info is None:
         return ["no metadata.yaml"]
@@ -390,8 +393,9 @@ def bag_gaps(run_dir: str, steps: int, published: int | None = None, topics=None
     want = steps + 1 if published is None else published
     out = [f"bag has {counts.get(t, 0)} of {want} states on {t}" for t in (topics or PER_STEP_TOPICS)
            if counts.get(t, 0) != want]
-    if topics is None and "/clock" in counts and counts["/clock"] < steps + 1:
-        out.append(f"bag has {counts['/clock']} of {steps + 1} states on /clock (best effort)")
+    want_clock = steps + 1 if clock is None else clock
+    if topics is None and "/clock" in counts and counts["/clock"] < want_clock:
+        out.append(f"bag has {counts['/clock']} of {want_clock} messages on /clock (best effort)")
     return out
 
 
@@ -407,7 +411,8 @@ def bag_losses(run_dir: str) -> dict:
     return {str(t): int(n) for t, n in lost.items() if int(n) > 0}
 
 
-def loss_warnings(run_dir: str, steps: int, published: int | None = None, topics=None) -> list:
+def loss_warnings(run_dir: str, steps: int, published: int | None = None, topics=None,
+                  clock: int | None = None) -> list:
     """The WARNING lines of a finished run: what the recorder counted as lost (its
     metadata.yaml custom_data), then the per-step topics whose count is short."""
     lines = []
@@ -416,7 +421,7 @@ def loss_warnings(run_dir: str, steps: int, published: int | None = None, topics
         lines.append(f"recorder_node lost {sum(lost.values())} messages: "
                      + ", ".join(f"{t} {n}" for t, n in lost.items())
                      + " (rmw message-lost events and stamp gaps; custom_data in metadata.yaml)")
-    return lines + bag_gaps(run_dir, steps, published, topics)
+    return lines + bag_gaps(run_dir, steps, published, topics, clock)
 
 
 def _summary_int(summary: str, key: str) -> int | None:

@@ -81,7 +81,7 @@ PARAMETERS = ParameterTable(
                          "the launcher sets it); a larger gap counts the missing messages as lost; 0 = no check",
           0.0, min=0.0),
     Param("step_topics", "stamped topics with one message per step_period (checked for stamp gaps)",
-          ["/clock", "/joint_states", "/drive_states", "/idp/torques", "/observer/disturbance",
+          ["/joint_states", "/drive_states", "/idp/torques", "/observer/disturbance",
            "/observer/diagnosis", "/observer/residual"], kind="strings"),
     Param("idle_time", "wall s without a message after which the recorder is idle (status on /diagnostics; "
                        "the drain on SIGINT/SIGTERM ends then)", 0.3, min=0.0, above=True),

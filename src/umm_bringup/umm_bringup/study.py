@@ -276,7 +276,8 @@ def run_point(point: Point) -> dict:
 
         def keep(nodes):
             s = nodes["sim_node"]
-            sim.update(summary=s.summary_line, timeouts=int(s.timeouts), steps=int(s.sim.steps))
+            sim.update(summary=s.summary_line, timeouts=int(s.timeouts), steps=int(s.sim.steps),
+                       clock=s.clock_published if s.clock_pub is not None else None)
 
         lock = DomainLock()
         try:
@@ -289,7 +290,7 @@ def run_point(point: Point) -> dict:
             lock.release()
         out.update(summarise(out["bag"]))
         out["timeouts"] = sim.get("timeouts")
-        out["gaps"] = launcher.bag_gaps(out["bag"], sim["steps"]) if "steps" in sim else []
+        out["gaps"] = launcher.bag_gaps(out["bag"], sim["steps"], clock=sim.get("clock")) if "steps" in sim else []
     except ConfigError as exc:
         out["error"] = f"{point.name}: {exc}"
     except Exception as exc:            # a point that fails names itself; the study goes on

@@ -72,6 +72,8 @@ PARAMETERS = ParameterTable(
           "(N m, output shaft): the amplifiers in current mode, a current loop of the drives file's "
           "current_bandwidth (docs/sim.md)", "voltage", choices=COMMAND_INTERFACES),
     Param("publish_clock", "publish /clock in lockstep (the other nodes run on sim time)", True),
+    Param("clock_period", "lockstep: sim s between two /clock messages (rounded to whole steps, at least "
+                          "one; the last state's always); 0: every state", 0.01, min=0.0),
 )
 
 
@@ -167,6 +169,11 @@ class SimNode(ManagedNode):
         qos = topics.state_qos()
         self.clock_pub = (self.create_publisher(Clock, topics.CLOCK, topics.clock_qos())
                           if p["publish_clock"] and not self.realtime else None)
+        # every state's /clock was ~25 % of a lockstep step's deliveries in separate processes (to
+        # idp, observer, controller, reference, recorder), for nodes whose computations run on
+        # the states' stamps; 100 Hz, as ros2 bag play's --clock, measured +22 % loop speed
+        self._clock_every = max(1, int(round(p["clock_period"] / self.sim.dt)))
+        self.clock_published = 0
         self.joint_pub = self.create_publisher(JointState, topics.JOINT_STATES, qos)
         self.drive_pub = (self.create_publisher(JointState, topics.DRIVE_STATES, qos)
                           if p["publish_drive_states"] else None)
@@ -489,8 +496,9 @@ class SimNode(ManagedNode):
             stamp = self.sim.stamp_ns
         m = self.sim.measurement()
         ros_stamp = messages.ns_to_stamp(stamp)
-        if self.clock_pub is not None:
+        if self.clock_pub is not None and (self.sim.k % self._clock_every == 0 or self.sim.finished):
             self.clock_pub.publish(Clock(clock=ros_stamp))
+            self.clock_published += 1
         js = messages.arrays_to_joint_state(stamp, self.sim.joint_names, m["q"], m["qd"], m["joint_effort"])
         # everything of this state before its publish: composed (intra-process delivery), the
         # publish of /joint_states may run the whole chain before it returns, in lockstep the
@@ -584,7 +592,8 @@ class SimNode(ManagedNode):
                              f"timeouts={c['timeouts']} voltage_saturations={c['voltage_saturations']} "
                              f"current_saturations={c['current_saturations']} max|u|={c['max_abs_u']:.4g} "
                              f"{COMMAND_UNITS[self.params['command_interface']]} "
-                             f"wall={wall:.3f} s real_time_factor={sim_time / max(wall, 1e-9):.3g}{extra}")
+                             f"wall={wall:.3f} s real_time_factor={sim_time / max(wall, 1e-9):.3g}{extra}"
+                             + (f" clock={self.clock_published}" if self.clock_pub is not None else ""))
         print(self.summary_line, flush=True)
         if exit_code == 0:
             self._diagnose()
