@@ -7,6 +7,7 @@ The lockstep runs are composed (every node its own rclpy Node, all in one proces
 one run (CHECK_RUN) in the other deployment and compares every per-step topic bit for bit.
 
     python scripts/experiment.py [--modes pid,acd,...] [--paths sine,circle] [--duration S]
+                                 [--lockstep-deployment composed|processes] [--no-deployment-check]
                                  [--executor events|single] [--in-process] [--report-only]
                                  [--realtime-period S] [--no-realtime] [--no-sweep]
                                  [--no-study] [--study-workers N] [--dask | --scheduler tcp://HOST:PORT]
@@ -22,8 +23,9 @@ point in its own process with a private rclpy Context and ROS domain, through a 
 pool or, --dask / --scheduler, Dask distributed): its table and figure go into the report and the
 README's "Robustness" section.
 
-Every node is started with its own entry point as `ros2 run <pkg> <exe> --ros-args ...` (or
-exactly as ros2run would, without ros2cli). --executor picks the executor the nodes spin
+Every process is started with its own entry point as `ros2 run <pkg> <exe> --ros-args ...` (or
+exactly as ros2run would, without ros2cli): each node's, or umm_bringup's composed_nodes.
+--executor picks the executor the nodes spin
 (UMM_EXECUTOR: rclpy's EventsExecutor by default, ~2.7x faster than the SingleThreadedExecutor,
 benchmarks/bench_loop.py). --in-process puts all nodes in one process.
 """
@@ -199,21 +201,36 @@ def main(argv=None) -> int:
 CHECK_RUN = ("circle", "acd_observer_ff")
 
 
+def _deployment(bag: str) -> str | None:
+    """'composed' or 'processes': how the run of ``bag`` was deployed (its launch.yaml)."""
+    from umm_common.config import safe_load
+    try:
+        with open(os.path.join(bag, "launch.yaml"), encoding="utf-8") as f:
+            how = (safe_load(f) or {}).get("deployment", "")
+    except OSError:
+        return None
+    return "composed" if str(how).startswith("composed") else "processes"
+
+
 def deployment_check(a, runs, notes, t_all):
     """Lockstep is deterministic whatever the deployment, so the paper's runs go the cheaper way
     (--lockstep-deployment, composed by default: one process, ~3x the real-time factor). This
     checks the claim on every run of the experiment: CHECK_RUN again in the other deployment,
     every per-step topic compared message by message (report.compare_bags). Returns (markdown
-    lines, identical) or None when CHECK_RUN is not among the runs or the run fails."""
+    lines, identical), or None when CHECK_RUN is not among the runs (--report-only: when its
+    two bags are not there)."""
     from umm_bringup.report import compare_bags
     if CHECK_RUN not in runs:
         return None
     p, m = CHECK_RUN
-    other = "processes" if a.lockstep_deployment == "composed" else "composed"
+    main_bag = os.path.join(a.bags, f"paper_{p}_{m}")
+    mine = (_deployment(main_bag) or a.lockstep_deployment) if a.report_only else a.lockstep_deployment
+    other = "processes" if mine == "composed" else "composed"
     name = f"check_{p}_{m}_{other}"
     scenario = os.path.join(ROOT, SCENARIOS[p])
     if a.duration:
         scenario = short_scenario(scenario, a.duration, os.path.join(a.bags, "scenarios"))
+    head = f"The paper's lockstep runs above ran {mine}; {p} {m} ran again in {other} (bags/{name})"
     if a.report_only:
         if not os.path.isdir(os.path.join(a.bags, name)):
             return None
@@ -225,15 +242,17 @@ def deployment_check(a, runs, notes, t_all):
                                composed=other == "composed")
         except launcher.LaunchError as exc:
             print(exc.report(), file=sys.stderr)
-            return None
+            return [f"{head}: **the run failed** ({exc}), nothing compared."], False
         notes.append(f"| {p} | {m} ({other}: deployment check) | {res.wall_time:.1f} | "
                      f"{_rtf(res.sim_summary) or float('nan'):.2f} |")
-    got = compare_bags(os.path.join(a.bags, f"paper_{p}_{m}"), os.path.join(a.bags, name))
-    same = all(first is None and na == nb for na, nb, first in got.values())
-    lines = [f"The paper's lockstep runs above ran {a.lockstep_deployment}; {p} {m} ran again in "
-             f"{other} (bags/{name}) and every per-step topic compared message by message "
+    try:
+        got = compare_bags(main_bag, os.path.join(a.bags, name))
+    except Exception as exc:                 # a bag that cannot be read: said, the report goes on
+        return [f"{head}: **the bags could not be compared** ({type(exc).__name__}: {exc})."], False
+    same = all(first is None and na == nb and na > 0 for na, nb, first in got.values())
+    lines = [f"{head} and every per-step topic compared message by message "
              f"(stamps, names, values, bit for bit): **{'identical' if same else 'DIFFERENT'}**.", "",
-             "| topic | messages (" + a.lockstep_deployment + f" / {other}) | first differing message |",
+             f"| topic | messages ({mine} / {other}) | first differing message |",
              "|---|---|---|"]
     lines += [f"| {t} | {na} / {nb} | {'-' if first is None else first} |" for t, (na, nb, first) in got.items()]
     print(f"[experiment] deployment check: {'identical' if same else 'DIFFERENT'}", flush=True)

@@ -304,3 +304,43 @@ def test_report_reads_what_was_written_in_log_time_order(tmp_path):
     assert [(m[0], m[1].tolist()) for m in rec["/truth"]] == [(["t,x"], [k, 1.5 * k]) for k in order]
     assert [m.clock.nanosec // 1_000_000 for m in rec["/clock"]] == order     # the generic decoder
     assert rec["/absent"] == [] and times["/absent"].size == 0
+
+
+@pytest.mark.parametrize("compression,index", [("ZSTD", "ALL"), ("LZ4", "ALL"), ("NONE", "CHUNK")])
+def test_report_reads_split_compressed_and_unindexed_chunks(tmp_path, compression, index):
+    """The report's reader on files written by mcap's own Writer: compressed chunks (zstd, lz4),
+    chunks without message indexes (IndexType CHUNK: only the chunk index), small chunks, and a
+    bag split over two files whose channel and schema ids differ (registered in another order):
+    every message back, in order, file after file."""
+    from mcap.writer import CompressionType, IndexType, Writer
+    from umm_bringup.report import read_messages
+    JS = TS.types["sensor_msgs/msg/JointState"]
+    FA, L, D = (TS.types[f"std_msgs/msg/{n}"] for n in ("Float64MultiArray", "MultiArrayLayout", "MultiArrayDimension"))
+    d = tmp_path / "split"
+    d.mkdir()
+    k = 0
+    for part, order in enumerate((("/js", "/fa"), ("/fa", "/js"))):
+        with open(d / f"split_{part}.mcap", "wb") as fh:
+            w = Writer(fh, chunk_size=2048, compression=getattr(CompressionType, compression),
+                       index_types=getattr(IndexType, index))
+            w.start("ros2", "test")
+            ids = {}
+            for topic in order:
+                name = "sensor_msgs/msg/JointState" if topic == "/js" else "std_msgs/msg/Float64MultiArray"
+                sid = w.register_schema(name=name, encoding="ros2msg", data=b"")
+                ids[topic] = w.register_channel(topic=topic, message_encoding="cdr", schema_id=sid)
+            for _ in range(150):
+                m = JS(header=H(stamp=T(sec=0, nanosec=k), frame_id=""), name=["a", "b"],
+                       position=np.array([k, 0.5], float), velocity=np.array([], float), effort=np.array([], float))
+                w.add_message(ids["/js"], log_time=k, data=bytes(TS.serialize_cdr(m, "sensor_msgs/msg/JointState")),
+                              publish_time=k)
+                fa = FA(layout=L(dim=[D(label="v", size=1, stride=1)], data_offset=0), data=np.array([2.0 * k]))
+                fa_cdr = bytes(TS.serialize_cdr(fa, "std_msgs/msg/Float64MultiArray"))
+                w.add_message(ids["/fa"], log_time=k, data=fa_cdr, publish_time=k)
+                k += 1
+            w.finish()
+    rec, times = read_messages(str(d), ("/js", "/fa"))
+    assert [m[0] for m in rec["/js"]] == list(range(300))
+    assert [m[2].tolist() for m in rec["/js"]] == [[j, 0.5] for j in range(300)]
+    assert [m[1].tolist() for m in rec["/fa"]] == [[2.0 * j] for j in range(300)]
+    assert times["/fa"].tolist() == [j * 1e-9 for j in range(300)]

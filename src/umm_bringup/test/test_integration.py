@@ -113,6 +113,10 @@ def test_launcher_end_to_end(separate_run):
     assert all(rc == 0 for rc in res.exit_codes.values()), res.exit_codes
     msgs = bag_messages(bag)
     check_every_step_once(msgs, 300)
+    # /clock every clock_period (10 ms = 10 states) and at the last state: states 0, 10, ..., 300
+    clock_ns = [m.clock.sec * 1_000_000_000 + m.clock.nanosec for m in msgs["/clock"]]
+    assert clock_ns == [k * 10_000_000 for k in range(31)]
+    assert "clock=31" in res.sim_summary.split() and res.warnings == []
     info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     counts = {t["topic_metadata"]["name"]: t["message_count"] for t in info["topics_with_message_count"]}
     assert counts == {t: len(v) for t, v in msgs.items()} | {t: 0 for t in counts if t not in msgs}

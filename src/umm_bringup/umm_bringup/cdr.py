@@ -226,7 +226,6 @@ def encode_float64_multi_array_msg(msg) -> bytes:
     return bytes(out)
 
 
-
 def serialize(msg) -> bytes:
     """CDR bytes of a message object: the fast encoders above for JointState and
     Float64MultiArray, rclpy's serialize_message for any other type."""

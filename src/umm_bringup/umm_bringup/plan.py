@@ -89,7 +89,7 @@ def parse_override(text: str) -> tuple[str, str, object]:
         raise ConfigError("command line", "--param", f"expected NODE:KEY:=VALUE, got {text!r}")
     try:
         value = safe_load(raw) if raw != "" else ""
-    except yaml.YAMLError as exc:
+    except (yaml.YAMLError, UnicodeError) as exc:
         raise ConfigError("command line", f"--param {head}", f"value is not YAML: {exc}") from None
     return node, key, value
 

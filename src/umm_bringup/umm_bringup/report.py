@@ -89,8 +89,8 @@ def _file_messages(fh, topics):
     wanted = {cid: (summary.schemas.get(ch.schema_id), ch) for cid, ch in summary.channels.items()
               if ch.topic in topics}
     for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
-        if not any(cid in wanted for cid in index.message_index_offsets):
-            continue
+        if index.message_index_offsets and not any(cid in wanted for cid in index.message_index_offsets):
+            continue                      # (a chunk without message indexes is read: it may hold any)
         fh.seek(index.chunk_start_offset + 1 + 8)            # past the chunk's opcode and length
         stream, size = get_chunk_data_stream(Chunk.read(ReadDataStream(fh)))
         buf = stream.read(size)
@@ -116,10 +116,11 @@ def read_messages(directory: str, topics) -> tuple[dict, dict]:
     from .cdr import CdrError, JointStateDecoder, decode_float64_multi_array
     rec = {t: [] for t in topics}
     log = {t: [] for t in topics}
-    generic, factory = {}, DecoderFactory()
     for f in bag_files(directory):
+        js_decoders, generic, factory = {}, {}, DecoderFactory()     # (ids are per file)
+        file_rec = {t: [] for t in topics}
+        file_log = {t: [] for t in topics}
         with open(f, "rb") as fh:
-            js_decoders = {}
             for schema, channel, log_time, data in _file_messages(fh, set(topics)):
                 name = schema.name if schema is not None else ""
                 value = None
@@ -132,9 +133,14 @@ def read_messages(directory: str, topics) -> tuple[dict, dict]:
                 except CdrError:
                     value = None
                 if value is None:
-                    if schema is None:
-                        continue
-                    dec = generic.get(schema.id) or generic.setdefault(schema.id, factory.decoder_for("cdr", schema))
+                    dec = generic.get(channel.id)
+                    if dec is None:
+                        dec = factory.decoder_for(channel.message_encoding, schema) if schema is not None else None
+                        if dec is None:
+                            raise ValueError(f"{f}: {channel.topic}: no decoder for its messages (encoding "
+                                             f"{channel.message_encoding!r}, schema "
+                                             f"{'none' if schema is None else repr(schema.encoding)})")
+                        generic[channel.id] = dec
                     value = dec(data)
                     if name == _JOINT_STATE:
                         value = (value.header.stamp.sec * 1_000_000_000 + value.header.stamp.nanosec,
@@ -142,15 +148,17 @@ def read_messages(directory: str, topics) -> tuple[dict, dict]:
                                                       for k in ("position", "velocity", "effort")))
                     elif name == _MULTI_ARRAY:
                         value = ([d.label for d in value.layout.dim], np.asarray(value.data, dtype=float))
-                rec[channel.topic].append(value)
-                log[channel.topic].append(log_time)
-    for t in topics:
-        times = np.asarray(log[t], dtype=np.int64)
-        if times.size > 1 and np.any(np.diff(times) < 0):      # (a stepped clock): log-time order
-            order = np.argsort(times, kind="stable")
-            rec[t] = [rec[t][i] for i in order]
-            times = times[order]
-        log[t] = times * 1e-9
+                file_rec[channel.topic].append(value)
+                file_log[channel.topic].append(log_time)
+        for t in topics:              # per file in log-time order (a stepped clock), files in turn
+            times = np.asarray(file_log[t], dtype=np.int64)
+            if times.size > 1 and np.any(np.diff(times) < 0):
+                order = np.argsort(times, kind="stable")
+                file_rec[t] = [file_rec[t][i] for i in order]
+                times = times[order]
+            rec[t] += file_rec[t]
+            log[t].append(times)
+    log = {t: np.concatenate(v) * 1e-9 if v else np.zeros(0) for t, v in log.items()}
     return rec, log
 
 
@@ -160,8 +168,11 @@ PER_STEP = ("/joint_states", "/sim/ground_truth", "/idp/torques", "/observer/dis
 
 
 def _same(a, b) -> bool:
+    """The same content bit for bit (arrays: dtype, shape and bytes, so -0.0 is not 0.0 and a
+    NaN equals the same NaN)."""
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
-        return np.array_equal(np.asarray(a), np.asarray(b))
+        a, b = np.asarray(a), np.asarray(b)
+        return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
     if isinstance(a, (tuple, list)):
         return isinstance(b, (tuple, list)) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
     return a == b

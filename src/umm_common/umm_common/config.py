@@ -45,7 +45,7 @@ def load_yaml(path: str | os.PathLike) -> dict:
     try:
         with open(path, "r", encoding="utf-8") as f:
             data = safe_load(f)
-    except yaml.YAMLError as exc:
+    except (yaml.YAMLError, UnicodeError) as exc:
         raise ConfigError(path, "", f"not valid YAML: {exc}") from None
     if data is None:
         data = {}

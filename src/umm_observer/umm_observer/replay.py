@@ -101,10 +101,8 @@ def parse_override(text: str) -> tuple[str, object]:
         raise ConfigError("command line", "-p", f"expected KEY:=VALUE (an observer_node parameter), got {text!r}")
     try:
         return key, (safe_load(raw) if raw != "" else "")
-    except yaml.YAMLError as exc:
+    except (yaml.YAMLError, UnicodeError) as exc:
         raise ConfigError("command line", f"-p {key}", f"value is not YAML: {exc}") from None
-
-
 
 
 _Dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)

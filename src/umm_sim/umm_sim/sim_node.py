@@ -171,7 +171,7 @@ class SimNode(ManagedNode):
                           if p["publish_clock"] and not self.realtime else None)
         # every state's /clock was ~25 % of a lockstep step's deliveries in separate processes (to
         # idp, observer, controller, reference, recorder), for nodes whose computations run on
-        # the states' stamps; 100 Hz, as ros2 bag play's --clock, measured +22 % loop speed
+        # the states' stamps; at 100 Hz the separate-process loop ran 22 % faster (docs/sim.md)
         self._clock_every = max(1, int(round(p["clock_period"] / self.sim.dt)))
         self.clock_published = 0
         self.joint_pub = self.create_publisher(JointState, topics.JOINT_STATES, qos)
@@ -500,13 +500,6 @@ class SimNode(ManagedNode):
             self.clock_pub.publish(Clock(clock=ros_stamp))
             self.clock_published += 1
         js = messages.arrays_to_joint_state(stamp, self.sim.joint_names, m["q"], m["qd"], m["joint_effort"])
-        # everything of this state before its publish: composed (intra-process delivery), the
-        # publish of /joint_states may run the whole chain before it returns, in lockstep the
-        # plant's next steps with it (so /sim/ground_truth and /drive_states go out first there)
-        truth = messages.float_array(self.sim.ground_truth(), self._truth_label)
-        saturated = bool(self.sim.saturated.any())
-        joints = [j for j, s in zip(self.sim.joint_names, self.sim.saturated) if s] if saturated else []
-        k = self.sim.k
         if self.realtime:
             with self._lock:
                 self._published_at = time.monotonic()
@@ -518,20 +511,28 @@ class SimNode(ManagedNode):
                     for s in sorted(self._sent)[:-1000]:
                         del self._sent[s]
             self.jitter.add(self._published_at - deadline)
-        side = [(self.truth_pub, truth)]
-        if self.drive_pub is not None:
-            side.insert(0, (self.drive_pub, messages.arrays_to_joint_state(
-                stamp, self.sim.joint_names, m["alpha"], m["alpha_dot"], m["rotor_effort"])))
-        if self.realtime:       # the state first: nothing else on the state-to-command path
-            self.joint_pub.publish(js)
-        for pub, msg in side:   # lockstep: first, so every topic of the run is in step order
-            pub.publish(msg)
-        if not self.realtime:
+            self.joint_pub.publish(js)          # the state first: nothing else on the state-to-command path
+            self._publish_side(stamp, m)
+        else:
+            # lockstep: everything of this state before its /joint_states publish. Composed
+            # (intra-process delivery) that publish runs the chain, and with it the plant's next
+            # steps, before it returns
+            self._publish_side(stamp, m)
             self.joint_pub.publish(js)
         self.published += 1
+
+    def _publish_side(self, stamp: int, m: dict) -> None:
+        """The state's /drive_states and /sim/ground_truth, then its saturation warning and
+        diagnostics (periodic in lockstep; at once when a drive enters saturation)."""
+        if self.drive_pub is not None:
+            self.drive_pub.publish(messages.arrays_to_joint_state(stamp, self.sim.joint_names, m["alpha"],
+                                                                  m["alpha_dot"], m["rotor_effort"]))
+        self.truth_pub.publish(messages.float_array(self.sim.ground_truth(), self._truth_label))
+        saturated = bool(self.sim.saturated.any())
         if saturated:
-            warn_throttled(self, "saturation", f"saturation at t = {k * self.sim.dt:.3f} s on {joints}")
-        if (k % self._diag_every == 0 and not self.realtime) or (saturated and not self._was_saturated):
+            joints = [j for j, s in zip(self.sim.joint_names, self.sim.saturated) if s]
+            warn_throttled(self, "saturation", f"saturation at t = {self.sim.k * self.sim.dt:.3f} s on {joints}")
+        if (self.sim.k % self._diag_every == 0 and not self.realtime) or (saturated and not self._was_saturated):
             self._diagnose()   # periodically, and at once when a drive enters saturation
         self._was_saturated = saturated
 
