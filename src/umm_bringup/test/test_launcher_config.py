@@ -143,3 +143,70 @@ def test_missing_file_of_a_node_started_by_hand(tmp_path):
                        capture_output=True, text=True, timeout=120, env=dict(os.environ, ROS_DOMAIN_ID="45"))
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert f"[ERROR] {f}: idp_node.ros__parameters.arm_urdf: file not found: {tmp_path / 'gone.urdf'}" in r.stderr
+
+
+def test_the_realtime_dds_profile_is_named_where_jazzys_fast_dds_reads_it(tmp_path):
+    """Jazzy's Fast DDS (2.14) reads FASTRTPS_DEFAULT_PROFILES_FILE only (3.x: FASTDDS_...): the
+    shipped profile goes into both, and a profile the user names in either wins. The check
+    that matters, that Fast DDS 2.14 applies it, is a process that publishes with a profile
+    changing its heartbeat period: acknowledged at once where the default waits ~3 s."""
+    import subprocess
+    import sys
+    import textwrap
+    from umm_bringup import launcher
+    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    path = launcher.realtime_dds_profile(env)
+    assert path.endswith("config/fastdds_realtime_localhost.xml")
+    assert env["FASTRTPS_DEFAULT_PROFILES_FILE"] == env["FASTDDS_DEFAULT_PROFILES_FILE"] == path
+    own = {"FASTRTPS_DEFAULT_PROFILES_FILE": "/mine.xml"}
+    assert launcher.realtime_dds_profile(own) == "/mine.xml" and "FASTDDS_DEFAULT_PROFILES_FILE" not in own
+    # the variable Jazzy's Fast DDS reads: a participant built with a profile whose writers send
+    # heartbeats every 20 ms gets its one sample acknowledged by a subscriber in another process
+    profile = tmp_path / "hb.xml"
+    profile.write_text(textwrap.dedent("""\
+        <?xml version="1.0" encoding="UTF-8" ?>
+        <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+          <data_writer profile_name="w" is_default_profile="true">
+            <times><heartbeatPeriod><sec>0</sec><nanosec>20000000</nanosec></heartbeatPeriod></times>
+          </data_writer>
+        </profiles>
+        """))
+    code = textwrap.dedent("""
+        import sys, time, rclpy
+        from rclpy.duration import Duration
+        from std_msgs.msg import String
+        rclpy.init(domain_id=int(sys.argv[2]))
+        n = rclpy.create_node(sys.argv[1])
+        if sys.argv[1] == "sub":
+            n.create_subscription(String, "/hb", lambda m: None, 10)
+            end = time.monotonic() + 30
+            while time.monotonic() < end:
+                rclpy.spin_once(n, timeout_sec=0.1)
+        else:
+            p = n.create_publisher(String, "/hb", 10)
+            while p.get_subscription_count() < 1:
+                rclpy.spin_once(n, timeout_sec=0.1)
+            time.sleep(0.5)
+            acked = []
+            for _ in range(3):
+                p.publish(String(data="x"))
+                acked.append(p.wait_for_all_acked(Duration(seconds=1, nanoseconds=500_000_000)))
+                time.sleep(0.3)
+            print(all(acked))
+    """)
+    results = {}
+    for variable, domain in (("FASTRTPS_DEFAULT_PROFILES_FILE", 57), ("", 58)):
+        run_env = {k: v for k, v in __import__("os").environ.items() if k not in launcher.DDS_PROFILE_VARIABLES}
+        if variable:
+            run_env[variable] = str(profile)
+        sub = subprocess.Popen([sys.executable, "-c", code, "sub", str(domain)], env=run_env)
+        try:
+            out = subprocess.run([sys.executable, "-c", code, "pub", str(domain)], env=run_env, capture_output=True,
+                                 text=True, timeout=60)
+        finally:
+            sub.kill()
+            sub.wait()
+        results[variable or "none"] = out.stdout.strip()
+    # with the profile every sample is acknowledged within 1.5 s; with the defaults (a heartbeat
+    # every 3 s) not every one
+    assert results == {"FASTRTPS_DEFAULT_PROFILES_FILE": "True", "none": "False"}, results

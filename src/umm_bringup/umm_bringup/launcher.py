@@ -91,6 +91,9 @@ def command_line(spec: NodeSpec, use_ros2: bool | None = None) -> list[str]:
 #: the _localhost one on the loopback interface only, for ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)
 REALTIME_DDS_PROFILE = "config/fastdds_realtime.xml"
 REALTIME_DDS_PROFILE_LOCALHOST = "config/fastdds_realtime_localhost.xml"
+#: the variables that name a profile file: Fast DDS 2.x, Jazzy's (2.14), reads only the second;
+#: Fast DDS 3.x the first (measured here: a heartbeat-period profile in FASTDDS_... alone changed
+#: nothing, in FASTRTPS_... it did)
 DDS_PROFILE_VARIABLES = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
 
 
@@ -107,7 +110,8 @@ def realtime_dds_profile(env: dict) -> str:
     path = resolve_path(REALTIME_DDS_PROFILE_LOCALHOST if local else REALTIME_DDS_PROFILE)
     if not os.path.isfile(path):
         return ""
-    env["FASTDDS_DEFAULT_PROFILES_FILE"] = path
+    for variable in DDS_PROFILE_VARIABLES:   # Fast DDS 2.x (Jazzy's 2.14) reads only FASTRTPS_..., 3.x FASTDDS_...
+        env[variable] = path
     return path
 
 
