@@ -91,10 +91,28 @@ def command_line(spec: NodeSpec, use_ros2: bool | None = None) -> list[str]:
 #: the _localhost one on the loopback interface only, for ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)
 REALTIME_DDS_PROFILE = "config/fastdds_realtime.xml"
 REALTIME_DDS_PROFILE_LOCALHOST = "config/fastdds_realtime_localhost.xml"
+#: the Fast DDS profile of lockstep runs: the reliable writers' heartbeat every 50 ms, so that
+#: the end-of-run wait for acknowledgements is not up to Fast DDS's default 3 s
+LOCKSTEP_DDS_PROFILE = "config/fastdds_lockstep.xml"
 #: the variables that name a profile file: Fast DDS 2.x, Jazzy's (2.14), reads only the second;
 #: Fast DDS 3.x the first (measured here: a heartbeat-period profile in FASTDDS_... alone changed
 #: nothing, in FASTRTPS_... it did)
 DDS_PROFILE_VARIABLES = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
+
+
+def lockstep_dds_profile(env: dict) -> str:
+    """Name the shipped lockstep Fast DDS profile (LOCKSTEP_DDS_PROFILE) in ``env`` unless it
+    already names one (the user's own wins). Returns the profile in force ('' = Fast DDS's
+    defaults)."""
+    own = next((env[v] for v in DDS_PROFILE_VARIABLES if env.get(v)), "")
+    if own:
+        return own
+    path = resolve_path(LOCKSTEP_DDS_PROFILE)
+    if not os.path.isfile(path):
+        return ""
+    for variable in DDS_PROFILE_VARIABLES:
+        env[variable] = path
+    return path
 
 
 def realtime_dds_profile(env: dict) -> str:
@@ -179,8 +197,7 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         raise LaunchError(f"cannot create {log_dir}: {exc}", code=EXIT_CONFIG) from None
     env = child_env(lock.domain_id, log_dir)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", env["ROS_AUTOMATIC_DISCOVERY_RANGE"])
-    if realtime:
-        how["dds_profile"] = realtime_dds_profile(env)
+    how["dds_profile"] = realtime_dds_profile(env) if realtime else lockstep_dds_profile(env)
     timeout = timeout if timeout is not None else startup_timeout + 120.0 + 60.0 * sc.duration
     procs: dict[str, NodeProcess] = {}
     watcher = None
