@@ -13,16 +13,6 @@
       <type>UDPv4</type>
     </transport_descriptor>
   </transport_descriptors>
-  <!-- the reliable writers' heartbeat every 50 ms instead of 3 s: the end-of-run wait for
-       acknowledgements (as in fastdds_lockstep.xml) -->
-  <data_writer profile_name="umm_realtime_writer" is_default_profile="true">
-    <times>
-      <heartbeatPeriod>
-        <sec>0</sec>
-        <nanosec>50000000</nanosec>
-      </heartbeatPeriod>
-    </times>
-  </data_writer>
   <participant profile_name="umm_realtime" is_default_profile="true">
     <rtps>
       <userTransports>
