@@ -94,7 +94,7 @@ def via_launcher(a, periods) -> list:
 
 
 def in_process(a, periods) -> list:
-    launcher.realtime_dds_profile(os.environ)      # as the launcher's real-time runs (before rclpy starts)
+    launcher.dds_profile(os.environ, realtime=True)  # as the launcher's real-time runs (before rclpy starts)
     rows = []
     out = "/tmp/umm_bench_realtime"
     for k, ms in enumerate(periods):

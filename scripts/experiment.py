@@ -203,11 +203,8 @@ CHECK_RUN = ("circle", "acd_observer_ff")
 
 def _deployment(bag: str) -> str | None:
     """'composed' or 'processes': how the run of ``bag`` was deployed (its launch.yaml)."""
-    from umm_common.config import safe_load
-    try:
-        with open(os.path.join(bag, "launch.yaml"), encoding="utf-8") as f:
-            how = (safe_load(f) or {}).get("deployment", "")
-    except OSError:
+    how = report.launch_record(bag).get("deployment")
+    if how is None:
         return None
     return "composed" if str(how).startswith("composed") else "processes"
 

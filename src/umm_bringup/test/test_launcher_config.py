@@ -155,15 +155,15 @@ def test_the_realtime_dds_profile_is_named_where_jazzys_fast_dds_reads_it(tmp_pa
     import textwrap
     from umm_bringup import launcher
     env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    path = launcher.realtime_dds_profile(env)
+    path = launcher.dds_profile(env, realtime=True)
     assert path.endswith("config/fastdds_realtime_localhost.xml")
     assert env["FASTRTPS_DEFAULT_PROFILES_FILE"] == env["FASTDDS_DEFAULT_PROFILES_FILE"] == path
     own = {"FASTRTPS_DEFAULT_PROFILES_FILE": "/mine.xml"}
-    assert launcher.realtime_dds_profile(own) == "/mine.xml" and "FASTDDS_DEFAULT_PROFILES_FILE" not in own
+    assert launcher.dds_profile(own, realtime=True) == "/mine.xml" and "FASTDDS_DEFAULT_PROFILES_FILE" not in own
     lock = {}
-    assert launcher.lockstep_dds_profile(lock).endswith("config/fastdds_lockstep.xml")
+    assert launcher.dds_profile(lock, realtime=False).endswith("config/fastdds_lockstep.xml")
     assert lock["FASTRTPS_DEFAULT_PROFILES_FILE"] == lock["FASTDDS_DEFAULT_PROFILES_FILE"]
-    assert launcher.lockstep_dds_profile(dict(own)) == "/mine.xml"
+    assert launcher.dds_profile(dict(own), realtime=False) == "/mine.xml"
     # the variable Jazzy's Fast DDS reads: a participant built with a profile whose writers send
     # heartbeats every 20 ms gets its one sample acknowledged by a subscriber in another process
     profile = tmp_path / "hb.xml"

@@ -120,6 +120,16 @@ def test_bag_write_records_is_write_one_by_one(tmp_path):
     assert bag("one", False) == bag("many", True)
 
 
+def rosbags_float64_multi_array(dims, offset, values) -> bytes:
+    """rosbags' CDR of a std_msgs/Float64MultiArray (the reference the codec is held to)."""
+    T = TS.types
+    msg = T["std_msgs/msg/Float64MultiArray"](
+        layout=T["std_msgs/msg/MultiArrayLayout"](
+            dim=[T["std_msgs/msg/MultiArrayDimension"](label=lab, size=a, stride=b) for lab, a, b in dims],
+            data_offset=offset), data=np.array(values, float))
+    return bytes(TS.serialize_cdr(msg, "std_msgs/msg/Float64MultiArray"))
+
+
 @settings(max_examples=60, deadline=None, derandomize=True)
 @given(st.lists(st.tuples(st.text("abc u0123456789,", max_size=9), st.integers(0, 2**32 - 1),
                           st.integers(0, 2**32 - 1)), max_size=3),
@@ -135,12 +145,7 @@ def test_float64_multi_array_encoder_is_rosbags_serializer(dims, offset, values)
     msg.layout.dim = [MultiArrayDimension(label=lab, size=a, stride=b) for lab, a, b in dims]
     msg.layout.data_offset = offset
     msg.data = values
-    T = TS.types
-    ref_msg = T["std_msgs/msg/Float64MultiArray"](
-        layout=T["std_msgs/msg/MultiArrayLayout"](
-            dim=[T["std_msgs/msg/MultiArrayDimension"](label=lab, size=a, stride=b) for lab, a, b in dims],
-            data_offset=offset), data=np.array(values, float))
-    reference = bytes(TS.serialize_cdr(ref_msg, "std_msgs/msg/Float64MultiArray"))
+    reference = rosbags_float64_multi_array(dims, offset, values)
     assert encode_float64_multi_array_msg(msg) == reference == serialize(msg)
     assert deserialize_message(reference, Float64MultiArray) == msg
 
@@ -153,12 +158,7 @@ def test_float64_multi_array_decoder_reads_rosbags_serializer(dims, offset, valu
     """The report's decoder of Float64MultiArray bytes (ground truth, commands) reads rosbags'
     CDR as the labels and values put in; truncated bytes are a CdrError."""
     from umm_bringup.cdr import decode_float64_multi_array
-    T = TS.types
-    ref_msg = T["std_msgs/msg/Float64MultiArray"](
-        layout=T["std_msgs/msg/MultiArrayLayout"](
-            dim=[T["std_msgs/msg/MultiArrayDimension"](label=lab, size=a, stride=b) for lab, a, b in dims],
-            data_offset=offset), data=np.array(values, float))
-    data = bytes(TS.serialize_cdr(ref_msg, "std_msgs/msg/Float64MultiArray"))
+    data = rosbags_float64_multi_array(dims, offset, values)
     labels, got = decode_float64_multi_array(data)
     assert labels == [lab for lab, _, _ in dims]
     assert got.tolist() == [float(v) for v in values]

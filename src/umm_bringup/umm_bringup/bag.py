@@ -405,18 +405,44 @@ def information(topics, start_ns: int, duration_ns: int, message_count: int, fil
 
 
 # ---------------------------------------------------------------- reading (offline tools)
-_CHUNK_HEAD = struct.Struct("<QQQI")
 _RECORD_HEAD = struct.Struct("<BQ")
 _MESSAGE_HEAD = struct.Struct("<HIQQ")
-_MESSAGE_OP, _CHUNK_OP = 0x05, 0x06
+_MESSAGE_OP = 0x05
+
+
+def chunk_messages(f, summary, channel_ids=None):
+    """(channel id, log_time, publish_time, data bytes) of the messages in the chunks of an
+    indexed MCAP file ``f`` (seekable, its ``summary`` read), in file order: each chunk read
+    and decompressed by mcap (any compression it reads), then walked record by record here
+    (~1 us a message, against ~30 us through mcap's record objects). ``channel_ids``: only
+    those channels' messages, and a chunk whose message index lists none of them is skipped
+    (one without message indexes is read)."""
+    from mcap.data_stream import ReadDataStream
+    from mcap.records import Chunk
+    from mcap.stream_reader import get_chunk_data_stream
+    for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        if (channel_ids is not None and ci.message_index_offsets
+                and not any(cid in channel_ids for cid in ci.message_index_offsets)):
+            continue
+        f.seek(ci.chunk_start_offset + 1 + 8)            # past the chunk's opcode and length
+        stream, size = get_chunk_data_stream(Chunk.read(ReadDataStream(f)))
+        buf = stream.read(size)
+        p = 0
+        while p < size:
+            op, length = _RECORD_HEAD.unpack_from(buf, p)
+            if op == _MESSAGE_OP:
+                cid, _seq, log_time, publish_time = _MESSAGE_HEAD.unpack_from(buf, p + 9)
+                if channel_ids is None or cid in channel_ids:
+                    yield cid, log_time, publish_time, buf[p + 31:p + 9 + length]
+            p += 9 + length
 
 
 def read_raw(path: str) -> tuple[dict, list]:
     """Every message of one finished MCAP file, undecoded: ({channel id: (topic, schema name,
     channel metadata)}, [(channel id, log_time, publish_time, data bytes)] in file order).
-    Uncompressed chunks (what BagWriter and rosbag2's default write) are walked record by
-    record (~1.5 us a message); other files go through mcap's reader. BagError for a file
-    without summary (a killed recorder's: ``reindex_bag`` first)."""
+    The chunks are walked by :func:`chunk_messages`; a file without chunks goes through
+    mcap's reader. BagError for a file without summary (a killed recorder's: ``reindex_bag``
+    first)."""
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
     with open(path, "rb") as f:
@@ -428,28 +454,11 @@ def read_raw(path: str) -> tuple[dict, list]:
             raise BagError(f"{path}: no summary (the recorder died?): run reindex_bag on its folder first")
         channels = {cid: (ch.topic, summary.schemas[ch.schema_id].name if ch.schema_id in summary.schemas else "",
                           dict(ch.metadata)) for cid, ch in summary.channels.items()}
-        out = []
-        if any(ci.compression for ci in summary.chunk_indexes) or not summary.chunk_indexes:
+        if not summary.chunk_indexes:
             f.seek(0)
-            for _schema, ch, m in make_reader(f).iter_messages(log_time_order=False):
-                out.append((ch.id, m.log_time, m.publish_time, bytes(m.data)))
-            return channels, out
-        f.seek(0)
-        data = f.read()
-    for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
-        p = ci.chunk_start_offset + 9 + _CHUNK_HEAD.size
-        (clen,) = struct.unpack_from("<I", data, p)
-        p += 4 + clen
-        (rlen,) = struct.unpack_from("<Q", data, p)
-        p += 8
-        end = p + rlen
-        while p < end:
-            op, length = _RECORD_HEAD.unpack_from(data, p)
-            if op == _MESSAGE_OP:
-                cid, _seq, log_time, publish_time = _MESSAGE_HEAD.unpack_from(data, p + 9)
-                out.append((cid, log_time, publish_time, data[p + 31:p + 9 + length]))
-            p += 9 + length
-    return channels, out
+            return channels, [(ch.id, m.log_time, m.publish_time, bytes(m.data))
+                              for _schema, ch, m in make_reader(f).iter_messages(log_time_order=False)]
+        return channels, list(chunk_messages(f, summary))
 
 
 def copy_bag(source: str, dest: str, exclude=()) -> dict:

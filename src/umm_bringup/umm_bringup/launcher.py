@@ -100,35 +100,26 @@ LOCKSTEP_DDS_PROFILE = "config/fastdds_lockstep.xml"
 DDS_PROFILE_VARIABLES = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
 
 
-def lockstep_dds_profile(env: dict) -> str:
-    """Name the shipped lockstep Fast DDS profile (LOCKSTEP_DDS_PROFILE) in ``env`` unless it
-    already names one (the user's own wins). Returns the profile in force ('' = Fast DDS's
-    defaults)."""
+def dds_profile(env: dict, realtime: bool) -> str:
+    """Name the shipped Fast DDS profile of the run in ``env`` (the nodes' environment), in
+    every variable of DDS_PROFILE_VARIABLES, unless it already names one (the user's own
+    wins). Lockstep: LOCKSTEP_DDS_PROFILE. Real time: REALTIME_DDS_PROFILE, or with
+    ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (the launcher's default) the one on the loopback
+    interface only, so that discovery stays on this host although the profile replaces Fast
+    DDS's built-in transports. Returns the profile in force ('' = Fast DDS's defaults)."""
     own = next((env[v] for v in DDS_PROFILE_VARIABLES if env.get(v)), "")
     if own:
         return own
-    path = resolve_path(LOCKSTEP_DDS_PROFILE)
+    if not realtime:
+        path = LOCKSTEP_DDS_PROFILE
+    elif env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").upper() == "LOCALHOST":
+        path = REALTIME_DDS_PROFILE_LOCALHOST
+    else:
+        path = REALTIME_DDS_PROFILE
+    path = resolve_path(path)
     if not os.path.isfile(path):
         return ""
     for variable in DDS_PROFILE_VARIABLES:
-        env[variable] = path
-    return path
-
-
-def realtime_dds_profile(env: dict) -> str:
-    """Name the shipped real-time Fast DDS profile in ``env`` (the nodes' environment) unless
-    it already names one (the user's own wins): with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
-    (the launcher's default) the one on the loopback interface only, so that discovery stays on
-    this host although the profile replaces Fast DDS's built-in transports. Returns the profile
-    in force ('' = Fast DDS's defaults)."""
-    own = next((env[v] for v in DDS_PROFILE_VARIABLES if env.get(v)), "")
-    if own:
-        return own
-    local = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").upper() == "LOCALHOST"
-    path = resolve_path(REALTIME_DDS_PROFILE_LOCALHOST if local else REALTIME_DDS_PROFILE)
-    if not os.path.isfile(path):
-        return ""
-    for variable in DDS_PROFILE_VARIABLES:   # Fast DDS 2.x (Jazzy's 2.14) reads only FASTRTPS_..., 3.x FASTDDS_...
         env[variable] = path
     return path
 
@@ -197,7 +188,7 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         raise LaunchError(f"cannot create {log_dir}: {exc}", code=EXIT_CONFIG) from None
     env = child_env(lock.domain_id, log_dir)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", env["ROS_AUTOMATIC_DISCOVERY_RANGE"])
-    how["dds_profile"] = realtime_dds_profile(env) if realtime else lockstep_dds_profile(env)
+    how["dds_profile"] = dds_profile(env, realtime)
     timeout = timeout if timeout is not None else startup_timeout + 120.0 + 60.0 * sc.duration
     procs: dict[str, NodeProcess] = {}
     watcher = None

@@ -18,7 +18,6 @@ import argparse
 import math
 import os
 import re
-import struct
 import sys
 
 import numpy as np
@@ -67,19 +66,13 @@ def _seconds(ns) -> np.ndarray:
 _JOINT_STATE, _MULTI_ARRAY = "sensor_msgs/msg/JointState", "std_msgs/msg/Float64MultiArray"
 
 
-_RECORD, _MESSAGE = struct.Struct("<BQ"), struct.Struct("<HIQQ")
-_MESSAGE_OPCODE = 0x05
-
-
 def _file_messages(fh, topics):
     """(schema, channel, log_time, data) of one MCAP file's messages on ``topics``, in file
-    order. An indexed file's chunks are parsed here (~1 us a record, against ~30 us through
-    mcap's record objects); a file without a chunk index (a recorder that was killed) goes
-    through mcap's reader."""
-    from mcap.data_stream import ReadDataStream
+    order: an indexed file's chunks through umm_bringup.bag.chunk_messages, a file without a
+    chunk index (a recorder that was killed) through mcap's reader."""
     from mcap.reader import make_reader
-    from mcap.records import Chunk
-    from mcap.stream_reader import get_chunk_data_stream
+
+    from .bag import chunk_messages
     reader = make_reader(fh)
     summary = reader.get_summary()
     if summary is None or not summary.chunk_indexes:
@@ -88,22 +81,9 @@ def _file_messages(fh, topics):
         return
     wanted = {cid: (summary.schemas.get(ch.schema_id), ch) for cid, ch in summary.channels.items()
               if ch.topic in topics}
-    for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
-        if index.message_index_offsets and not any(cid in wanted for cid in index.message_index_offsets):
-            continue                      # (a chunk without message indexes is read: it may hold any)
-        fh.seek(index.chunk_start_offset + 1 + 8)            # past the chunk's opcode and length
-        stream, size = get_chunk_data_stream(Chunk.read(ReadDataStream(fh)))
-        buf = stream.read(size)
-        pos = 0
-        while pos < size:
-            opcode, length = _RECORD.unpack_from(buf, pos)
-            pos += 9
-            if opcode == _MESSAGE_OPCODE:
-                cid, _seq, log_time, _pub = _MESSAGE.unpack_from(buf, pos)
-                got = wanted.get(cid)
-                if got is not None:
-                    yield got[0], got[1], log_time, buf[pos + 22:pos + length]
-            pos += length
+    for cid, log_time, _publish, data in chunk_messages(fh, summary, set(wanted)):
+        schema, channel = wanted[cid]
+        yield schema, channel, log_time, data
 
 
 def read_messages(directory: str, topics) -> tuple[dict, dict]:
@@ -193,12 +173,18 @@ def compare_bags(a: str, b: str, topics=PER_STEP) -> dict:
     return out
 
 
+def launch_record(directory: str) -> dict:
+    """The bag's launch.yaml (what ran: scenario, mode, timing, deployment, ...), {} without one."""
+    lp = os.path.join(directory, "launch.yaml")
+    if not os.path.isfile(lp):
+        return {}
+    with open(lp, encoding="utf-8") as f:
+        return safe_load(f) or {}
+
+
 def read_bag(directory: str, label: str | None = None) -> RunData:
     rec, log = read_messages(directory, TOPICS)
-    launch = {}
-    lp = os.path.join(directory, "launch.yaml")
-    if os.path.isfile(lp):
-        launch = safe_load(open(lp, encoding="utf-8")) or {}
+    launch = launch_record(directory)
     scenario = os.path.splitext(os.path.basename(launch.get("scenario", "")))[0]
     scenario = re.sub(r"(_[0-9.]+m?s)+$", "", scenario)     # paper_circle_4.2s_2ms: a derived copy
     if scenario not in ("paper_sine", "paper_circle") and os.path.isfile(launch.get("scenario", "")):

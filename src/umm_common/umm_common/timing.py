@@ -224,9 +224,7 @@ def warm_caller_lookup() -> None:
     a 250 Hz run in separate processes came 75-210 ms after the first state, 20-50 states
     unanswered, a 40 mm tool error at the start)."""
     import inspect
-    frame = sys._getframe()
-    inspect.getmodule(frame, inspect.getsourcefile(frame) or frame.f_code.co_filename)
-    inspect.getframeinfo(frame)
+    inspect.getframeinfo(sys._getframe())      # what _find_caller calls (findsource -> getmodule)
 
 
 @contextmanager
