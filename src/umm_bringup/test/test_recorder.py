@@ -34,8 +34,10 @@ def publishers(node):
     return {
         "/clock": node.create_publisher(Clock, "/clock",
                                         QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)),
-        "/joint_states": node.create_publisher(JointState, "/joint_states", 10),
-        "/sim/ground_truth": node.create_publisher(Float64MultiArray, "/sim/ground_truth", 10),
+        # a writer history of every sample: a datagram the loaded machine drops is repaired from it
+        # (depth 10 lost 47 of 1500 on a loaded CI run: overwritten before the repair)
+        "/joint_states": node.create_publisher(JointState, "/joint_states", N),
+        "/sim/ground_truth": node.create_publisher(Float64MultiArray, "/sim/ground_truth", N),
     }
 
 
@@ -145,6 +147,8 @@ def _publish_to(proc, domain, n):
             # step (~10k/s) this test lost 60 of 1500 on a loaded run, a throughput limit, not the
             # drain on SIGINT/SIGTERM it checks
             time.sleep(0.001)
+        for topic in ("/joint_states", "/sim/ground_truth"):   # the recorder has every sample before the signal
+            assert pubs[topic].wait_for_all_acked(Duration(seconds=20)), topic
         time.sleep(0.5)
     finally:
         rclpy.shutdown(context=ctx)
