@@ -121,7 +121,8 @@ def main() -> int:
     print(f"{a.repeats} x {a.seconds:g} s at {a.period * 1e3:g} ms per variant, alternated; "
           f"lateness of the wake-up after its deadline; missed = later than one period")
     print()
-    print("| loop | lateness p50 / p99 / p99.9 / max, ms | missed periods, median (min-max) | wake-ups later than 0.3 ms |")
+    print("| loop | lateness p50 / p99 / p99.9 / max, ms | missed periods, median (min-max) "
+          "| wake-ups later than 0.3 ms |")
     print("|---|---|---|---|")
     for v in variants:
         allv = np.concatenate(rows[v]) * 1e3

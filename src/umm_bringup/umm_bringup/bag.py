@@ -461,21 +461,31 @@ def read_raw(path: str) -> tuple[dict, list]:
         return channels, list(chunk_messages(f, summary))
 
 
+def bag_files(directory: str) -> list:
+    """The MCAP files of the bag ``directory``, in order: metadata.yaml's relative_file_paths,
+    else (no metadata.yaml, e.g. a recorder killed before it wrote one, or none listed) the
+    directory's .mcap files by name. FileNotFoundError naming the directory when it has neither."""
+    meta = os.path.join(directory, "metadata.yaml")
+    if os.path.isfile(meta):
+        with open(meta, encoding="utf-8") as f:
+            info = (safe_load(f) or {}).get("rosbag2_bagfile_information") or {}
+        files = [os.path.join(directory, p) for p in info.get("relative_file_paths") or []]
+        if files:
+            return files
+    files = sorted(f for f in os.listdir(directory) if f.endswith(".mcap")) if os.path.isdir(directory) else []
+    if not files:
+        raise FileNotFoundError(f"{directory}: not a bag (no metadata.yaml and no .mcap file)")
+    return [os.path.join(directory, f) for f in files]
+
+
 def copy_bag(source: str, dest: str, exclude=()) -> dict:
     """A copy of the bag directory ``source`` (its MCAP files merged into one, every message
     as it is, and its inputs/ and launch.yaml) without the topics in ``exclude``: e.g. a
     simulator's bag without /sim/ground_truth, as a real drive stack records it. Returns the
     messages per topic written."""
     import shutil
-    meta = os.path.join(source, "metadata.yaml")
-    if os.path.isfile(meta):
-        with open(meta, encoding="utf-8") as f:
-            info = safe_load(f)["rosbag2_bagfile_information"]
-        files = [os.path.join(source, p) for p in info["relative_file_paths"]]
-    else:
-        files = sorted(os.path.join(source, f) for f in os.listdir(source) if f.endswith(".mcap"))
     with BagWriter(dest) as out:
-        for path in files:
+        for path in bag_files(source):
             channels, messages = read_raw(path)
             for cid, lt, pt, data in messages:
                 topic, type_name, m = channels[cid]

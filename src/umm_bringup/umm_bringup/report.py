@@ -26,6 +26,8 @@ import yaml
 from umm_common.config import safe_load
 from umm_common.messages import permutation
 
+from .bag import bag_files  # noqa: F401  (the one listing of a bag's files; report.bag_files for the callers)
+
 from .analysis import (NRMS_GOAL, OBS_SKIP, SKIP, STAMP_TOL, RunData, alarm_levels, bag_latency,  # noqa: F401
                        detection_summary, error_stats, estimate_stats, fault_time, forward_kinematics, interpolate,
                        last_status, observer_stats, true_disturbance)
@@ -38,17 +40,6 @@ MODE_STYLE = {"pid": ("k", "pid (no compensator)"), "acd": ("g", "acd (computed 
               "acd_observer_ff": ("b", "acd_observer_ff (drive inverted along the reference)")}
 TOPICS = ("/sim/ground_truth", "/reference_path", "/joint_states", "/drive_states", "/idp/torques",
           "/observer/disturbance", "/observer/diagnosis", "/diagnostics", "/drive_commands")
-
-
-def bag_files(directory: str) -> list:
-    meta = os.path.join(directory, "metadata.yaml")
-    if os.path.isfile(meta):
-        info = safe_load(open(meta, encoding="utf-8"))["rosbag2_bagfile_information"]
-        return [os.path.join(directory, p) for p in info["relative_file_paths"]]
-    files = sorted(f for f in os.listdir(directory) if f.endswith(".mcap"))
-    if not files:
-        raise FileNotFoundError(f"{directory}: no metadata.yaml and no .mcap file")
-    return [os.path.join(directory, f) for f in files]
 
 
 def stamp(msg) -> float:

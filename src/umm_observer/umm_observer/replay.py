@@ -48,6 +48,7 @@ from umm_common.messages import BadMessage, permutation, trajectory_to_arrays
 from umm_common.stamps import StampPolicy
 from umm_dynamics import load_drives
 
+from umm_bringup.bag import bag_files
 from umm_bringup.cdr import JointStateEncoder
 
 from .observer import DriveCommands, ObserverBank
@@ -178,16 +179,10 @@ def replay_parameters(bag: str, overrides: dict | None = None) -> dict:
 
 # ------------------------------------------------------------------ the bag
 def _bag_files(bag: str) -> list:
-    meta = os.path.join(bag, "metadata.yaml")
-    if os.path.isfile(meta):
-        info = (_load(meta) or {}).get("rosbag2_bagfile_information") or {}
-        files = [os.path.join(bag, p) for p in info.get("relative_file_paths") or []]
-        if files:
-            return files
-    files = sorted(os.path.join(bag, f) for f in os.listdir(bag) if f.endswith(".mcap")) if os.path.isdir(bag) else []
-    if not files:
-        raise ReplayError(f"{bag}: not a bag (no metadata.yaml and no .mcap file)")
-    return files
+    try:
+        return bag_files(bag)
+    except FileNotFoundError as exc:
+        raise ReplayError(str(exc)) from None
 
 
 def _custom_data(bag: str) -> dict:
