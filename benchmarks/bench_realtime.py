@@ -2,6 +2,7 @@
 
     python benchmarks/bench_realtime.py [--duration 2.0] [--periods 1,2,4] [--mode acd_observer_ff]
                                         [--in-process] [--no-record] [--no-intra-process] [--priority 50]
+                                        [--idle-poll off|on|both] [--repeats N] [--deployments "real time, composed"]
 
 Default: through the launcher, recorder included, for each control period: lockstep (the
 deterministic reference, separate processes), real time in separate processes (``--realtime``)
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from contextlib import nullcontext
 
 import yaml
 
@@ -27,6 +29,7 @@ os.environ.setdefault("UMM_ROOT", ROOT)
 from umm_bringup import launcher, report  # noqa: E402
 from umm_bringup.inprocess import run_in_process, short_scenario  # noqa: E402
 from umm_bringup.registry import REALTIME_OVERRIDES, REALTIME_PRIORITIES, REALTIME_PRIORITY  # noqa: E402
+from umm_common.timing import idle_polling  # noqa: E402
 
 REALTIME = list(REALTIME_OVERRIDES)
 
@@ -71,14 +74,16 @@ def run_stats(bag: str) -> tuple:
 def via_launcher(a, periods) -> list:
     rows = []
     out = "/tmp/umm_bench_realtime"
-    for ms in periods:
+    for _k, ms, poll in runs(a, periods):
         sc = scenario_with_period(a.duration, ms * 1e-3, out)
         for label, realtime, composed in (("lockstep, processes", False, False),
                                           ("real time, processes", True, False),
                                           ("real time, composed", True, True)):
+            if a.deployments and label not in a.deployments:
+                continue
             name = f"bench_{'rt' if realtime else 'ls'}_{'c' if composed else 'p'}_{ms:g}ms"
             res = launcher.run(sc, a.mode, run_name=name, bags_dir=os.path.join(out, "bags"), overwrite=True,
-                               progress=False, realtime=realtime, composed=composed,
+                               progress=False, realtime=realtime, composed=composed, idle_poll=poll,
                                extra=with_priority(a.priority) + a.param if realtime else None)
             emax, erms, nrms = run_stats(res.bag)
             s = summary_values(res.sim_summary)
@@ -86,37 +91,52 @@ def via_launcher(a, periods) -> list:
             missed = int(s.get("missed_periods", 0))
             lat = (f"{s['latency_p50']} / {s['latency_p99']} / {s['latency_p99.9']} / {s['latency_max']}"
                    if realtime else "-")
-            rows.append(f"| {ms:g} ms | {label} | {emax:.2f} / {erms:.2f} | {nrms:.1f} % | {lat} | "
+            rows.append(f"| {ms:g} ms | {label} | {'on' if poll else 'off'} | {emax:.2f} / {erms:.2f} | {nrms:.1f} % | "
+                        f"{lat} | "
                         + (f"{100.0 * missed / max(steps, 1):.1f} % |" if realtime else "- |"))
             print(rows[-1], flush=True)
-    return ["| period | timing, deployment | tool error max / RMS, mm | worst observer NRMS | "
-            "latency p50 / p99 / p99.9 / max, ms | missed periods |", "|---|---|---|---|---|---|"] + rows
+    return ["| period | timing, deployment | idle polling | tool error max / RMS, mm | worst observer NRMS | "
+            "latency p50 / p99 / p99.9 / max, ms | missed periods |", "|---|---|---|---|---|---|---|"] + rows
+
+
+def runs(a, periods):
+    """(index, period ms, idle polling) of every run: each period, the idle-polling settings
+    alternated within it, the whole repeated ``--repeats`` times (the VM's speed drifts)."""
+    polls = {"off": (False,), "on": (True,), "both": (False, True)}[a.idle_poll]
+    k = 0
+    for _r in range(a.repeats):
+        for ms in periods:
+            for poll in polls:
+                yield k, ms, poll
+                k += 1
 
 
 def in_process(a, periods) -> list:
     launcher.dds_profile(os.environ, realtime=True)  # as the launcher's real-time runs (before rclpy starts)
     rows = []
     out = "/tmp/umm_bench_realtime"
-    for k, ms in enumerate(periods):
+    for k, ms, poll in runs(a, periods):
         sc = scenario_with_period(a.duration, ms * 1e-3, out)
         kept = {}
-        r = run_in_process(sc, a.mode, run_dir=os.path.join(out, f"bag_{ms:g}ms"),
-                           extra=with_priority(a.priority) + a.param,
-                           domain_id=60 + k, record=not a.no_record, intra_process=not a.no_intra_process,
-                           keep=lambda nodes: kept.update(sim=nodes["sim_node"].counters(),
-                                                               ctl=nodes["controller_node"].statuses()))
+        with idle_polling() if poll else nullcontext():
+            r = run_in_process(sc, a.mode, run_dir=os.path.join(out, f"bag_{ms:g}ms"),
+                               extra=with_priority(a.priority) + a.param,
+                               domain_id=60 + k, record=not a.no_record, intra_process=not a.no_intra_process,
+                               keep=lambda nodes: kept.update(sim=nodes["sim_node"].counters(),
+                                                              ctl=nodes["controller_node"].statuses()))
         s = kept["sim"]
         ctl = {v.key: v.value for v in kept["ctl"][0].values}
         steps = s["steps"]
         emax, erms, nrms = run_stats(r.bag) if r.bag else (float("nan"),) * 3
-        rows.append(f"| {ms:g} ms | {emax:.2f} / {erms:.2f} | {nrms:.1f} % | {s['latency_p50_ms']} / "
+        rows.append(f"| {ms:g} ms | {'on' if poll else 'off'} | {emax:.2f} / {erms:.2f} | {nrms:.1f} % | "
+                    f"{s['latency_p50_ms']} / "
                     f"{s['latency_p99_ms']} / {s['latency_p99.9_ms']} / {s['latency_max_ms']} | "
                     f"{100.0 * s['missed_periods'] / max(steps, 1):.1f} % | {1e3 * r.cpu_time / steps:.2f} | "
                     f"{ctl.get('lead_p50_ms', '-')} / {ctl.get('lead_p99_ms', '-')} |")
         print(rows[-1], flush=True)
-    return ["| period | tool error max / RMS, mm | worst observer NRMS | latency p50 / p99 / p99.9 / max, ms "
-            "(last 1000 periods) | missed periods | CPU per period, ms | controller lead p50 / p99, ms |",
-            "|---|---|---|---|---|---|---|"] + rows
+    return ["| period | idle polling | tool error max / RMS, mm | worst observer NRMS | latency p50 / p99 / p99.9 / "
+            "max, ms (last 1000 periods) | missed periods | CPU per period, ms | controller lead p50 / p99, ms |",
+            "|---|---|---|---|---|---|---|---|"] + rows
 
 
 def main() -> int:
@@ -132,7 +152,13 @@ def main() -> int:
     ap.add_argument("-p", "--param", action="append", default=[],
                     help="node:key:=value for the real-time runs, as the launcher's -p (repeatable)")
     ap.add_argument("--no-intra-process", action="store_true", help="--in-process: every delivery through Fast DDS")
+    ap.add_argument("--idle-poll", choices=("off", "on", "both"), default="off",
+                    help="no CPU halts during the runs (umm_common.timing.idle_polling); both: alternated")
+    ap.add_argument("--repeats", type=int, default=1, help="every run this many times, alternated")
+    ap.add_argument("--deployments", default="",
+                    help="through the launcher, only these, separated by ';' ('real time, composed;...')")
     a = ap.parse_args()
+    a.deployments = [d.strip() for d in a.deployments.split(";") if d.strip()]
     periods = [float(x) for x in a.periods.split(",")]
     if a.in_process:
         head = (f"real time, composed in one process ({'no recorder' if a.no_record else 'recorder in the process'}, "

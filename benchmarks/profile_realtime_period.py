@@ -31,6 +31,7 @@ from umm_sim import sim_node  # noqa: E402
 
 EVENTS = collections.deque(maxlen=5_000_000)    # (start, end, name)
 WAKES = []                                       # (time, lateness s)
+THREADS = {}                                     # "start" / "end" of the loop: thread_cpu()
 clock = time.monotonic
 
 
@@ -60,7 +61,11 @@ def instrument() -> None:
         self.wake.add = lambda v: (WAKES.append((clock(), v)), add(v))[1]
         self.sim.advance_steps = timed("sim: integration (advance_steps)", self.sim.advance_steps)
         self._publish_state = timed("sim: state publish (the whole chain inside)", self._publish_state)
-        return loop(self)
+        THREADS["start"] = thread_cpu()
+        try:
+            return loop(self)
+        finally:
+            THREADS["end"] = thread_cpu()
     sim_node.SimNode._realtime_loop = _loop
 
     started = {}
@@ -71,6 +76,22 @@ def instrument() -> None:
         else:
             EVENTS.append((started.pop(threading.get_ident(), clock()), clock(), f"gc generation {info['generation']}"))
     gc.callbacks.append(on_gc)
+
+
+def thread_cpu() -> dict:
+    """CPU seconds (user + system) of every thread of this process so far, by name and id."""
+    tick = os.sysconf("SC_CLK_TCK")
+    out = {}
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            with open(f"/proc/self/task/{tid}/comm") as f:
+                name = f.read().strip()
+            with open(f"/proc/self/task/{tid}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        out[f"{name} ({tid})"] = (int(fields[11]) + int(fields[12])) / tick
+    return out
 
 
 def main() -> int:
@@ -112,6 +133,10 @@ def main() -> int:
           f"after a period on time (one long period)")
     print(f"wake-up lateness p50 / p99 / max: {1e3 * statistics.median(late):.3f} / "
           f"{1e3 * sorted(late)[int(0.99 * (n - 1))]:.3f} / {1e3 * max(late):.3f} ms")
+    t0, t1 = THREADS.get("start", {}), THREADS.get("end", {})
+    busy = sorted(((t1[k] - t0.get(k, 0.0), k) for k in t1 if t1[k] - t0.get(k, 0.0) >= 0.005), reverse=True)
+    print(f"threads of the process by CPU during the loop ({WAKES[-1][0] - t_loop:.2f} s): "
+          + ", ".join(f"{k} {v:.2f} s" for v, k in busy))
     passes = [(t1 - t0) for t0, t1, name in EVENTS if name.startswith("gc") and t0 >= t_loop]
     if passes:
         print(f"collector passes in the loop: {len(passes)}, median {1e6 * statistics.median(passes):.0f} us, "

@@ -42,12 +42,14 @@ import shutil
 import signal
 import sys
 import time
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 
 import yaml
 
 from umm_common.config import ConfigError, resolve_path, ros_parameters, safe_load
 from umm_common.modes import MODES
+from umm_common.timing import idle_polling
 
 from . import ros2run
 from .composition import write_parameters
@@ -128,11 +130,12 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         config_dir: str = "config/nodes", extra: list | None = None, overwrite: bool = False,
         domain_id: int | None = None, startup_timeout: float = 90.0, timeout: float | None = None,
         use_ros2: bool | None = None, progress=True, log=print, command=None,
-        record: bool = True, realtime: bool = False, composed: bool = False) -> RunResult:
+        record: bool = True, realtime: bool = False, composed: bool = False, idle_poll: bool = False) -> RunResult:
     """One run; returns a RunResult or raises LaunchError (ConfigError before anything starts).
     ``command(spec) -> argv`` replaces the ros2 run command line (benchmarks); ``record=False``
     leaves the recorder out (no bag; benchmarks). ``realtime``: the real-time overrides (the
-    run's own ``extra`` win); ``composed``: every node, the recorder too, in one process."""
+    run's own ``extra`` win); ``composed``: every node, the recorder too, in one process;
+    ``idle_poll``: no CPU halts while the nodes run (umm_common.timing.idle_polling)."""
     if realtime:
         extra = list(REALTIME_OVERRIDES) + list(extra or [])
     check_domain(domain_id)
@@ -157,7 +160,7 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         ros_parameters(ctrl.params_file, ctrl.name).data.get("command_interface") or "voltage"
     how = {"timing": "realtime" if realtime else "lockstep",
            "deployment": "composed" if composed else "separate processes", "period": sc.control_period,
-           "command_interface": interface, "parameters": node_parameters(specs)}
+           "command_interface": interface, "idle_poll": bool(idle_poll), "parameters": node_parameters(specs)}
     launched = [s for s in specs if s.name not in group]
     if composed:
         composed_params = os.path.join(run_dir, "logs", "composed.yaml")
@@ -205,7 +208,11 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         for s in (signal.SIGINT, signal.SIGTERM):
             old_handlers[s] = signal.signal(s, on_signal)
     printer = Progress(run_name, sc.duration, enabled=progress, log=log)
+    awake = ExitStack()
     try:
+        if idle_poll:
+            pollers = awake.enter_context(idle_polling(report=log))
+            printer.line(f"idle polling: {pollers} pollers, no CPU halts while the nodes run")
         watcher = GraphWatcher(lock.domain_id, graph=edges)
         printer.line(f"domain {lock.domain_id}, logs in {log_dir}")
 
@@ -360,6 +367,7 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
                 stop([p])
         if watcher is not None:
             watcher.close()
+        awake.close()
         lock.release()
         for s, h in old_handlers.items():
             signal.signal(s, h)
@@ -500,10 +508,13 @@ def main(argv=None) -> int:
                         help="the plant on the wall clock, nobody waits, no /clock (docs/topics.md, Real time)")
     parser.add_argument("--composed", action="store_true",
                         help="every node, the recorder too, in one process and one executor (composed_nodes)")
+    parser.add_argument("--idle-poll", action="store_true",
+                        help="no CPU halts while the nodes run: a SCHED_IDLE poller per CPU (docs/launcher.md)")
     a = parser.parse_args(argv)
     try:
         res = run(a.scenario, a.mode, a.run, a.bags, a.config, a.param, a.overwrite, a.domain,
-                  a.startup_timeout, a.timeout, progress=not a.quiet, realtime=a.realtime, composed=a.composed)
+                  a.startup_timeout, a.timeout, progress=not a.quiet, realtime=a.realtime, composed=a.composed,
+                  idle_poll=a.idle_poll)
     except ConfigError as exc:
         print(f"launch_experiment: {exc} (nothing started)", file=sys.stderr)
         return EXIT_CONFIG

@@ -90,6 +90,71 @@ def test_realtime_scheduling_puts_every_thread_on_fifo_and_restores_it():
         assert not applied and os.sched_getscheduler(0) == before
 
 
+def _children(pid):
+    """The pids whose parent is ``pid`` (the kernel's /proc view)."""
+    import os
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(d))
+            except (OSError, ValueError, IndexError):
+                pass
+    return out
+
+
+@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="idle polling is Linux only")
+def test_idle_polling_runs_one_sched_idle_poller_per_cpu_for_the_block_and_none_after():
+    """Inside the block: ``count`` pollers, children of this process, on SCHED_IDLE (the kernel's
+    view) and spinning (state R); after it: none left. A parent killed without
+    cleaning up takes its pollers with it (PR_SET_PDEATHSIG)."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    from umm_common.timing import idle_polling
+
+    def state(pid):
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0]
+
+    me = os.getpid()
+    before = set(_children(me))
+    with idle_polling(count=2) as n:
+        assert n == 2
+        t_end = time.monotonic() + 10
+        while len(set(_children(me)) - before) < 2 and time.monotonic() < t_end:
+            time.sleep(0.05)
+        pollers = sorted(set(_children(me)) - before)
+        assert len(pollers) == 2
+        time.sleep(1.0)        # each sets SCHED_IDLE first thing, then spins
+        assert all(os.sched_getscheduler(p) == os.SCHED_IDLE for p in pollers)
+        # spinning: running or runnable, never asleep (on a loaded machine SCHED_IDLE gets no CPU
+        # time at all, so what it has used says nothing)
+        assert all(state(p) == "R" for p in pollers)
+    assert not set(_children(me)) - before
+    # a parent that dies without leaving the block: its pollers end with it
+    parent = subprocess.Popen([sys.executable, "-c",
+                               "import os, sys, time\n"
+                               f"sys.path[:0] = {sys.path!r}\n"
+                               "from umm_common.timing import idle_polling\n"
+                               "with idle_polling(count=1):\n"
+                               "    print('in', flush=True); time.sleep(60)\n"],
+                              stdout=subprocess.PIPE)
+    assert parent.stdout.readline().strip() == b"in"
+    orphans = _children(parent.pid)
+    assert len(orphans) == 1
+    parent.kill()
+    parent.wait()
+    t_end = time.monotonic() + 10
+    while os.path.exists(f"/proc/{orphans[0]}") and time.monotonic() < t_end:
+        time.sleep(0.05)
+    assert not os.path.exists(f"/proc/{orphans[0]}")
+
+
 def test_input_wait_answers_each_state_once_and_stops_waiting_for_a_dead_input():
     """InputWait (no ROS): a state waits for its own P and D; the inputs complete it (the
     timer disarmed); a wait that ends without D answers from the freshest and D is not waited

@@ -4,12 +4,14 @@
 /diagnostics; :class:`MissRate` counts missed periods over the last second of periods, the
 quantity the WARN threshold (more than 1 % missed) is about. :class:`InputWait` lets a
 real-time consumer wait, boundedly, for the inputs of a state's own stamp.
-:func:`realtime_scheduling` puts a process on SCHED_FIFO.
+:func:`realtime_scheduling` puts a process on SCHED_FIFO; :func:`idle_polling` keeps the CPUs
+from halting while a real-time run lasts.
 """
 from __future__ import annotations
 
 import gc
 import os
+import subprocess
 import sys
 import threading
 import time
@@ -280,3 +282,54 @@ def _restore(saved) -> None:
                         pass
         except OSError:
             pass
+
+
+#: one idle poller: dies with its parent (PR_SET_PDEATHSIG, and a parent already gone), then
+#: spins on SCHED_IDLE, the class that runs only on a CPU that has nothing else to run
+_POLLER = ("import ctypes, os, signal, sys\n"
+           "ctypes.CDLL(None).prctl(1, int(signal.SIGKILL))\n"
+           "os.getppid() == int(sys.argv[1]) or sys.exit(0)\n"
+           "os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))\n"
+           "while True:\n"
+           "    pass\n")
+
+
+@contextmanager
+def idle_polling(count: int | None = None, report=print):
+    """For the ``with`` block, no CPU halts when it runs out of work: one poller process per CPU
+    (``count``, default every CPU) spinning on SCHED_IDLE, which any other thread preempts at
+    once, so an idle CPU polls instead of halting (the kernel's ``idle=poll``, for a machine where
+    the boot line cannot be changed), and /dev/cpu_dma_latency held at 0 (no deep C-states, where
+    the kernel has a cpuidle driver and lets this process write it). Why: on a virtual machine a
+    halted vCPU goes back to the hypervisor, and the timer or the message that should wake a
+    real-time thread waits for the vCPU to be scheduled again (benchmarks/bench_wakeup.py
+    measures it). The cost: every CPU shows busy, and a laptop or a vehicle's battery pays for
+    it. Where the system refuses (no SCHED_IDLE, not Linux) ``report`` gets one line and the
+    block runs as it would without. Yields the number of pollers running."""
+    procs = []
+    dma = None
+    if sys.platform.startswith("linux"):
+        try:
+            dma = open("/dev/cpu_dma_latency", "wb", buffering=0)
+            dma.write((0).to_bytes(4, sys.byteorder))
+        except OSError:
+            dma = None                       # not writable here: the pollers alone
+        for _ in range(count if count is not None else (os.cpu_count() or 1)):
+            try:
+                procs.append(subprocess.Popen([sys.executable, "-c", _POLLER, str(os.getpid())],
+                                              stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                              stderr=subprocess.DEVNULL))
+            except OSError as exc:
+                report(f"idle polling: a poller did not start ({exc}); CPUs may halt when idle")
+                break
+    else:
+        report("idle polling: Linux only; CPUs halt when idle as usual")
+    try:
+        yield len(procs)
+    finally:
+        for p in procs:
+            p.kill()
+        for p in procs:
+            p.wait()
+        if dma is not None:
+            dma.close()
