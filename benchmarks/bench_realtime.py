@@ -5,9 +5,11 @@
                                         [--idle-poll off|on|both] [--repeats N] [--deployments "real time, composed"]
 
 Default: through the launcher, recorder included, for each control period: lockstep (the
-deterministic reference, separate processes), real time in separate processes (``--realtime``)
-and real time composed (``--realtime --composed``: every node, the recorder too, in one process,
-intra-process delivery). Per run: the tool error (max / RMS over t >= 0.5 s,
+deterministic reference, separate processes), real time in separate processes (``--realtime``),
+real time composed (``--realtime --composed``: every node, the recorder too, in one process,
+intra-process delivery) and real time with the simulator in its own process and the rest
+composed (``--composed`` with every node but sim_node: the drives apart, as real drives are).
+By default, the first three (``--deployments`` picks). Per run: the tool error (max / RMS over t >= 0.5 s,
 from the bag's ground truth), the observers' worst NRMS error (umm_bringup.report), the
 state-to-command latency the simulator measured (p50 / p99 / p99.9 / max), missed periods.
 
@@ -32,6 +34,9 @@ from umm_bringup.registry import REALTIME_OVERRIDES, REALTIME_PRIORITIES, REALTI
 from umm_common.timing import idle_polling  # noqa: E402
 
 REALTIME = list(REALTIME_OVERRIDES)
+DEFAULT_DEPLOYMENTS = ("lockstep, processes", "real time, processes", "real time, composed")
+#: every node but the simulator in one process (the drives apart, as real drives are)
+STACK = "recorder_node,reference_node,idp_node,observer_node,controller_node"
 
 
 def with_priority(priority: int) -> list:
@@ -78,10 +83,12 @@ def via_launcher(a, periods) -> list:
         sc = scenario_with_period(a.duration, ms * 1e-3, out)
         for label, realtime, composed in (("lockstep, processes", False, False),
                                           ("real time, processes", True, False),
-                                          ("real time, composed", True, True)):
-            if a.deployments and label not in a.deployments:
+                                          ("real time, composed", True, True),
+                                          ("real time, stack composed, simulator apart", True, STACK)):
+            if label not in (a.deployments or DEFAULT_DEPLOYMENTS):
                 continue
-            name = f"bench_{'rt' if realtime else 'ls'}_{'c' if composed else 'p'}_{ms:g}ms"
+            kind = 's' if composed is STACK else 'c' if composed else 'p'
+            name = f"bench_{'rt' if realtime else 'ls'}_{kind}_{ms:g}ms"
             res = launcher.run(sc, a.mode, run_name=name, bags_dir=os.path.join(out, "bags"), overwrite=True,
                                progress=False, realtime=realtime, composed=composed, idle_poll=poll,
                                extra=with_priority(a.priority) + a.param if realtime else None)

@@ -15,6 +15,7 @@ from mcap_ros2.reader import read_ros2_messages
 from rosbags.highlevel import AnyReader
 
 from umm_bringup import launcher
+from umm_common.config import ConfigError
 from umm_bringup.inprocess import run_in_process, short_scenario
 
 from launch_helpers import processes_in_domain  # noqa: E402
@@ -146,6 +147,29 @@ def test_lockstep_composed_is_separate_processes_bit_for_bit(separate_run, tmp_p
     assert all(rc == 0 for rc in comp.exit_codes.values()), comp.exit_codes
     got = compare_bags(res.bag, comp.bag)
     assert got == {t: (301, 301, None) for t in PER_STEP}, got
+
+
+def test_lockstep_stack_composed_with_the_simulator_apart_is_separate_processes_bit_for_bit(separate_run, tmp_path):
+    """The drives apart (sim_node its own process), every other node composed: the state is
+    taken once by the container and handed to idp, observer and controller by call (the
+    fan-out), so the graph shows one /joint_states subscription of the container besides the
+    recorder's own, and every per-step topic is the same, message by message, as with every node
+    in its own process."""
+    from umm_bringup.report import PER_STEP, compare_bags, launch_record
+    sc, res = separate_run
+    stack = "recorder_node,reference_node,idp_node,observer_node,controller_node"
+    part = launcher.run(sc, "acd_observer", run_name="stack", bags_dir=str(tmp_path), domain_id=43,
+                        progress=False, composed=stack)
+    assert all(rc == 0 for rc in part.exit_codes.values()), part.exit_codes
+    assert set(part.exit_codes) == {"sim_node", "composed"}
+    assert part.graph["/joint_states"]["subscribers"] == ["controller_node", "recorder_node"], part.graph
+    assert launch_record(part.bag)["deployment"] == "composed stack, simulator apart"
+    got = compare_bags(res.bag, part.bag)
+    assert got == {t: (301, 301, None) for t in PER_STEP}, got
+    with pytest.raises(ConfigError, match="--composed idp_node,nobody: not nodes of this run: nobody"):
+        launcher.run(sc, "acd_observer", run_name="bad", bags_dir=str(tmp_path), progress=False,
+                     composed="idp_node,nobody")
+    assert not (tmp_path / "bad").exists()
 
 
 

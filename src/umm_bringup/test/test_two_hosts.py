@@ -70,8 +70,12 @@ def test_loop_closes_in_real_time_across_two_network_namespaces(namespaces, tmp_
     specs, _sc = launcher.plan(scenario, "acd_observer_ff", str(bag), os.path.join(ROOT, "config/nodes"),
                                list(REALTIME_OVERRIDES))
     by = {s.name: s for s in specs}
-    sim_params = write_parameters([by["sim_node"]], str(tmp_path / "host_a.yaml"))
     composed = ["reference_node", "idp_node", "observer_node", "controller_node"]
+    # host B's container takes /joint_states once for its nodes (umm_bringup.composition's
+    # fan-out): the simulator waits for that one and the recorder's
+    by["sim_node"].overrides["expected_subscribers"] = launcher.expected_joint_state_subscribers(
+        [s.name for s in specs], composed)
+    sim_params = write_parameters([by["sim_node"]], str(tmp_path / "host_a.yaml"))
     b_params = write_parameters([by[n] for n in composed], str(tmp_path / "host_b.yaml"))
     rec_params = write_parameters([by["recorder_node"]], str(tmp_path / "recorder.yaml"))
     env = dict(os.environ, ROS_DOMAIN_ID="64", ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET")

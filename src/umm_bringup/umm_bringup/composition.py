@@ -18,7 +18,9 @@ a chain publishes to the middleware and hands to the recorder goes out in publis
 the chain has run, after the command: the serialisation, sending and recording of the chain's
 messages are off the state-to-command path (a bag's receive times then show when they were
 recorded, not when they were made). Latched topics (the reference) and best-effort ones
-(/clock) stay on DDS.
+(/clock) stay on DDS. A per-step topic published outside the process (the simulator or a real
+drive stack in its own process, the rest composed) is taken once, by one subscription of the
+host node, and handed to every local subscriber by call (``_fan_out``).
 
 Delivery runs the callbacks on the publishing thread, depth first (what a callback publishes is
 delivered before the remaining subscribers of the message that triggered it): in real time the
@@ -60,6 +62,8 @@ class IntraProcess:
         self._owner = None       # thread running a drain
         self.max_chain = int(max_chain)
         self._lock = threading.Lock()
+        self._host = host
+        self._fans = {}          # topic published outside -> {"subscription", "callbacks", "type"}
         self._resume = host.create_timer(1e-6, self._on_resume)
         self._resume.cancel()
         self.links = {}          # topic -> number of local subscribers fed by call
@@ -95,7 +99,45 @@ class IntraProcess:
             known = self._local.get(s.topic_name, ())
             if any(k[0] is n and k[2] == s.callback for k in known) and s in list(n.subscriptions):
                 n.destroy_subscription(s)
+        self._fan_out(subs)
         return dict(self.links)
+
+    def _fan_out(self, subs) -> None:
+        """A per-step topic published outside the process (a drive stack in its own process or
+        on its own host) with several local subscribers of the same type and QoS: one
+        subscription on the host node takes each message once and hands it to every one of them
+        by call, depth first like a local publish (P and D^ of a state are delivered before the
+        rest of the state's subscribers run), instead of each node taking it from the
+        middleware in a wake-up of its own. Raw subscribers (the recorder) keep their own."""
+        groups = {}
+        for n, s in subs:
+            if s not in list(n.subscriptions) or s.raw or s.topic_name in self._local:
+                continue                    # (destroyed above: delivered by call from a local publisher)
+            q = s.qos_profile
+            key = (s.topic_name, s.msg_type, q.history, q.depth, q.reliability, q.durability)
+            groups.setdefault(key, []).append((n, s))
+        for key, members in groups.items():
+            topic, msg_type = key[0], key[1]
+            fan = self._fans.get(topic)
+            if fan is None and len(members) < 2:
+                continue                    # one subscriber: its own subscription is the same thing
+            if fan is None:
+                fan = self._fans[topic] = {"callbacks": [], "type": msg_type}
+                cbs = fan["callbacks"]
+
+                def deliver(msg, _cbs=cbs):
+                    self.queue.extendleft((cb, msg) for node, cb in reversed(_cbs)
+                                          if getattr(node, "configured", True))
+                    self.drain()
+                fan["subscription"] = self._host.create_subscription(msg_type, topic, deliver,
+                                                                     members[0][1].qos_profile)
+            elif fan["type"] is not msg_type:
+                continue
+            for n, s in members:
+                if not any(k[0] is n and k[1] == s.callback for k in fan["callbacks"]):
+                    fan["callbacks"].append((n, s.callback))
+                n.destroy_subscription(s)
+            self.links[topic] = len(fan["callbacks"])
 
     def _wrap(self, pub, callbacks, recorders=()) -> None:
         dds_publish = pub.publish

@@ -130,11 +130,12 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         config_dir: str = "config/nodes", extra: list | None = None, overwrite: bool = False,
         domain_id: int | None = None, startup_timeout: float = 90.0, timeout: float | None = None,
         use_ros2: bool | None = None, progress=True, log=print, command=None,
-        record: bool = True, realtime: bool = False, composed: bool = False, idle_poll: bool = False) -> RunResult:
+        record: bool = True, realtime: bool = False, composed=False, idle_poll: bool = False) -> RunResult:
     """One run; returns a RunResult or raises LaunchError (ConfigError before anything starts).
     ``command(spec) -> argv`` replaces the ros2 run command line (benchmarks); ``record=False``
     leaves the recorder out (no bag; benchmarks). ``realtime``: the real-time overrides (the
-    run's own ``extra`` win); ``composed``: every node, the recorder too, in one process;
+    run's own ``extra`` win); ``composed``: every node, the recorder too, in one process (True),
+    or the listed node names only (e.g. the stack without sim_node, the drives apart);
     ``idle_poll``: no CPU halts while the nodes run (umm_common.timing.idle_polling)."""
     if realtime:
         extra = list(REALTIME_OVERRIDES) + list(extra or [])
@@ -145,24 +146,32 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
     specs, sc = plan(scenario, mode, run_dir, config_dir, extra)       # ConfigError: nothing started
     if not record:
         specs = without_recorder(specs)
-    group = [s.name for s in specs] if composed else []
+    group = composed_group(specs, composed)
     for s in specs:
         # managed nodes: the launcher drives their transitions (composed ones are configured by
         # their container, which wires their intra-process delivery; the launcher activates them)
         if s.name in MANAGED:
             s.overrides["autostart"] = False
-    if composed:
-        # every joint_states subscription of the run becomes a call (the recorder's too)
-        next(s for s in specs if s.name == "sim_node").overrides["expected_subscribers"] = 0
+    if group:
+        # the joint_states subscriptions the simulator will see: none composed with it (every one
+        # is a call), else the outside nodes', one for the composed stack's (a fan-out,
+        # umm_bringup.composition) and the composed recorder's own
+        next(s for s in specs if s.name == "sim_node").overrides["expected_subscribers"] = \
+            expected_joint_state_subscribers([s.name for s in specs], group)
     edges = contract_graph(realtime, group)
+    # composed with the simulator outside: a topic published outside is taken by one
+    # subscription of the container's last node for the composed subscribers (the fan-out)
+    aliases = {n: group[-1] for n in group} if group and "sim_node" not in group else {}
     ctrl = next(s for s in specs if s.name == "controller_node")
     interface = ctrl.overrides.get("command_interface") or \
         ros_parameters(ctrl.params_file, ctrl.name).data.get("command_interface") or "voltage"
     how = {"timing": "realtime" if realtime else "lockstep",
-           "deployment": "composed" if composed else "separate processes", "period": sc.control_period,
+           "deployment": ("composed" if len(group) == len(specs) else "composed stack, simulator apart")
+           if group else "separate processes", "period": sc.control_period,
            "command_interface": interface, "idle_poll": bool(idle_poll), "parameters": node_parameters(specs)}
     launched = [s for s in specs if s.name not in group]
-    if composed:
+    if group:
+        how["composed_nodes"] = list(group)
         composed_params = os.path.join(run_dir, "logs", "composed.yaml")
         launched.append(NodeSpec("composed", "umm_bringup", "composed_nodes", composed_params))
     argvs = {}
@@ -184,7 +193,7 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         if replace:
             shutil.rmtree(run_dir)          # a previous run's folder (check_run_dir), nothing else
         os.makedirs(log_dir)
-        if composed:
+        if group:
             write_parameters([s for s in specs if s.name in group], composed_params)
     except OSError as exc:
         lock.release()
@@ -259,7 +268,7 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
             t_end = time.monotonic() + startup_timeout
             while True:
                 check_alive()
-                gaps = watcher.missing(nodes)
+                gaps = watcher.missing(nodes, aliases=aliases)
                 if not gaps:
                     return
                 if time.monotonic() > t_end:
@@ -285,7 +294,7 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         wait_graph({s.name for s in specs}, "start-up")
         graph = watcher.snapshot()
         printer.line(f"{len(managed)} managed nodes configured, graph connected ({time.monotonic() - t0:.1f} s)"
-                     + (f" ({', '.join(group)} composed)" if composed else ""))
+                     + (f" ({', '.join(group)} composed)" if group else ""))
         # 4. activate, the simulator last (it starts once its subscribers are there)
         status["phase"] = "activating"
         for name in managed:
@@ -293,7 +302,7 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         # 5. run: progress in sim time until sim_node is done
         status["phase"] = "running"
         t_run = time.monotonic()
-        sim_key = "composed" if composed else "sim_node"
+        sim_key = "composed" if "sim_node" in group else "sim_node"
         sim = procs[sim_key]
         while sim.poll() is None:
             check_alive(allowed_done=(sim_key,))
@@ -318,17 +327,21 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         # last state, and the recorder took them), the nodes, then the recorder (it drains its
         # queues and finishes the bag)
         status["phase"] = "stopping"
-        if "recorder_node" in procs:
-            rec = procs["recorder_node"]
+        # the recorder's process: its own, or the composed stack's when the simulator is apart
+        # (all composed, the process finishes the bag itself when the simulator is done)
+        rec = owner("recorder_node") if record else None
+        if rec is sim:
+            rec = None
+        if rec is not None:
             # (a recorder that never published a status: do not wait the whole limit for one)
             limit = IDLE_LIMIT if watcher.recorder_status() is not None else 3.0
             if not watcher.wait_recorder_idle(t_sim_done, limit, alive=lambda: rec.poll() is None):
                 check_alive(allowed_done=(sim_key,))
                 printer.line(f"recorder_node did not report idle within {limit:.0f} s; stopping anyway")
-        others = [p for n, p in procs.items() if n != "recorder_node"]
+        others = [p for p in procs.values() if p is not rec]
         result_codes.update(stop(others, log=printer.line))
-        if "recorder_node" in procs:
-            result_codes.update(stop([procs["recorder_node"]], log=printer.line))
+        if rec is not None:
+            result_codes.update(stop([rec], log=printer.line))
         bad = {n: rc for n, rc in result_codes.items() if rc not in (0, None)}
         if bad:
             printer.line("nonzero exit on stop: " + ", ".join(f"{n} {describe_exit(rc)}" for n, rc in bad.items()))
@@ -371,6 +384,36 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
         lock.release()
         for s, h in old_handlers.items():
             signal.signal(s, h)
+
+
+def composed_group(specs, composed) -> list:
+    """The nodes composed into one process: none (False), every one (True) or the listed ones
+    (names, in the plan's order; the container's last one hosts the fan-out subscriptions).
+    ConfigError for a name not in the run or a list of fewer than two."""
+    names = [s.name for s in specs]
+    if composed is True:
+        return names
+    if not composed:
+        return []
+    wanted = [n for n in (composed.split(",") if isinstance(composed, str) else composed) if n]
+    unknown = [n for n in wanted if n not in names]
+    if unknown or len(set(wanted)) < 2:
+        raise ConfigError("command line", f"--composed {','.join(wanted)}",
+                          f"not nodes of this run: {', '.join(unknown)} (nodes: {', '.join(names)})"
+                          if unknown else "name at least two nodes")
+    return [n for n in names if n in wanted]
+
+
+def expected_joint_state_subscribers(names, group) -> int:
+    """/joint_states subscriptions sim_node waits for: 0 composed with it (every one a call);
+    else each outside subscriber's, one for the composed subscribers (a fan-out; one of them:
+    its own), and the composed recorder's own (raw, not fanned out)."""
+    if "sim_node" in group:
+        return 0
+    subs = [n for n in GRAPH["/joint_states"][1] if n in names]
+    inside = [n for n in subs if n in group and n != "recorder_node"]
+    return (sum(1 for n in subs if n not in group) + (1 if inside else 0)
+            + (1 if "recorder_node" in subs and "recorder_node" in group else 0))
 
 
 def needs_reindex(run_dir: str) -> bool:
@@ -506,8 +549,9 @@ def main(argv=None) -> int:
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     parser.add_argument("--realtime", action="store_true",
                         help="the plant on the wall clock, nobody waits, no /clock (docs/topics.md, Real time)")
-    parser.add_argument("--composed", action="store_true",
-                        help="every node, the recorder too, in one process and one executor (composed_nodes)")
+    parser.add_argument("--composed", nargs="?", const=True, default=False, metavar="NODES",
+                        help="every node, the recorder too, in one process and one executor (composed_nodes); "
+                             "with NODES (comma-separated, e.g. all but sim_node) only those")
     parser.add_argument("--idle-poll", action="store_true",
                         help="no CPU halts while the nodes run: a SCHED_IDLE poller per CPU (docs/launcher.md)")
     a = parser.parse_args(argv)

@@ -130,16 +130,20 @@ class GraphWatcher:
             out[topic] = {"publishers": pubs, "subscribers": subs}
         return out
 
-    def missing(self, nodes: set, snapshot: dict | None = None) -> list:
+    def missing(self, nodes: set, snapshot: dict | None = None, aliases: dict | None = None) -> list:
         """Contract edges among ``nodes`` not yet in the graph, as readable strings (only edges
-        between started nodes count: a run without recorder has no recorder edges)."""
+        between started nodes count: a run without recorder has no recorder edges).
+        ``aliases`` {node: host}: a subscription of the host counts for the node (a composed
+        process takes a topic published outside once, for its nodes: umm_bringup.composition)."""
         snap = snapshot or self.snapshot()
+        aliases = aliases or {}
         gaps = []
         for topic, (pub, subs) in self.graph.items():
             if pub in nodes and pub not in snap[topic]["publishers"]:
                 gaps.append(f"{pub} publishes {topic}")
             for s in subs:
-                if s in nodes and s not in snap[topic]["subscribers"]:
+                if s in nodes and s not in snap[topic]["subscribers"] and \
+                        aliases.get(s) not in snap[topic]["subscribers"]:
                     gaps.append(f"{s} subscribes {topic}")
         return gaps
 
