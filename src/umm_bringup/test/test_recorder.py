@@ -83,6 +83,11 @@ def test_in_process_recorder_counts_qos_hashes_and_sim_time(tmp_path):
         while time.monotonic() < t_end and not (
                 all(pb.get_subscription_count() >= 1 for pb in pubs.values()) and rec.counts().get("/reference_path")):
             ex.spin_once(timeout_sec=0.05)
+        # every topic whose publisher is in the graph goes into the bag before its first message
+        # (its message definition read from disk then, not on the first message's path)
+        while time.monotonic() < t_end and not all(rec.bag.has_topic(t) for t in pubs):
+            ex.spin_once(timeout_sec=0.05)
+        assert all(rec.bag.has_topic(t) for t in pubs) and not rec.counts().get("/joint_states")
         for k in range(1, N + 1):
             publish_step(pubs, k)
             ex.spin_once(timeout_sec=0)

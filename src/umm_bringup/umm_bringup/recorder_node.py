@@ -293,6 +293,7 @@ class RecorderNode(Node):
         self._idle_timer = self.create_timer(min(0.05, p["idle_time"] / 3), self._check_idle, clock=wall)
         self._diag_timer = self.create_timer(p["diagnostics_period"], self.report, clock=wall)
         self._lost_timer = self.create_timer(LOST_POLL_PERIOD, self.poll_lost, clock=wall)
+        self._known_timer = self.create_timer(p["discovery_period"], self._add_known_topics, clock=wall)
         self.get_logger().info(f"recording to {self.bag.directory} "
                                f"({len(self._wanted)} topics{', and every other' if p['record_all'] else ''})")
 
@@ -350,6 +351,24 @@ class RecorderNode(Node):
                 self._warn_once(topic, f"{topic}: {len(types)} types in the graph ({types}); not recorded")
                 continue
             self._subscribe(topic, types[0])
+
+    def _add_known_topics(self) -> None:
+        """Each subscribed topic into the bag as soon as its publishers are in the graph, before
+        its first message: putting a topic in the bag reads its message definition from disk
+        (~1 ms a topic), which at the first message held the executor (composed with the
+        simulator apart, three such topics at the start held the container ~3 ms, and the
+        run's first state was overwritten in its nodes' keep-last-1 input). Stops once every
+        subscribed topic is in (with ``record_all``, also when new ones are subscribed later)."""
+        with self._lock:
+            for topic in list(self._subs):
+                if self.bag.has_topic(topic):
+                    continue
+                infos = self.get_publishers_info_by_topic(topic)
+                if infos:
+                    self._add_topic(topic, [offered_qos(i) for i in infos])
+            if not self.params["record_all"] and all(t in self._subs for t in self._wanted) and \
+                    all(self.bag.has_topic(t) for t in self._subs):
+                self._known_timer.cancel()
 
     def _warn_once(self, key: str, text: str) -> None:
         if key not in self._first_error:
