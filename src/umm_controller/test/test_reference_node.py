@@ -43,6 +43,31 @@ def test_reference_published_once_for_late_subscribers():
         rclpy.shutdown(context=ctx)
 
 
+def test_start_time_stamps_the_reference_absolutely():
+    """start_time > 0: header.stamp is that time and every point's t is it plus its
+    time_from_start (the JointTrajectory convention the consumers read)."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=34)
+    try:
+        node = ReferenceNode(context=ctx, parameter_overrides=[
+            Parameter("scenario", value="config/scenarios/paper_circle.yaml"),
+            Parameter("start_time", value=1.8e9 + 0.25)])
+        helper = rclpy.create_node("reference_test_helper", context=ctx)
+        got = []
+        helper.create_subscription(JointTrajectory, "/reference_trajectory", got.append, latched_qos())
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        ex.add_node(helper)
+        end = time.monotonic() + 10
+        while time.monotonic() < end and not got:
+            ex.spin_once(timeout_sec=0.05)
+        assert messages.stamp_to_ns(got[0].header.stamp) == 1_800_000_000_250_000_000
+        t, *_ = messages.trajectory_to_arrays(got[0], node.arm.joint_names)
+        assert t[0] == pytest.approx(1.8e9 + 0.25, abs=1e-6) and t[1000] - t[0] == pytest.approx(1.0, abs=1e-6)
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
 def test_bad_scenario_is_a_config_error(tmp_path):
     f = tmp_path / "s.yaml"
     src = open("config/scenarios/paper_sine.yaml").read().replace("speed: 0.6", "speed: -0.6")

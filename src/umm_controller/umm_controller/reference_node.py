@@ -1,12 +1,17 @@
 """reference_node: the scenario's tool path turned into the joint reference, published once.
 
 ``reference_trajectory`` (JointTrajectory, transient local, depth 1): q*, q*', q*'' every control
-period from t = 0 to the scenario's duration; header.stamp = 0, i.e. relative: t = 0 is the first
-state of the run (sim time 0 in lockstep, the first state's wall-clock stamp in real time).
+period from t = 0 to the scenario's duration; header.stamp = ``start_time`` (default 0, i.e.
+relative: t = 0 is the first state of the run, sim time 0 in lockstep, the first state's
+wall-clock stamp in real time; a time > 0 starts the path at that ROS time, the
+JointTrajectory convention t = header.stamp + time_from_start: for drives that publish from
+boot, where "the first state" is not the start of anything).
 /reference_path (nav_msgs/Path, transient local): the tool path p*(t) every
 ``path_decimation`` points, for plots. Invalid scenario or unreachable path: ConfigError at start.
 """
 from __future__ import annotations
+
+import math
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
@@ -28,6 +33,7 @@ PARAMETERS = ParameterTable(
     Param("scenario", "the scenario whose tool path is followed", "config/scenarios/paper_sine.yaml", kind="path"),
     Param("path_decimation", "reference_path keeps every n-th point", 10, min=1),
     Param("frame_id", "frame of reference_path", "base_link"),
+    Param("start_time", "s of ROS time the path starts at (0: at the first state of the run)", 0.0, min=0.0),
 )
 
 
@@ -52,6 +58,13 @@ def build_reference(scenario_file: str):
 
 
 
+def start_ns(seconds: float) -> int:
+    """ROS time ``seconds`` (an epoch time: ~1.8e9 s) in ns, its whole seconds and its fraction
+    converted apart (seconds * 1e9 in a double is ~256 ns off at that size)."""
+    whole = math.floor(seconds)
+    return int(whole) * 1_000_000_000 + int(round((seconds - whole) * 1e9))
+
+
 class ReferenceNode(Node):
     def __init__(self, **kwargs):
         super().__init__("reference_node", **kwargs)
@@ -60,7 +73,7 @@ class ReferenceNode(Node):
         self.exit_code = None
         self.traj_pub = self.create_publisher(JointTrajectory, topics.REFERENCE_TRAJECTORY, topics.latched_qos())
         self.path_pub = self.create_publisher(Path, topics.REFERENCE_PATH, topics.latched_qos())
-        self.traj_pub.publish(messages.reference_to_msg(self.reference, 0))
+        self.traj_pub.publish(messages.reference_to_msg(self.reference, start_ns(self.params["start_time"])))
         self.path_pub.publish(self.path_msg())
         self.get_logger().info(f"{self.scenario.name}: {len(self.reference.t)} reference points published")
 
