@@ -166,9 +166,12 @@ def test_lockstep_stack_composed_with_the_simulator_apart_is_separate_processes_
     assert launch_record(part.bag)["deployment"] == "composed stack, simulator apart"
     got = compare_bags(res.bag, part.bag)
     assert got == {t: (301, 301, None) for t in PER_STEP}, got
-    with pytest.raises(ConfigError, match="--composed idp_node,nobody: not nodes of this run: nobody"):
+    with pytest.raises(ConfigError, match="--compose idp_node,nobody: not nodes of this run: nobody"):
         launcher.run(sc, "acd_observer", run_name="bad", bags_dir=str(tmp_path), progress=False,
                      composed="idp_node,nobody")
+    with pytest.raises(ConfigError, match="--compose sim_node,idp_node: sim_node is composed with every node"):
+        launcher.run(sc, "acd_observer", run_name="bad", bags_dir=str(tmp_path), progress=False,
+                     composed="sim_node,idp_node")
     assert not (tmp_path / "bad").exists()
 
 

@@ -58,12 +58,13 @@ class IntraProcess:
     def __init__(self, nodes, host, max_chain: int = 32):
         self.nodes = list(nodes)
         self.queue = deque()
-        self.outbox = deque()      # (middleware publish, message) of a chain, sent once it has run
+        self.outbox_sends = deque()   # (middleware publish, message) of a chain, sent once it has run
+        self.outbox = deque()      # (recorder hand-off, message) of a chain, after those sends
         self._owner = None       # thread running a drain
         self.max_chain = int(max_chain)
         self._lock = threading.Lock()
         self._host = host
-        self._fans = {}          # topic published outside -> {"subscription", "callbacks", "type"}
+        self._fans = {}          # (topic, type, QoS) published outside -> {"subscription", "callbacks", "type"}
         self._resume = host.create_timer(1e-6, self._on_resume)
         self._resume.cancel()
         self.links = {}          # topic -> number of local subscribers fed by call
@@ -118,11 +119,11 @@ class IntraProcess:
             groups.setdefault(key, []).append((n, s))
         for key, members in groups.items():
             topic, msg_type = key[0], key[1]
-            fan = self._fans.get(topic)
+            fan = self._fans.get(key)
             if fan is None and len(members) < 2:
                 continue                    # one subscriber: its own subscription is the same thing
             if fan is None:
-                fan = self._fans[topic] = {"callbacks": [], "type": msg_type}
+                fan = self._fans[key] = {"callbacks": [], "type": msg_type}
                 cbs = fan["callbacks"]
 
                 def deliver(msg, _cbs=cbs):
@@ -131,13 +132,11 @@ class IntraProcess:
                     self.drain()
                 fan["subscription"] = self._host.create_subscription(msg_type, topic, deliver,
                                                                      members[0][1].qos_profile)
-            elif fan["type"] is not msg_type:
-                continue
             for n, s in members:
                 if not any(k[0] is n and k[1] == s.callback for k in fan["callbacks"]):
                     fan["callbacks"].append((n, s.callback))
                 n.destroy_subscription(s)
-            self.links[topic] = len(fan["callbacks"])
+            self.links[topic] = sum(len(f["callbacks"]) for k, f in self._fans.items() if k[0] == topic)
 
     def _wrap(self, pub, callbacks, recorders=()) -> None:
         dds_publish = pub.publish
@@ -152,13 +151,16 @@ class IntraProcess:
             if outside[0] <= 0:
                 outside[0], outside[1] = REFRESH, _count()
             outside[0] -= 1
-            if outside[1]:
-                _later = (_dds,) + _later
-            if _later:
+            send = _dds if outside[1] else None
+            if send is not None or _later:
                 if not _cbs and self._owner != threading.get_ident():
-                    for out in _later:      # not within a chain: at once
+                    if send is not None:    # not within a chain: at once
+                        send(msg)
+                    for out in _later:
                         out(msg)
-                else:                       # after the chain: off the state-to-command path
+                else:                       # after the chain: off the state-to-command path, the
+                    if send is not None:    # middleware's sends (a command to drives apart) first
+                        self.outbox_sends.append((send, msg))
                     self.outbox.extend((out, msg) for out in _later)
             if _cbs:
                 # depth first: what a callback publishes is delivered before the rest of the message
@@ -173,7 +175,7 @@ class IntraProcess:
     def drain(self) -> None:
         """Run queued deliveries, then the chain's publishes to the middleware; re-entrant calls
         (a callback that publishes) return at once and the outer loop picks their deliveries up."""
-        while self.queue or self.outbox:
+        while self.queue or self.outbox_sends or self.outbox:
             if not self._lock.acquire(blocking=False):
                 return                      # another drain (this thread's outer loop, or the other thread) runs
             self._owner = threading.get_ident()
@@ -183,9 +185,12 @@ class IntraProcess:
                     cb, msg = self.queue.popleft()
                     cb(msg)
                     n += 1
-                while self.outbox:
-                    dds, msg = self.outbox.popleft()
+                while self.outbox_sends:
+                    dds, msg = self.outbox_sends.popleft()
                     dds(msg)
+                while self.outbox and not self.outbox_sends:
+                    out, msg = self.outbox.popleft()
+                    out(msg)
             finally:
                 self.delivered += n
                 self._owner = None

@@ -161,7 +161,9 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
     edges = contract_graph(realtime, group)
     # composed with the simulator outside: a topic published outside is taken by one
     # subscription of the container's last node for the composed subscribers (the fan-out)
-    aliases = {n: group[-1] for n in group} if group and "sim_node" not in group else {}
+    aliases = ({(topic, n): group[-1] for topic, (pub, subs) in edges.items() if pub not in group
+                for n in subs if n in group and n != "recorder_node"}
+               if group and "sim_node" not in group else {})
     ctrl = next(s for s in specs if s.name == "controller_node")
     interface = ctrl.overrides.get("command_interface") or \
         ros_parameters(ctrl.params_file, ctrl.name).data.get("command_interface") or "voltage"
@@ -388,19 +390,24 @@ def run(scenario: str, mode: str = "acd_observer", run_name: str | None = None, 
 
 def composed_group(specs, composed) -> list:
     """The nodes composed into one process: none (False), every one (True) or the listed ones
-    (names, in the plan's order; the container's last one hosts the fan-out subscriptions).
-    ConfigError for a name not in the run or a list of fewer than two."""
+    (names, in the plan's order; the container's last one hosts the fan-out subscriptions), which
+    leave sim_node out unless they are every node. ConfigError for a name not in the run, a
+    list of fewer than two, or sim_node in a partial list."""
     names = [s.name for s in specs]
     if composed is True:
         return names
+    if composed is False or composed is None:
+        return []
     if not composed:
         return []
     wanted = [n for n in (composed.split(",") if isinstance(composed, str) else composed) if n]
     unknown = [n for n in wanted if n not in names]
-    if unknown or len(set(wanted)) < 2:
-        raise ConfigError("command line", f"--composed {','.join(wanted)}",
-                          f"not nodes of this run: {', '.join(unknown)} (nodes: {', '.join(names)})"
-                          if unknown else "name at least two nodes")
+    problem = (f"not nodes of this run: {', '.join(unknown)} (nodes: {', '.join(names)})" if unknown
+               else "name at least two nodes" if len(set(wanted)) < 2
+               else "sim_node is composed with every node (--composed) or stands apart (the drives): leave it out"
+               if "sim_node" in wanted and len(set(wanted)) < len(names) else None)
+    if problem:
+        raise ConfigError("command line", f"--compose {','.join(wanted)}", problem)
     return [n for n in names if n in wanted]
 
 
@@ -549,16 +556,18 @@ def main(argv=None) -> int:
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     parser.add_argument("--realtime", action="store_true",
                         help="the plant on the wall clock, nobody waits, no /clock (docs/topics.md, Real time)")
-    parser.add_argument("--composed", nargs="?", const=True, default=False, metavar="NODES",
-                        help="every node, the recorder too, in one process and one executor (composed_nodes); "
-                             "with NODES (comma-separated, e.g. all but sim_node) only those")
+    parser.add_argument("--composed", action="store_true",
+                        help="every node, the recorder too, in one process and one executor (composed_nodes)")
+    parser.add_argument("--compose", metavar="NODES",
+                        help="only these nodes in one process (comma-separated; every node but sim_node: the "
+                             "drives apart)")
     parser.add_argument("--idle-poll", action="store_true",
                         help="no CPU halts while the nodes run: a SCHED_IDLE poller per CPU (docs/launcher.md)")
     a = parser.parse_args(argv)
     try:
         res = run(a.scenario, a.mode, a.run, a.bags, a.config, a.param, a.overwrite, a.domain,
-                  a.startup_timeout, a.timeout, progress=not a.quiet, realtime=a.realtime, composed=a.composed,
-                  idle_poll=a.idle_poll)
+                  a.startup_timeout, a.timeout, progress=not a.quiet, realtime=a.realtime,
+                  composed=a.compose or a.composed, idle_poll=a.idle_poll)
     except ConfigError as exc:
         print(f"launch_experiment: {exc} (nothing started)", file=sys.stderr)
         return EXIT_CONFIG

@@ -133,8 +133,9 @@ class GraphWatcher:
     def missing(self, nodes: set, snapshot: dict | None = None, aliases: dict | None = None) -> list:
         """Contract edges among ``nodes`` not yet in the graph, as readable strings (only edges
         between started nodes count: a run without recorder has no recorder edges).
-        ``aliases`` {node: host}: a subscription of the host counts for the node (a composed
-        process takes a topic published outside once, for its nodes: umm_bringup.composition)."""
+        ``aliases`` {(topic, node): host}: the host's subscription of the topic counts for the
+        node's (a composed process takes a topic published outside once, for its nodes:
+        umm_bringup.composition)."""
         snap = snapshot or self.snapshot()
         aliases = aliases or {}
         gaps = []
@@ -143,7 +144,7 @@ class GraphWatcher:
                 gaps.append(f"{pub} publishes {topic}")
             for s in subs:
                 if s in nodes and s not in snap[topic]["subscribers"] and \
-                        aliases.get(s) not in snap[topic]["subscribers"]:
+                        aliases.get((topic, s)) not in snap[topic]["subscribers"]:
                     gaps.append(f"{s} subscribes {topic}")
         return gaps
 

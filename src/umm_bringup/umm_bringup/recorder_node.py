@@ -280,6 +280,8 @@ class RecorderNode(Node):
         self.lost = LossCounter(p["step_period"], p["step_topics"])
         self.last_activity = time.monotonic()   # wall time of the last message (not /diagnostics)
         self.idle = True
+        self._stepping = False                  # a per-step topic's message recorded: the run has begun
+        self._step_topics = frozenset(p["step_topics"])
         self._wanted = {}
         for entry in p["topics"]:
             name, _, type_name = entry.partition(":")
@@ -357,18 +359,24 @@ class RecorderNode(Node):
         its first message: putting a topic in the bag reads its message definition from disk
         (~1 ms a topic), which at the first message held the executor (composed with the
         simulator apart, three such topics at the start held the container ~3 ms, and the
-        run's first state was overwritten in its nodes' keep-last-1 input). Stops once every
-        subscribed topic is in (with ``record_all``, also when new ones are subscribed later)."""
-        with self._lock:
-            for topic in list(self._subs):
-                if self.bag.has_topic(topic):
-                    continue
-                infos = self.get_publishers_info_by_topic(topic)
-                if infos:
-                    self._add_topic(topic, [offered_qos(i) for i in infos])
-            if not self.params["record_all"] and all(t in self._subs for t in self._wanted) and \
-                    all(self.bag.has_topic(t) for t in self._subs):
-                self._known_timer.cancel()
+        run's first state was overwritten in its nodes' keep-last-1 input). Stops once the run
+        has begun (a message of a ``step_topics`` topic recorded; a topic not in by then goes in
+        at its first message, as before: a topic never published, /clock in real time, must not
+        cost a graph query a tick the whole run) or every subscribed topic is in. The graph
+        queries run outside the bag's lock (a composed real-time simulator's thread hands
+        messages in under it)."""
+        if self._stepping or (not self.params["record_all"] and all(t in self._subs for t in self._wanted)
+                             and all(self.bag.has_topic(t) for t in self._subs)):
+            self._known_timer.cancel()
+            return
+        for topic in list(self._subs):
+            if self.bag.has_topic(topic):
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if infos:
+                with self._lock:
+                    if not self.bag.has_topic(topic):
+                        self._add_topic(topic, [offered_qos(i) for i in infos])
 
     def _warn_once(self, key: str, text: str) -> None:
         if key not in self._first_error:
@@ -390,6 +398,8 @@ class RecorderNode(Node):
                     self._warn_once(f"gap:{topic}", f"{topic}: gap in the stamps (messages lost; counted)")
             self.bag.write(topic, data, log_time=now, publish_time=publish_time)
             if topic != contract.DIAGNOSTICS:       # (our own status must not keep us busy)
+                if not self._stepping and topic in self._step_topics:
+                    self._stepping = True
                 self.last_activity = time.monotonic()
                 if self.idle:
                     self.idle = False

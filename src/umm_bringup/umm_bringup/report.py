@@ -191,6 +191,8 @@ def read_bag(directory: str, label: str | None = None) -> RunData:
         raise ValueError(f"{directory}: no /reference_path in the bag: nothing to compare the tool with")
     ref = rec["/reference_path"][-1]
     ref_t = np.array([p.header.stamp.sec + p.header.stamp.nanosec * 1e-9 for p in ref.poses])
+    # a path stamped absolutely (reference_node start_time): its times on the states' clock
+    absolute = bool(ref.header.stamp.sec or ref.header.stamp.nanosec)
     ref_p = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z] for p in ref.poses])
     run = RunData(directory=directory, label=label, path=path, mode=mode, t=np.zeros(0), tool=np.zeros((0, 3)),
                   tool_source="", ref_t=ref_t, ref_p=ref_p, timing=launch.get("timing", "lockstep"),
@@ -221,6 +223,8 @@ def read_bag(directory: str, label: str | None = None) -> RunData:
     origin = 0.0
     if run.timing == "realtime" and rec["/joint_states"]:
         origin = float(_seconds([rec["/joint_states"][0][0]])[0])
+    if absolute:
+        run.ref_t = ref_t - origin
     # the observer's diagnosis estimate (docs/observer.md, "Noise") where the bag has it, else the
     # control estimate (bags of before the diagnosis observer)
     run.d_hat_control = _shift(_joint_series(rec["/observer/disturbance"], "effort", run.joint_names), origin)

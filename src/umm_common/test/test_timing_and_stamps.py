@@ -130,10 +130,13 @@ def test_idle_polling_runs_one_sched_idle_poller_per_cpu_for_the_block_and_none_
             time.sleep(0.05)
         pollers = sorted(set(_children(me)) - before)
         assert len(pollers) == 2
-        time.sleep(1.0)        # each sets SCHED_IDLE first thing, then spins
+        # each sets SCHED_IDLE first thing, then spins: running or runnable, never asleep (on a
+        # loaded machine SCHED_IDLE gets no CPU time at all, so what it has used says nothing)
+        t_end = time.monotonic() + 30
+        while time.monotonic() < t_end and not all(
+                os.sched_getscheduler(p) == os.SCHED_IDLE and state(p) == "R" for p in pollers):
+            time.sleep(0.05)
         assert all(os.sched_getscheduler(p) == os.SCHED_IDLE for p in pollers)
-        # spinning: running or runnable, never asleep (on a loaded machine SCHED_IDLE gets no CPU
-        # time at all, so what it has used says nothing)
         assert all(state(p) == "R" for p in pollers)
     assert not set(_children(me)) - before
     # a parent that dies without leaving the block: its pollers end with it
@@ -149,10 +152,15 @@ def test_idle_polling_runs_one_sched_idle_poller_per_cpu_for_the_block_and_none_
     assert len(orphans) == 1
     parent.kill()
     parent.wait()
+    def ended(pid):            # gone, or a zombie where nothing reaps orphans
+        try:
+            return state(pid) == "Z"
+        except OSError:
+            return True
     t_end = time.monotonic() + 10
-    while os.path.exists(f"/proc/{orphans[0]}") and time.monotonic() < t_end:
+    while not ended(orphans[0]) and time.monotonic() < t_end:
         time.sleep(0.05)
-    assert not os.path.exists(f"/proc/{orphans[0]}")
+    assert ended(orphans[0])
 
 
 def test_input_wait_answers_each_state_once_and_stops_waiting_for_a_dead_input():

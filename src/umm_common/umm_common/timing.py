@@ -304,27 +304,32 @@ def idle_polling(count: int | None = None, report=print):
     halted vCPU goes back to the hypervisor, and the timer or the message that should wake a
     real-time thread waits for the vCPU to be scheduled again (benchmarks/bench_wakeup.py
     measures it). The cost: every CPU shows busy, and a laptop or a vehicle's battery pays for
-    it. Where the system refuses (no SCHED_IDLE, not Linux) ``report`` gets one line and the
-    block runs as it would without. Yields the number of pollers running."""
+    it; under a cgroup CPU quota the pollers' time counts against it. One poller per CPU this
+    process may run on (its affinity). Where the system refuses (no SCHED_IDLE, not Linux)
+    ``report`` gets one line and the block runs as it would without. Yields the number of
+    pollers started."""
     procs = []
     dma = None
-    if sys.platform.startswith("linux"):
-        try:
-            dma = open("/dev/cpu_dma_latency", "wb", buffering=0)
-            dma.write((0).to_bytes(4, sys.byteorder))
-        except OSError:
-            dma = None                       # not writable here: the pollers alone
-        for _ in range(count if count is not None else (os.cpu_count() or 1)):
-            try:
-                procs.append(subprocess.Popen([sys.executable, "-c", _POLLER, str(os.getpid())],
-                                              stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                              stderr=subprocess.DEVNULL))
-            except OSError as exc:
-                report(f"idle polling: a poller did not start ({exc}); CPUs may halt when idle")
-                break
-    else:
-        report("idle polling: Linux only; CPUs halt when idle as usual")
     try:
+        if sys.platform.startswith("linux"):
+            try:
+                dma = open("/dev/cpu_dma_latency", "wb", buffering=0)
+                dma.write((0).to_bytes(4, sys.byteorder))
+            except OSError:
+                if dma is not None:          # not writable here: the pollers alone
+                    dma.close()
+                dma = None
+            cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+            for _ in range(count if count is not None else cpus):
+                try:
+                    procs.append(subprocess.Popen([sys.executable, "-c", _POLLER, str(os.getpid())],
+                                                  stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                                  stderr=subprocess.DEVNULL))
+                except OSError as exc:
+                    report(f"idle polling: a poller did not start ({exc}); CPUs may halt when idle")
+                    break
+        else:
+            report("idle polling: Linux only; CPUs halt when idle as usual")
         yield len(procs)
     finally:
         for p in procs:

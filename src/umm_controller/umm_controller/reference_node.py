@@ -73,18 +73,20 @@ class ReferenceNode(Node):
         self.exit_code = None
         self.traj_pub = self.create_publisher(JointTrajectory, topics.REFERENCE_TRAJECTORY, topics.latched_qos())
         self.path_pub = self.create_publisher(Path, topics.REFERENCE_PATH, topics.latched_qos())
-        self.traj_pub.publish(messages.reference_to_msg(self.reference, start_ns(self.params["start_time"])))
+        self.start_ns = start_ns(self.params["start_time"])
+        self.traj_pub.publish(messages.reference_to_msg(self.reference, self.start_ns))
         self.path_pub.publish(self.path_msg())
         self.get_logger().info(f"{self.scenario.name}: {len(self.reference.t)} reference points published")
 
     def path_msg(self) -> Path:
         msg = Path()
         msg.header.frame_id = self.params["frame_id"]
+        msg.header.stamp = messages.ns_to_stamp(self.start_ns)      # 0: relative, as the trajectory
         t = self.reference.t[::self.params["path_decimation"]]
         for tk, p in zip(t, self.path.positions(t)):
             ps = PoseStamped()
             ps.header.frame_id = self.params["frame_id"]
-            ps.header.stamp = messages.ns_to_stamp(messages.seconds_to_ns(float(tk)))
+            ps.header.stamp = messages.ns_to_stamp(self.start_ns + messages.seconds_to_ns(float(tk)))
             ps.pose.position.x, ps.pose.position.y, ps.pose.position.z = (float(v) for v in p)
             ps.pose.orientation.w = 1.0
             msg.poses.append(ps)
