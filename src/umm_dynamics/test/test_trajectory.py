@@ -37,3 +37,34 @@ def test_a_non_finite_time_is_refused(t):
         ramp().sample(t)
     with pytest.raises(ValueError, match="finite"):
         ramp().sample_jerk(t)
+
+
+def test_absolute_reference_is_immune_to_a_missed_first_state():
+    """A reference stamped absolutely (reference_node start_time) through the message and back:
+    a node whose first state is a later one samples it at the states' own times, i.e. as the
+    relative reference is sampled from the true start; a relative reference anchored on that
+    late first state is off by the states it missed."""
+    from umm_common import messages
+    from umm_dynamics.trajectory import AnchoredReference
+
+    names = ["a", "b"]
+    t = np.arange(0.0, 1.0 + 1e-9, 0.001)
+    q = np.column_stack([np.sin(3 * t), t ** 2])
+    qd = np.column_stack([3 * np.cos(3 * t), 2 * t])
+    qdd = np.column_stack([-9 * np.sin(3 * t), 2 + 0 * t])
+    rel = JointReference(names, t, q, qd, qdd)
+    start = 1_800_000_000_250_000_000                      # ns of ROS time
+    msg = messages.reference_to_msg(rel, start)
+    absolute = AnchoredReference()
+    absolute.set(JointReference(names, *messages.trajectory_to_arrays(msg, names)),
+                 relative=messages.stamp_to_ns(msg.header.stamp) == 0)
+    late = AnchoredReference()
+    late.set(rel, relative=True)
+    first = start + 5_000_000                              # the states 0-4 never seen
+    for ref in (absolute, late):
+        ref.anchor(first)
+    for k in (5, 10, 400):
+        stamp = start + k * 1_000_000
+        # (absolute times are doubles of ~1.8e9 s: 0.24 us apart, ~1e-6 rad at these speeds)
+        np.testing.assert_allclose(absolute.sample(stamp)[0], rel.sample(k * 1e-3)[0], atol=1e-5)
+    assert abs(late.sample(start + 10_000_000)[0][0] - rel.sample(0.010)[0][0]) > 1e-3
