@@ -64,7 +64,7 @@ class IntraProcess:
         self.max_chain = int(max_chain)
         self._lock = threading.Lock()
         self._host = host
-        self._fans = {}          # (topic, type, QoS) published outside -> {"subscription", "callbacks", "type"}
+        self._fans = {}          # (topic, type, QoS) published outside -> {"subscription", "callbacks"}
         self._resume = host.create_timer(1e-6, self._on_resume)
         self._resume.cancel()
         self.links = {}          # topic -> number of local subscribers fed by call
@@ -123,7 +123,7 @@ class IntraProcess:
             if fan is None and len(members) < 2:
                 continue                    # one subscriber: its own subscription is the same thing
             if fan is None:
-                fan = self._fans[key] = {"callbacks": [], "type": msg_type}
+                fan = self._fans[key] = {"callbacks": []}
                 cbs = fan["callbacks"]
 
                 def deliver(msg, _cbs=cbs):

@@ -396,8 +396,6 @@ def composed_group(specs, composed) -> list:
     names = [s.name for s in specs]
     if composed is True:
         return names
-    if composed is False or composed is None:
-        return []
     if not composed:
         return []
     wanted = [n for n in (composed.split(",") if isinstance(composed, str) else composed) if n]

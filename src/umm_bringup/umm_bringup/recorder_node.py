@@ -295,7 +295,6 @@ class RecorderNode(Node):
         self._idle_timer = self.create_timer(min(0.05, p["idle_time"] / 3), self._check_idle, clock=wall)
         self._diag_timer = self.create_timer(p["diagnostics_period"], self.report, clock=wall)
         self._lost_timer = self.create_timer(LOST_POLL_PERIOD, self.poll_lost, clock=wall)
-        self._known_timer = self.create_timer(p["discovery_period"], self._add_known_topics, clock=wall)
         self.get_logger().info(f"recording to {self.bag.directory} "
                                f"({len(self._wanted)} topics{', and every other' if p['record_all'] else ''})")
 
@@ -339,11 +338,21 @@ class RecorderNode(Node):
         self._lost_events[topic] = message_lost_event(sub)
 
     def _discover(self) -> None:
-        if not self.params["record_all"] and all(t in self._subs for t in self._wanted):
-            # every wanted topic is subscribed (typed ones from the start): no graph scans any more
-            # (each takes the executor's thread ~0.2 ms, the GIL a 1 kHz composed loop needs)
+        """The graph, every ``discovery_period`` until the run has begun: the wanted topics not
+        typed in ``topics`` (or every topic, ``record_all``) subscribed once they appear, and
+        each subscribed topic put into the bag once its publishers are known
+        (:meth:`_add_known_topics`)."""
+        subscribed = not self.params["record_all"] and all(t in self._subs for t in self._wanted)
+        if not subscribed:
+            self._subscribe_new()
+        if not self._stepping:
+            self._add_known_topics()
+        if subscribed and (self._stepping or all(self.bag.has_topic(t) for t in self._subs)):
+            # no graph scans any more (each takes the executor's thread ~0.2 ms, the GIL a 1 kHz
+            # composed loop needs)
             self._timer.cancel()
-            return
+
+    def _subscribe_new(self) -> None:
         for topic, types in self.get_topic_names_and_types():
             if topic in self._subs or topic in HIDDEN:
                 continue
@@ -359,16 +368,12 @@ class RecorderNode(Node):
         its first message: putting a topic in the bag reads its message definition from disk
         (~1 ms a topic), which at the first message held the executor (composed with the
         simulator apart, three such topics at the start held the container ~3 ms, and the
-        run's first state was overwritten in its nodes' keep-last-1 input). Stops once the run
+        run's first state was overwritten in its nodes' keep-last-1 input). Not once the run
         has begun (a message of a ``step_topics`` topic recorded; a topic not in by then goes in
         at its first message, as before: a topic never published, /clock in real time, must not
-        cost a graph query a tick the whole run) or every subscribed topic is in. The graph
+        cost a graph query a tick the whole run). The graph
         queries run outside the bag's lock (a composed real-time simulator's thread hands
         messages in under it)."""
-        if self._stepping or (not self.params["record_all"] and all(t in self._subs for t in self._wanted)
-                             and all(self.bag.has_topic(t) for t in self._subs)):
-            self._known_timer.cancel()
-            return
         for topic in list(self._subs):
             if self.bag.has_topic(topic):
                 continue

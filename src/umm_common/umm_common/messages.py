@@ -7,6 +7,7 @@ Joint-name reordering (a JointState's names in any order) is defined here once.
 from __future__ import annotations
 
 import array
+import math
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -33,6 +34,13 @@ def ns_to_stamp(ns: int) -> Time:
 def seconds_to_ns(t: float) -> int:
     """Sim seconds to integer nanoseconds (rounded: k * 1 ms stays exact)."""
     return int(round(t * 1e9))
+
+
+def epoch_seconds_to_ns(t: float) -> int:
+    """ROS time ``t`` s (an epoch time, ~1.8e9 s) to integer nanoseconds, its whole seconds and
+    its fraction converted apart (t * 1e9 in a double is ~256 ns off at that size)."""
+    whole = math.floor(t)
+    return int(whole) * 1_000_000_000 + int(round((t - whole) * 1e9))
 
 
 def permutation(names, joint_names) -> np.ndarray | None:

@@ -11,8 +11,6 @@ boot, where "the first state" is not the start of anything).
 """
 from __future__ import annotations
 
-import math
-
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from rclpy.node import Node
@@ -58,13 +56,6 @@ def build_reference(scenario_file: str):
 
 
 
-def start_ns(seconds: float) -> int:
-    """ROS time ``seconds`` (an epoch time: ~1.8e9 s) in ns, its whole seconds and its fraction
-    converted apart (seconds * 1e9 in a double is ~256 ns off at that size)."""
-    whole = math.floor(seconds)
-    return int(whole) * 1_000_000_000 + int(round((seconds - whole) * 1e9))
-
-
 class ReferenceNode(Node):
     def __init__(self, **kwargs):
         super().__init__("reference_node", **kwargs)
@@ -73,7 +64,7 @@ class ReferenceNode(Node):
         self.exit_code = None
         self.traj_pub = self.create_publisher(JointTrajectory, topics.REFERENCE_TRAJECTORY, topics.latched_qos())
         self.path_pub = self.create_publisher(Path, topics.REFERENCE_PATH, topics.latched_qos())
-        self.start_ns = start_ns(self.params["start_time"])
+        self.start_ns = messages.epoch_seconds_to_ns(self.params["start_time"])
         self.traj_pub.publish(messages.reference_to_msg(self.reference, self.start_ns))
         self.path_pub.publish(self.path_msg())
         self.get_logger().info(f"{self.scenario.name}: {len(self.reference.t)} reference points published")
