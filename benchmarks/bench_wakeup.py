@@ -25,13 +25,14 @@ import statistics
 import sys
 import threading
 import time
+from contextlib import nullcontext
 
 import numpy as np
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
 sys.path.insert(0, os.path.join(ROOT, "src", "umm_common"))
 
-from umm_common.timing import realtime_scheduling  # noqa: E402
+from umm_common.timing import idle_polling, realtime_scheduling  # noqa: E402
 
 
 def wake_loop(seconds: float, period: float) -> np.ndarray:
@@ -51,9 +52,7 @@ def wake_loop(seconds: float, period: float) -> np.ndarray:
     return late
 
 
-def _spin(stop, idle_class=False):
-    if idle_class:
-        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+def _spin(stop):
     while not stop.is_set():
         pass
 
@@ -70,9 +69,9 @@ def run_variant(name: str, seconds: float, period: float, priority: int) -> np.n
     extra = []
     if "busy other core" in name:
         extra.append(multiprocessing.Process(target=_spin, args=(stop_p,), daemon=True))
-    if "idle pollers" in name:
-        extra += [multiprocessing.Process(target=_spin, args=(stop_p, True), daemon=True)
-                  for _ in range(os.cpu_count() or 1)]
+    # the launcher's --idle-poll pollers, without its cpu_dma_latency (a variant of its own)
+    pollers = (idle_polling(report=lambda s: print(s, file=sys.stderr), dma_latency=False)
+               if "idle pollers" in name else nullcontext())
     dma = None
     if "cpu_dma_latency" in name:
         try:
@@ -85,7 +84,8 @@ def run_variant(name: str, seconds: float, period: float, priority: int) -> np.n
     for e in extra:
         e.start()
     try:
-        with realtime_scheduling(priority if "FIFO" in name else 0, report=lambda s: print(s, file=sys.stderr)):
+        with pollers, realtime_scheduling(priority if "FIFO" in name else 0,
+                                          report=lambda s: print(s, file=sys.stderr)):
             if "GIL" in name:     # the worker thread is normal scheduling, as the executor's would be
                 for tid in (int(t) for t in os.listdir("/proc/self/task")):
                     if tid != threading.get_native_id():

@@ -27,8 +27,8 @@ controller_node:
     id_payload: true            # also identify a point payload at the tool (kg)
     id_payload_max: 5.0         # kg, projection bound
     control_period: 0.001       # s, dt of the very first step (the launcher passes the scenario's)
-    timing: lockstep            # lockstep: wait for P and D^ of each state | realtime: wait at most input_wait
-    input_wait: 0.3             # realtime: x control_period, longest wait of a state for its own P and D^
+    timing: lockstep            # lockstep: wait for P and D^ of each state | realtime: answer at once
+    input_wait: 0.0             # realtime: x control_period, longest wait of a state for its own P and D^
     delay_compensation: true    # realtime: predict the state to when the command acts (its age)
     command_transport: 0.0      # s, realtime: command publish -> drive applies it (added to the age)
     use_drive_states: false     # true: alpha' from drive_states instead of ip q'

@@ -295,7 +295,7 @@ _POLLER = ("import ctypes, os, signal, sys\n"
 
 
 @contextmanager
-def idle_polling(count: int | None = None, report=print):
+def idle_polling(count: int | None = None, report=print, dma_latency: bool = True):
     """For the ``with`` block, no CPU halts when it runs out of work: one poller process per CPU
     (``count``, default every CPU) spinning on SCHED_IDLE, which any other thread preempts at
     once, so an idle CPU polls instead of halting (the kernel's ``idle=poll``, for a machine where
@@ -306,13 +306,16 @@ def idle_polling(count: int | None = None, report=print):
     measures it). The cost: every CPU shows busy, and a laptop or a vehicle's battery pays for
     it; under a cgroup CPU quota the pollers' time counts against it. One poller per CPU this
     process may run on (its affinity). Where the system refuses (no SCHED_IDLE, not Linux)
-    ``report`` gets one line and the block runs as it would without. Yields the number of
+    ``report`` gets one line and the block runs as it would without. ``dma_latency`` False: the
+    pollers alone (benchmarks/bench_wakeup.py measures the two apart). Yields the number of
     pollers started."""
     procs = []
     dma = None
     try:
         if sys.platform.startswith("linux"):
             try:
+                if not dma_latency:
+                    raise OSError("not asked for")
                 dma = open("/dev/cpu_dma_latency", "wb", buffering=0)
                 dma.write((0).to_bytes(4, sys.byteorder))
             except OSError:

@@ -12,12 +12,14 @@ the mode uses). After ``input_timeout`` s of wall time (or when a newer state ar
 computed with what is there, in the mode those inputs allow (modes.degraded_mode), with WARN;
 an input that timed out is then not waited for again until one of its messages arrives.
 
-``timing: realtime`` (a plant that does not wait): a state whose own inputs (those its mode
-needs, carrying its stamp) are in is answered at once; else it waits for them at most
-``input_wait`` x ``control_period`` of wall time (umm_common.timing.InputWait: a one-shot timer,
-never blocking the executor), then is answered from the freshest there are (their stamps say
-how old). An input that missed a wait is not waited for again until one comes within the wait
-of its state (a dead node costs one wait). ``delay_compensation``: the command acts when it
+``timing: realtime`` (a plant that does not wait): a state is answered at once from the
+freshest inputs there are (their stamps say how old: composed, the chain delivers the state's
+own P and D^ before the state; across processes they are the previous state's). With
+``input_wait`` > 0 a state whose own inputs (those its mode needs, carrying its stamp) are not
+in waits for them at most ``input_wait`` x ``control_period`` of wall time
+(umm_common.timing.InputWait: a one-shot timer, never blocking the executor); an input that
+missed a wait is not waited for again until one comes within the wait of its state (a dead
+node costs one wait). ``delay_compensation``: the command acts when it
 reaches the drive, not at the state's stamp, so the state is predicted that far ahead (lead =
 the state's age when the command is computed + ``command_transport``, at most one period:
 q + q' lead + q*'' lead^2 / 2, q' + q*'' lead) and the reference sampled there. An input older
@@ -113,7 +115,7 @@ PARAMETERS = ParameterTable(
     Param("command_transport", "s, realtime: expected time from publishing a command to the drive applying it",
           0.0, min=0.0),
     Param("input_wait", "realtime: longest wait of a state for its own P and D^, as a fraction of "
-          "control_period (0: answer at once from the freshest)", 0.3, min=0.0, max=1.0),
+          "control_period (0, the default: answer at once from the freshest)", 0.0, min=0.0, max=1.0),
     Param("diagnostics_period", "s of wall time between /diagnostics reports", 1.0, min=0.0, above=True),
 )
 
