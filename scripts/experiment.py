@@ -407,7 +407,8 @@ def _results_body(readme: str, runs, pics, fig_dir: str, shown: list) -> list:
                  "detection latency after the t = 2 s friction rise):", ""] + obs + [""]
     rt = report.realtime_table(runs)
     if rt:
-        body += ["Real time (the plant on the wall clock, nobody waits; `--realtime`; composed: every node, the "
+        body += ["Real time (the plant on the wall clock, waiting for no command; the controller answers each state "
+                 "at once from the freshest P and D^; `--realtime`; composed: every node, the "
                  "recorder too, in one process, intra-process delivery; processes: every node its own process; "
                  "latency = state published to command in; the bag's receive times, composed, are when the "
                  "recorder took each message after its chain):", ""] + rt + [""]

@@ -553,7 +553,8 @@ def main(argv=None) -> int:
     parser.add_argument("--timeout", type=float, help="s for the whole run (default from the scenario)")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     parser.add_argument("--realtime", action="store_true",
-                        help="the plant on the wall clock, nobody waits, no /clock (docs/topics.md, Real time)")
+                        help="the plant on the wall clock, waiting for no command, no /clock "
+                             "(docs/topics.md, Real time)")
     parser.add_argument("--composed", action="store_true",
                         help="every node, the recorder too, in one process and one executor (composed_nodes)")
     parser.add_argument("--compose", metavar="NODES",

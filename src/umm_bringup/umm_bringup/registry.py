@@ -25,14 +25,16 @@ def node_class(name: str):
     return getattr(importlib.import_module(module), cls)
 
 #: ``NODE:KEY:=VALUE`` overrides of a real-time run (launcher ``--realtime``, the experiment's
-#: real-time runs, benchmarks/bench_realtime.py): the plant on the wall clock, nobody waits for
-#: a slow input, no /clock, every node on ROS (wall) time, the observer's analysis residual off
-#: the per-step path (one message per step per producer), and the processes on SCHED_FIFO
-#: (``realtime_priority``; normal scheduling where the system refuses it): the simulator (the
-#: drives) at 50, controller_manager's default ``thread_priority``; the controller next, so that
-#: it answers a state before idp and observer compute theirs (in separate processes they all
-#: wake on the same state, and the controller uses their previous one); then idp and observer;
-#: the recorder last, above everything else on the machine. A composed process takes the highest.
+#: real-time runs, benchmarks/bench_realtime.py): the plant on the wall clock, waiting for no
+#: command (the controller answers each state at once from the freshest P and D^, its
+#: input_wait 0; the observer waits at most input_wait x the period for the state's own P), no
+#: /clock, every node on ROS (wall) time, the observer's analysis residual off the per-step path
+#: (one message per step per producer), and the processes on SCHED_FIFO (``realtime_priority``;
+#: normal scheduling where the system refuses it): the simulator (the drives) at 50,
+#: controller_manager's default ``thread_priority``; the controller next, so that it answers a
+#: state before idp and observer compute theirs (in separate processes they all wake on the same
+#: state, and the controller uses their previous one); then idp and observer; the recorder last,
+#: above everything else on the machine. A composed process takes the highest.
 REALTIME_PRIORITY = 50
 REALTIME_PRIORITIES = {"sim_node": REALTIME_PRIORITY, "controller_node": REALTIME_PRIORITY - 1,
                        "idp_node": REALTIME_PRIORITY - 5, "observer_node": REALTIME_PRIORITY - 5,

@@ -139,6 +139,16 @@ def test_idle_polling_runs_one_sched_idle_poller_per_cpu_for_the_block_and_none_
         assert all(os.sched_getscheduler(p) == os.SCHED_IDLE for p in pollers)
         assert all(state(p) == "R" for p in pollers)
     assert not set(_children(me)) - before
+    # the pollers alone (dma_latency False): /dev/cpu_dma_latency is not opened
+    with idle_polling(count=1, dma_latency=False) as n:
+        assert n == 1
+        fds = []
+        for fd in os.listdir("/proc/self/fd"):
+            try:
+                fds.append(os.readlink(f"/proc/self/fd/{fd}"))
+            except OSError:         # (the listing's own descriptor, closed by now)
+                pass
+        assert "/dev/cpu_dma_latency" not in fds
     # a parent that dies without leaving the block: its pollers end with it
     parent = subprocess.Popen([sys.executable, "-c",
                                "import os, sys, time\n"

@@ -294,6 +294,22 @@ _POLLER = ("import ctypes, os, signal, sys\n"
            "    pass\n")
 
 
+def _wait_polling(procs, limit: float = 2.0) -> int:
+    """Wait until every poller runs on SCHED_IDLE (a fresh interpreter takes tens of ms to get
+    there), at most ``limit`` s; how many do."""
+    end = time.monotonic() + limit
+    while True:
+        ready = 0
+        for p in procs:
+            try:
+                ready += p.poll() is None and os.sched_getscheduler(p.pid) == os.SCHED_IDLE
+            except OSError:          # gone already
+                pass
+        if ready == len(procs) or time.monotonic() >= end or all(p.poll() is not None for p in procs):
+            return ready
+        time.sleep(0.005)
+
+
 @contextmanager
 def idle_polling(count: int | None = None, report=print, dma_latency: bool = True):
     """For the ``with`` block, no CPU halts when it runs out of work: one poller process per CPU
@@ -307,21 +323,21 @@ def idle_polling(count: int | None = None, report=print, dma_latency: bool = Tru
     it; under a cgroup CPU quota the pollers' time counts against it. One poller per CPU this
     process may run on (its affinity). Where the system refuses (no SCHED_IDLE, not Linux)
     ``report`` gets one line and the block runs as it would without. ``dma_latency`` False: the
-    pollers alone (benchmarks/bench_wakeup.py measures the two apart). Yields the number of
-    pollers started."""
+    pollers alone (benchmarks/bench_wakeup.py measures the two apart). The block starts once
+    every poller spins on SCHED_IDLE (at most 2 s; ``report`` says how many did when not all).
+    Yields the number of pollers started."""
     procs = []
     dma = None
     try:
         if sys.platform.startswith("linux"):
-            try:
-                if not dma_latency:
-                    raise OSError("not asked for")
-                dma = open("/dev/cpu_dma_latency", "wb", buffering=0)
-                dma.write((0).to_bytes(4, sys.byteorder))
-            except OSError:
-                if dma is not None:          # not writable here: the pollers alone
-                    dma.close()
-                dma = None
+            if dma_latency:
+                try:
+                    dma = open("/dev/cpu_dma_latency", "wb", buffering=0)
+                    dma.write((0).to_bytes(4, sys.byteorder))
+                except OSError:
+                    if dma is not None:      # not writable here: the pollers alone
+                        dma.close()
+                    dma = None
             cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
             for _ in range(count if count is not None else cpus):
                 try:
@@ -331,6 +347,10 @@ def idle_polling(count: int | None = None, report=print, dma_latency: bool = Tru
                 except OSError as exc:
                     report(f"idle polling: a poller did not start ({exc}); CPUs may halt when idle")
                     break
+            polling = _wait_polling(procs)
+            if polling < len(procs):
+                report(f"idle polling: {polling} of {len(procs)} pollers on SCHED_IDLE within 2 s; "
+                       "CPUs may halt when idle")
         else:
             report("idle polling: Linux only; CPUs halt when idle as usual")
         yield len(procs)

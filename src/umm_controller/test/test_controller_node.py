@@ -256,6 +256,27 @@ def test_realtime_state_waits_for_its_own_inputs(ctx):
     helper.destroy_node()
 
 
+def test_realtime_default_answers_at_once_from_the_previous_inputs(ctx):
+    """The default input_wait (0): a state whose own P and D^ are not in is answered from the
+    freshest (one state old, the ages say so) without a wait: nothing waited out, nothing
+    marked late, the command the core's on the older inputs."""
+    node, helper, ex, got, pubs = make(ctx, mode="acd_observer", timing="realtime", control_period=1.0,
+                                       max_input_age=5.0, delay_compensation=False)
+    assert node.params["input_wait"] == 0.0
+    pubs["ref"].publish(messages.reference_to_msg(REF))
+    assert spin_until(ex, lambda: node.reference.ready)
+    D_old = np.full(3, -7.0)
+    publish_inputs(pubs, 1_000_000_000, P, D_old)
+    assert spin_until(ex, lambda: "D" in node._fresh_inputs.latest and "P" in node._fresh_inputs.latest)
+    pubs["/joint_states"].publish(messages.arrays_to_joint_state(2_000_000_000, NAMES, Q, QD, np.zeros(3)))
+    assert spin_until(ex, lambda: len(got) == 1)
+    assert node._fresh_inputs.waited_out == 0 and node._fresh_inputs.late == set()
+    assert node.ages["D"].max == pytest.approx(1.0) and node.ages["P"].max == pytest.approx(1.0)
+    np.testing.assert_allclose(got[0], core_command(1.0, P, D_old / 100.0), rtol=1e-12)
+    node.destroy_node()
+    helper.destroy_node()
+
+
 def test_realtime_wait_ends_then_a_late_input_is_not_waited_for(ctx):
     """A D^ that misses the wait: the state is answered from the freshest D^ (one state old,
     its age counted) when the wait ends; the next states do not wait for D^ again until a D^
