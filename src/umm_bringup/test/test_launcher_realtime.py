@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[3]
 @pytest.mark.parametrize("composed,period", [(False, 0.004), (True, 0.001)], ids=["processes", "composed"])
 def test_realtime_run_through_the_launcher(tmp_path, composed, period):
     """Separate processes at 250 Hz, composed at 1 kHz: the rates where each closes the loop on
-    a 2-core machine (README, Performance)."""
+    a 2-core machine (docs/performance.md)."""
     import yaml
     sc = short_scenario(str(ROOT / "config/scenarios/paper_circle.yaml"), 1.0, str(tmp_path / "sc"))
     data = yaml.safe_load(open(sc))

@@ -28,7 +28,7 @@ CIRCLE = os.path.join(ROOT, "config/scenarios/paper_circle.yaml")
 MODE = "acd_observer"
 CYCLE = 0.001       # s: the controller_manager's update rate, 1 kHz (the scenario's period)
 BROADCAST = 2       # joint_state_broadcaster at 500 Hz: the control nodes run at 2 ms, what one
-                    # Python process holds in real time on 2 shared cores (README "Performance")
+                    # Python process holds in real time on 2 shared cores (docs/performance.md)
 DOMAIN = 59
 STANDIN = os.path.join(os.path.dirname(os.path.abspath(__file__)), "ros2_control_standin.py")
 

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "..", ".."))
-PERIOD = 0.004          # 250 Hz: the rate separate processes hold on 2 cores (README Performance)
+PERIOD = 0.004          # 250 Hz: the rate separate processes hold on 2 cores (docs/performance.md)
 DURATION = 1.5
 
 
