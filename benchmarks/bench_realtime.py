@@ -11,7 +11,9 @@ intra-process delivery) and real time with the simulator in its own process and 
 composed (``--composed`` with every node but sim_node: the drives apart, as real drives are).
 By default, the first three (``--deployments`` picks). Per run: the tool error (max / RMS over t >= 0.5 s,
 from the bag's ground truth), the observers' worst NRMS error (umm_bringup.report), the
-state-to-command latency the simulator measured (p50 / p99 / p99.9 / max), missed periods.
+state-to-command latency the simulator measured (p50 / p99 / p99.9 / max), missed periods, and
+the host's steal over the run (umm_common.timing.cpu_steal: CPU time the hypervisor gave to
+others while this VM had work, which nothing inside the VM gets back).
 
 ``--in-process``: the composed nodes and the recorder in this very process (umm_bringup.inprocess),
 which also gives the CPU time of the process per control period (from the simulation's start
@@ -31,7 +33,7 @@ os.environ.setdefault("UMM_ROOT", ROOT)
 from umm_bringup import launcher, report  # noqa: E402
 from umm_bringup.inprocess import run_in_process, short_scenario  # noqa: E402
 from umm_bringup.registry import REALTIME_OVERRIDES, REALTIME_PRIORITIES, REALTIME_PRIORITY  # noqa: E402
-from umm_common.timing import idle_polling  # noqa: E402
+from umm_common.timing import cpu_steal, idle_polling, steal_share  # noqa: E402
 
 REALTIME = list(REALTIME_OVERRIDES)
 DEFAULT_DEPLOYMENTS = ("lockstep, processes", "real time, processes", "real time, composed")
@@ -89,9 +91,11 @@ def via_launcher(a, periods) -> list:
                 continue
             kind = 's' if composed is STACK else 'c' if composed else 'p'
             name = f"bench_{'rt' if realtime else 'ls'}_{kind}_{ms:g}ms"
+            before = cpu_steal()
             res = launcher.run(sc, a.mode, run_name=name, bags_dir=os.path.join(out, "bags"), overwrite=True,
                                progress=False, realtime=realtime, composed=composed, idle_poll=poll,
                                extra=with_priority(a.priority) + a.param if realtime else None)
+            steal = steal_share(before, cpu_steal())
             emax, erms, nrms = run_stats(res.bag)
             s = summary_values(res.sim_summary)
             steps = int(s.get("steps", 0))
@@ -100,10 +104,12 @@ def via_launcher(a, periods) -> list:
                    if realtime else "-")
             rows.append(f"| {ms:g} ms | {label} | {'on' if poll else 'off'} | {emax:.2f} / {erms:.2f} | {nrms:.1f} % | "
                         f"{lat} | "
-                        + (f"{100.0 * missed / max(steps, 1):.1f} % |" if realtime else "- |"))
+                        + (f"{100.0 * missed / max(steps, 1):.1f} % |" if realtime else "- |")
+                        + f" {steal:.1f} |")
             print(rows[-1], flush=True)
     return ["| period | timing, deployment | idle polling | tool error max / RMS, mm | worst observer NRMS | "
-            "latency p50 / p99 / p99.9 / max, ms | missed periods |", "|---|---|---|---|---|---|---|"] + rows
+            "latency p50 / p99 / p99.9 / max, ms | missed periods | host steal, % |",
+            "|---|---|---|---|---|---|---|---|"] + rows
 
 
 def runs(a, periods):
@@ -125,12 +131,14 @@ def in_process(a, periods) -> list:
     for k, ms, poll in runs(a, periods):
         sc = scenario_with_period(a.duration, ms * 1e-3, out)
         kept = {}
+        before = cpu_steal()
         with idle_polling() if poll else nullcontext():
             r = run_in_process(sc, a.mode, run_dir=os.path.join(out, f"bag_{ms:g}ms"),
                                extra=with_priority(a.priority) + a.param,
                                domain_id=60 + k, record=not a.no_record, intra_process=not a.no_intra_process,
                                keep=lambda nodes: kept.update(sim=nodes["sim_node"].counters(),
                                                               ctl=nodes["controller_node"].statuses()))
+        steal = steal_share(before, cpu_steal())
         s = kept["sim"]
         ctl = {v.key: v.value for v in kept["ctl"][0].values}
         steps = s["steps"]
@@ -139,11 +147,12 @@ def in_process(a, periods) -> list:
                     f"{s['latency_p50_ms']} / "
                     f"{s['latency_p99_ms']} / {s['latency_p99.9_ms']} / {s['latency_max_ms']} | "
                     f"{100.0 * s['missed_periods'] / max(steps, 1):.1f} % | {1e3 * r.cpu_time / steps:.2f} | "
-                    f"{ctl.get('lead_p50_ms', '-')} / {ctl.get('lead_p99_ms', '-')} |")
+                    f"{ctl.get('lead_p50_ms', '-')} / {ctl.get('lead_p99_ms', '-')} | {steal:.1f} |")
         print(rows[-1], flush=True)
     return ["| period | idle polling | tool error max / RMS, mm | worst observer NRMS | latency p50 / p99 / p99.9 / "
-            "max, ms (last 1000 periods) | missed periods | CPU per period, ms | controller lead p50 / p99, ms |",
-            "|---|---|---|---|---|---|---|---|"] + rows
+            "max, ms (last 1000 periods) | missed periods | CPU per period, ms | controller lead p50 / p99, ms | "
+            "host steal, % |",
+            "|---|---|---|---|---|---|---|---|---|"] + rows
 
 
 def main() -> int:

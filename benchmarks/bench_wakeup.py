@@ -32,7 +32,7 @@ import numpy as np
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
 sys.path.insert(0, os.path.join(ROOT, "src", "umm_common"))
 
-from umm_common.timing import idle_polling, realtime_scheduling  # noqa: E402
+from umm_common.timing import cpu_steal, idle_polling, realtime_scheduling, steal_share  # noqa: E402
 
 
 def wake_loop(seconds: float, period: float) -> np.ndarray:
@@ -114,23 +114,27 @@ def main() -> int:
                 "event, SCHED_FIFO, busy other core", "event, SCHED_FIFO, idle pollers",
                 "event, SCHED_FIFO, GIL", "event, SCHED_FIFO, GIL, idle pollers"]
     rows = {v: [] for v in variants}
+    steal = {v: [] for v in variants}
     for _r in range(a.repeats):
         for v in variants:               # alternated: the VM's speed drifts within minutes
+            before = cpu_steal()
             late = run_variant(v, a.seconds, a.period, a.priority)
+            steal[v].append(steal_share(before, cpu_steal()))
             rows[v].append(late)
     print(f"{a.repeats} x {a.seconds:g} s at {a.period * 1e3:g} ms per variant, alternated; "
           f"lateness of the wake-up after its deadline; missed = later than one period")
     print()
     print("| loop | lateness p50 / p99 / p99.9 / max, ms | missed periods, median (min-max) "
-          "| wake-ups later than 0.3 ms |")
-    print("|---|---|---|---|")
+          "| wake-ups later than 0.3 ms | host steal, % of CPU time |")
+    print("|---|---|---|---|---|")
     for v in variants:
         allv = np.concatenate(rows[v]) * 1e3
         p50, p99, p999 = np.percentile(allv, [50, 99, 99.9])
         miss = [100.0 * np.mean(r > a.period) for r in rows[v]]
         over = 100.0 * np.mean(allv > 0.3)
         print(f"| {v} | {p50:.3f} / {p99:.3f} / {p999:.3f} / {allv.max():.3f} | "
-              f"{statistics.median(miss):.2f} % ({min(miss):.2f}-{max(miss):.2f}) | {over:.2f} % |")
+              f"{statistics.median(miss):.2f} % ({min(miss):.2f}-{max(miss):.2f}) | {over:.2f} % | "
+              f"{statistics.median(steal[v]):.1f} |")
     return 0
 
 

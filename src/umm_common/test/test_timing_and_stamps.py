@@ -238,3 +238,19 @@ def test_warm_caller_lookup_leaves_no_module_for_the_loggers_first_call():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     before, after = int(out[0]), int(out[1])
     assert before > 50 and after == 0, (before, after)
+
+
+def test_steal_share_of_two_readings():
+    """cpu_steal reads /proc/stat's steal and total ticks (Linux: steal within total, both
+    non-decreasing); steal_share is the steal's part of the ticks between two readings, in %."""
+    import math
+    import sys
+
+    from umm_common.timing import cpu_steal, steal_share
+
+    assert steal_share((10, 1000), (15, 1100)) == 5.0
+    assert math.isnan(steal_share(None, (1, 2))) and math.isnan(steal_share((5, 100), (5, 100)))
+    if sys.platform.startswith("linux"):
+        a = cpu_steal()
+        b = cpu_steal()
+        assert a is not None and 0 <= a[0] <= a[1] and b[0] >= a[0] and b[1] >= a[1]

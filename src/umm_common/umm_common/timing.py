@@ -21,6 +21,30 @@ from contextlib import contextmanager
 import numpy as np
 
 
+def cpu_steal() -> tuple | None:
+    """(steal, total) CPU time of the machine so far, in clock ticks, from /proc/stat: the time
+    the hypervisor ran something else while a vCPU of this VM had work (what no scheduling
+    inside the VM can get back); None where there is no /proc/stat. The difference of two
+    readings gives the share of a stretch: the benchmarks print it next to their periods."""
+    try:
+        with open("/proc/stat", encoding="ascii") as f:
+            fields = f.readline().split()
+    except OSError:
+        return None
+    if not fields or fields[0] != "cpu" or len(fields) < 9:
+        return None
+    ticks = [int(v) for v in fields[1:9]]      # user nice system idle iowait irq softirq steal
+    return ticks[7], sum(ticks)
+
+
+def steal_share(before: tuple | None, after: tuple | None) -> float:
+    """The steal share (%) of the CPU time between two :func:`cpu_steal` readings (NaN when
+    either is None or no time passed)."""
+    if before is None or after is None or after[1] <= before[1]:
+        return float("nan")
+    return 100.0 * (after[0] - before[0]) / (after[1] - before[1])
+
+
 class LatencyStats:
     """A ring of the last ``window`` samples plus totals over the whole run. The whole-run
     sample is bounded (``keep`` values): past it, every other kept value is dropped and only
