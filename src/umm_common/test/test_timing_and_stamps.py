@@ -241,8 +241,8 @@ def test_warm_caller_lookup_leaves_no_module_for_the_loggers_first_call():
 
 
 def test_steal_share_of_two_readings():
-    """cpu_steal reads /proc/stat's steal and total ticks (Linux: steal within total, both
-    non-decreasing); steal_share is the steal's part of the ticks between two readings, in %."""
+    """cpu_steal reads /proc/stat's steal and total ticks (Linux: steal within total, and never
+    decreasing); steal_share is the steal's part of the ticks between two readings, in %."""
     import math
     import sys
 
@@ -253,4 +253,4 @@ def test_steal_share_of_two_readings():
     if sys.platform.startswith("linux"):
         a = cpu_steal()
         b = cpu_steal()
-        assert a is not None and 0 <= a[0] <= a[1] and b[0] >= a[0] and b[1] >= a[1]
+        assert a is not None and 0 <= a[0] <= a[1] and b[0] >= a[0]     # (iowait may go back: no order on totals)
