@@ -400,13 +400,15 @@ def composed_group(specs, composed) -> list:
         return []
     wanted = [n for n in (composed.split(",") if isinstance(composed, str) else composed) if n]
     unknown = [n for n in wanted if n not in names]
-    problem = (f"not nodes of this run: {', '.join(unknown)} (nodes: {', '.join(names)})" if unknown
-               else "name at least two nodes" if len(set(wanted)) < 2
-               else "sim_node is composed with every node (--composed) or stands apart (the drives): leave it out"
-               if "sim_node" in wanted and len(set(wanted)) < len(names) else None)
-    if problem:
-        raise ConfigError("command line", f"--compose {','.join(wanted)}", problem)
-    return [n for n in names if n in wanted]
+    if unknown:
+        problem = f"not nodes of this run: {', '.join(unknown)} (nodes: {', '.join(names)})"
+    elif len(set(wanted)) < 2:
+        problem = "name at least two nodes"
+    elif "sim_node" in wanted and len(set(wanted)) < len(names):
+        problem = "sim_node is composed with every node (--composed) or stands apart (the drives): leave it out"
+    else:
+        return [n for n in names if n in wanted]
+    raise ConfigError("command line", f"--compose {','.join(wanted)}", problem)
 
 
 def expected_joint_state_subscribers(names, group) -> int:
